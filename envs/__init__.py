@@ -1,0 +1,49 @@
+"""The UAV data-collection domain: config, Gymnasium env, baselines, metrics, exact solver.
+
+Importing this package registers the Gymnasium ids (``--gym-packages envs`` for rl-zoo3):
+
+- ``UAVDataCollection-v0``: the source scenario ``M_S``;
+- ``UAVDataCollectionTrajectory-v0``: target ``M_T1`` (trajectory changed);
+- ``UAVDataCollectionArrival-v0``: target ``M_T2`` (arrival probabilities changed).
+
+Each truncates after :data:`MAX_EPISODE_STEPS` slots; ``gym.make(id, t_b=20)`` overrides a
+config field and ``gym.make(id, max_episode_steps=N)`` the time limit.
+"""
+
+from gymnasium.envs.registration import register, registry
+
+from envs.baselines import FixedSpeedPolicy, fixed_speed_policies
+from envs.config import SCENARIOS, UAVConfig
+from envs.evaluation import EvaluationResult, evaluate
+from envs.uav_env import RETURN, UAVDataCollectionEnv
+
+#: Time limit (slots) of the registered ids: about six battery cycles at the lowest speed.
+MAX_EPISODE_STEPS = 1000
+
+ENV_IDS = {
+    "UAVDataCollection-v0": "M_S",
+    "UAVDataCollectionTrajectory-v0": "M_T1",
+    "UAVDataCollectionArrival-v0": "M_T2",
+}
+
+for _env_id, _scenario in ENV_IDS.items():
+    if _env_id not in registry:
+        register(
+            id=_env_id,
+            entry_point="envs.uav_env:UAVDataCollectionEnv",
+            kwargs={"config": _scenario},
+            max_episode_steps=MAX_EPISODE_STEPS,
+        )
+
+__all__ = [
+    "ENV_IDS",
+    "MAX_EPISODE_STEPS",
+    "RETURN",
+    "SCENARIOS",
+    "EvaluationResult",
+    "FixedSpeedPolicy",
+    "UAVConfig",
+    "UAVDataCollectionEnv",
+    "evaluate",
+    "fixed_speed_policies",
+]

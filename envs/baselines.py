@@ -1,0 +1,49 @@
+"""The paper's fixed-speed baselines as policies with SB3's ``predict`` signature."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from envs.config import UAVConfig
+
+
+class FixedSpeedPolicy:
+    """Always fly at one speed level; return only when the battery is depleted (forced).
+
+    :param level: the speed level ``k`` flown, 1-based (``1`` = lowest speed).
+    :param config: the scenario, which fixes the number of levels and the action layout
+        (with ``allow_return`` action ``k`` is level ``k``, without it level ``k + 1``).
+    """
+
+    def __init__(self, level: int, config: UAVConfig | None = None) -> None:
+        config = config or UAVConfig()
+        if not isinstance(level, (int, np.integer)) or not 1 <= level <= config.n_speeds:
+            raise ValueError(f"level must be an integer in [1, {config.n_speeds}], got {level!r}")
+        self.level = int(level)
+        self.action = self.level - 1 + int(config.allow_return)
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """The fixed action for each observation: shape ``()`` for one, ``(n,)`` for ``(n, 3)``."""
+        observation = np.asarray(observation)
+        shape = observation.shape[:-1] if observation.ndim > 1 else ()
+        return np.full(shape, self.action, dtype=np.int64), state
+
+    def __repr__(self) -> str:
+        return f"FixedSpeedPolicy(level={self.level})"
+
+
+def fixed_speed_policies(config: UAVConfig | None = None) -> dict[str, FixedSpeedPolicy]:
+    """The paper's three baselines: ``"lowest"``, ``"middle"`` and ``"highest"`` speed."""
+    config = config or UAVConfig()
+    a = config.n_speeds
+    return {
+        "lowest": FixedSpeedPolicy(1, config),
+        "middle": FixedSpeedPolicy((a + 1) // 2, config),
+        "highest": FixedSpeedPolicy(a, config),
+    }

@@ -1,0 +1,188 @@
+"""The UAV data-collection environment of ``shared/spec/uav-mdp.md`` as a Gymnasium env."""
+
+from __future__ import annotations
+
+import operator
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from envs.config import UAVConfig
+
+#: Action index of the voluntary return for battery replacement (when ``allow_return``).
+RETURN = 0
+#: Observation of the replenishing state: the paper's special state ``(-1, -1, -1)``.
+REPLENISHING_OBS = np.full(3, -1.0, dtype=np.float32)
+
+
+class UAVDataCollectionEnv(gym.Env):
+    """A UAV flies a fixed loop collecting IoT packets and decides its speed and when to return.
+
+    ## Observation
+    ``Box(-1, 1, (3,), float32)``: ``(x / area_size, y / area_size, e / E)`` while working,
+    ``(-1, -1, -1)`` while the battery is being replaced.
+
+    ## Actions
+    ``Discrete(1 + A)``: ``0`` returns for battery replacement, ``k = 1..A`` flies at speed
+    level ``k`` for one slot. With ``allow_return=False`` (D3QL-NoRA) it is ``Discrete(A)`` and
+    action ``k`` is speed level ``k + 1``. While replenishing every action is "idle".
+
+    ## Rewards (per slot)
+    Flying at level ``k``: ``Omega + w1 d - w2 m_k`` (eq. 3) with ``d ~ Bernoulli(p_zone(s))``
+    packets. Returning with ``e > 0``: eq. 4 clipped at ``r_b_floor``. A depleted UAV is forced
+    back with reward 0. Replenishing slots give 0.
+
+    ## Episode
+    Continuing: it never terminates; the registered ids truncate after a time limit.
+    ``reset()`` puts the UAV at ``s = 0`` with a full battery.
+
+    ## Info
+    ``position`` (s, metres; while replenishing the position it resumes at), ``zone``
+    (0-based, -1 while replenishing), ``energy`` (units, -1 while replenishing), ``packets``
+    and ``energy_used`` (units) of this slot, ``replenishing``, ``slots_left`` (replenishing
+    slots still to come), ``voluntary_return`` / ``forced_return`` (a return started this
+    slot) and ``energy_at_return`` (energy when it started, -1 if none).
+
+    :param config: a :class:`UAVConfig` or a scenario name (``"M_S"``, ``"M_T1"``, ``"M_T2"``);
+        ``None`` is ``M_S``.
+    :param render_mode: ``None`` or ``"rgb_array"``.
+    :param overrides: fields of the config to change, e.g. ``t_b=20``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        config: UAVConfig | str | None = None,
+        render_mode: str | None = None,
+        **overrides: Any,
+    ) -> None:
+        if config is None:
+            config = UAVConfig.source()
+        elif isinstance(config, str):
+            config = UAVConfig.scenario(config)
+        elif not isinstance(config, UAVConfig):
+            raise ValueError(
+                f"config must be a UAVConfig, a scenario name or None, got {type(config).__name__}"
+            )
+        self.config = config.replace(**overrides)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                f"got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+        model = self.config.model
+        self.model = model
+        self.observation_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+        self.action_space = spaces.Discrete(self.config.n_actions)
+        # Plain Python tables: indexing them is several times faster than numpy scalars.
+        cfg = self.config
+        self._n_actions = cfg.n_actions
+        self._first_speed_action = int(cfg.allow_return)
+        self._L = model.L
+        self._obs_x = model.obs_xy[:, 0].tolist()
+        self._obs_y = model.obs_xy[:, 1].tolist()
+        self._zone = model.zone.tolist()
+        self._p = model.p.tolist()
+        self._t_e = model.t_e.tolist()
+        self._speeds = model.speeds.tolist()
+        self._costs = model.costs.tolist()
+        self._fly_reward = [cfg.omega - cfg.w2 * m for m in self._costs]
+        self._w1 = cfg.w1
+        self._inv_E = 1.0 / cfg.E
+        # State: position s, energy e, replenishing slots still to come (0 = working).
+        self._s = 0
+        self._e = cfg.E
+        self._slots_left = 0
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start at ``s = 0`` with ``e = E``; ``seed`` seeds the packet arrivals."""
+        super().reset(seed=seed)
+        self._s, self._e, self._slots_left = 0, self.config.E, 0
+        return self._obs(), self._info(0, 0, False, False, -1)
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Advance one slot (1 s). See the class docstring for the rules."""
+        try:
+            a = operator.index(action)
+        except TypeError:
+            a = -1
+        if not 0 <= a < self._n_actions:
+            raise ValueError(
+                f"action must be an integer in [0, {self._n_actions - 1}] "
+                f"(Discrete({self._n_actions})), got {action!r}"
+            )
+        packets = energy_used = 0
+        voluntary = forced = False
+        energy_at_return = -1
+        if self._slots_left:  # replenishing: idle, countdown
+            reward = 0.0
+            self._slots_left -= 1
+            if not self._slots_left:
+                self._e = self.config.E
+        elif self._e == 0 or a < self._first_speed_action:
+            forced = self._e == 0
+            voluntary = not forced
+            energy_at_return = self._e
+            reward = float(self.model.return_reward(self._e, self._s)) if voluntary else 0.0
+            self._slots_left = self._t_e[self._s] - 1
+            if not self._slots_left:
+                self._e = self.config.E
+        else:
+            k = a - self._first_speed_action
+            packets = int(self.np_random.random() < self._p[self._s])
+            energy_used = self._costs[k]
+            reward = self._fly_reward[k] + self._w1 * packets
+            self._s = (self._s + self._speeds[k]) % self._L
+            self._e = max(self._e - energy_used, 0)
+        info = self._info(packets, energy_used, voluntary, forced, energy_at_return)
+        return self._obs(), reward, False, False, info
+
+    def render(self) -> np.ndarray | None:
+        """An RGB frame ``(H, W, 3)`` uint8 of the loop, the station and the UAV."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
+            return None
+        from envs.rendering import render_frame
+
+        return render_frame(self)
+
+    # ------------------------------------------------------------------ state access
+    @property
+    def replenishing(self) -> bool:
+        """Whether the battery is being replaced (the UAV is away from the loop)."""
+        return self._slots_left > 0
+
+    @property
+    def state(self) -> tuple[int, int, int]:
+        """``(s, e, slots_left)``: position (m), energy (units), replenishing slots to come."""
+        return self._s, self._e, self._slots_left
+
+    def _obs(self) -> np.ndarray:
+        if self._slots_left:
+            return REPLENISHING_OBS.copy()
+        s = self._s
+        return np.array((self._obs_x[s], self._obs_y[s], self._e * self._inv_E), np.float32)
+
+    def _info(
+        self, packets: int, energy_used: int, voluntary: bool, forced: bool, energy_at_return: int
+    ) -> dict[str, Any]:
+        replenishing = self._slots_left > 0
+        return {
+            "position": self._s,
+            "zone": -1 if replenishing else self._zone[self._s],
+            "energy": -1 if replenishing else self._e,
+            "packets": packets,
+            "energy_used": energy_used,
+            "replenishing": replenishing,
+            "slots_left": self._slots_left,
+            "voluntary_return": voluntary,
+            "forced_return": forced,
+            "energy_at_return": energy_at_return,
+        }

@@ -1,0 +1,34 @@
+"""The ``sb3-d3ql`` command: one subcommand per job, each delegating to its own module."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+#: subcommand -> ("module:function", one-line help). Each function takes ``argv`` (a list).
+COMMANDS: dict[str, tuple[str, str]] = {
+    "baselines": ("sb3_d3ql.compare:baselines_main", "fixed-speed baselines on a scenario"),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script ``sb3-d3ql``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print("usage: sb3-d3ql COMMAND [ARGS...]\n\ncommands:")
+        for name, (_, help_) in COMMANDS.items():
+            print(f"  {name:<12} {help_}")
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(
+            f"sb3-d3ql: unknown command {name!r}; accepted: {', '.join(COMMANDS)}", file=sys.stderr
+        )
+        return 2
+    module, func = COMMANDS[name][0].split(":")
+    result = getattr(importlib.import_module(module), func)(rest)
+    return int(result or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
