@@ -1,0 +1,80 @@
+"""UAVConfig: defaults (Table I), presets, overrides and validation errors."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from envs import SCENARIOS, UAVConfig
+
+
+def test_defaults_are_table_one_and_the_source_scenario():
+    cfg = UAVConfig()
+    assert cfg == UAVConfig.source()
+    assert (cfg.omega, cfg.w1, cfg.w2, cfg.E, cfg.t_b, cfg.v_r) == (1, 1, 0.3226, 300, 10, 1)
+    assert (cfg.c, cfg.w3, cfg.w5, cfg.w4, cfg.w6) == (5, 0.5, 0.5, 0.022, 0.2)
+    assert cfg.p == (0.1, 0.25, 0.6, 0.15) and cfg.loop_length == 240
+    assert cfg.speeds == (1, 3, 5) and cfg.costs == (2, 3, 4) and cfg.n_actions == 4
+
+
+def test_target_scenarios():
+    t1, t2 = UAVConfig.trajectory(), UAVConfig.arrival()
+    assert t1.loop_length == 160 and t1.zone_lengths == (80, 80) and t1.p == (0.1, 0.25)
+    assert t2.waypoints == UAVConfig().waypoints and t2.p == (0.6, 0.15, 0.1, 0.25)
+    assert set(SCENARIOS) == {"M_S", "M_T1", "M_T2"}
+    assert UAVConfig.scenario("m_t2") == t2
+
+
+def test_overrides_give_validated_copies():
+    cfg = UAVConfig.source(t_b=20)
+    assert cfg.t_b == 20 and UAVConfig().t_b == 10
+    assert cfg.replace(E=100).E == 100
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.t_b = 5
+
+
+def test_lists_are_stored_as_tuples_and_configs_hash():
+    cfg = UAVConfig(p=[0.1, 0.25, 0.6, 0.15], waypoints=[[0, 0], [60, 0], [60, 60], [0, 60]])
+    assert cfg == UAVConfig() and hash(cfg) == hash(UAVConfig())
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"p": (0.1, 0.25, 1.5, 0.15)}, r"p\[2\] must be in \[0, 1\], got 1.5"),
+        ({"p": (0.1, 0.2)}, r"p must hold one probability per zone \(4\)"),
+        ({"zone_lengths": (60, 60, 60, 50)}, r"zone_lengths must sum to the loop length 240"),
+        ({"zone_lengths": (0, 120, 60, 60)}, r"zone_lengths must be integers >= 1"),
+        ({"zone_lengths": (60.5, 59.5, 60, 60)}, r"zone_lengths\[0\] must be an integer"),
+        ({"speeds": (1, 3)}, r"speeds and UAVConfig.costs must have the same length"),
+        ({"speeds": (0, 3, 5)}, r"speeds\[0\] must be an integer >= 1"),
+        ({"costs": (2, -3, 4)}, r"costs\[1\] must be an integer >= 1"),
+        ({"E": 0}, r"E must be an integer >= 1, got 0"),
+        ({"E": 10.5}, r"E must be an integer, got 10.5"),
+        ({"t_b": -1}, r"t_b must be an integer >= 0"),
+        ({"v_r": 0}, r"v_r must be a finite number > 0, got 0"),
+        ({"v_r": float("nan")}, r"v_r must be a finite number > 0"),
+        ({"area_size": -1.0}, r"area_size must be a finite number > 0"),
+        ({"w2": float("inf")}, r"w2 must be a finite number"),
+        ({"waypoints": ((0, 0),)}, r"waypoints must hold at least 2 points"),
+        (
+            {"waypoints": ((0, 0), (10.25, 0)), "zone_lengths": (21,), "p": (0.1,)},
+            r"loop length must be a positive whole number of metres, got 20.5 m",
+        ),
+        ({"waypoints": ((0, 0), (1, 1), (2, 0))}, r"loop length must be a positive whole number"),
+        ({"waypoints": "abc"}, r"waypoints must be a sequence"),
+        ({"station": (0, 0, 0)}, r"station must be an \(x, y\) pair"),
+        ({"allow_return": "no"}, r"allow_return must be True or False"),
+        ({"r_b_floor": float("-inf")}, r"r_b_floor must be a finite number or None"),
+    ],
+)
+def test_invalid_values_name_the_field_and_the_accepted_range(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        UAVConfig(**overrides)
+
+
+def test_a_loop_of_two_waypoints_is_a_segment_flown_both_ways():
+    cfg = UAVConfig(waypoints=((0, 0), (5, 0)), zone_lengths=(5, 5), p=(0.5, 0.0))
+    assert cfg.loop_length == 10
+    assert cfg.model.xy[7].tolist() == [3.0, 0.0] and cfg.model.zone.tolist() == [0] * 5 + [1] * 5
