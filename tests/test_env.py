@@ -59,7 +59,7 @@ def test_return_time_rounds_flights_up_and_uses_return_speed():
 
 def test_return_with_no_replacement_time_at_station_lasts_one_slot():
     env = make(t_b=0)
-    obs, reward, *_ = env.step(RETURN)
+    obs, _reward, *_ = env.step(RETURN)
     assert not env.replenishing and obs[2] == 1.0
 
 
@@ -141,7 +141,7 @@ def test_zone_of_a_slot_is_the_zone_at_its_start():
     env = make(p=(0.0, 1.0, 0.0, 0.0), E=1000)
     for _ in range(11):
         env.step(FAST)  # s = 55
-    _, reward, _, _, info = env.step(FAST)  # starts in zone 1 at s = 55, ends in zone 2
+    _, _reward, _, _, info = env.step(FAST)  # starts in zone 1 at s = 55, ends in zone 2
     assert info["packets"] == 0 and info["zone"] == 1 and info["position"] == 60
     _, _, _, _, info = env.step(FAST)
     assert info["packets"] == 1
@@ -170,7 +170,7 @@ def test_same_point_reads_the_same_in_every_scenario():
     a, b = make(config="M_S"), make(config="M_T1")
     for env in (a, b):
         for _ in range(8):
-            obs, *_ = env.step(FAST)
+            _obs, *_ = env.step(FAST)
     np.testing.assert_allclose(a._obs()[:2], b._obs()[:2])  # (40, 0) in both
 
 
