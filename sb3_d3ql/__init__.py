@@ -1,3 +1,5 @@
 """sb3-d3ql: D3QL and transfer learning for Stable-Baselines3 (see the README)."""
 
 __version__ = "0.1.0"
+
+from sb3_d3ql.d3ql import D3QL, DuelingDQNPolicy, DuelingQNetwork  # noqa: F401
