@@ -2,4 +2,5 @@
 
 __version__ = "0.1.0"
 
+from sb3_d3ql.callbacks import UAVMetricsCallback  # noqa: F401
 from sb3_d3ql.d3ql import D3QL, DuelingDQNPolicy, DuelingQNetwork  # noqa: F401
