@@ -8,6 +8,8 @@ import sys
 #: subcommand -> ("module:function", one-line help). Each function takes ``argv`` (a list).
 COMMANDS: dict[str, tuple[str, str]] = {
     "baselines": ("sb3_d3ql.compare:baselines_main", "fixed-speed baselines on a scenario"),
+    "train": ("sb3_d3ql.train:main", "rl-zoo3 train (and -optimize) with d3ql and the UAV envs"),
+    "enjoy": ("sb3_d3ql.enjoy:main", "rl-zoo3 enjoy with d3ql and the UAV envs"),
 }
 
 

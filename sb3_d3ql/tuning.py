@@ -1,0 +1,211 @@
+"""Optuna side of the rl-zoo3 integration: the D3QL sampler, storage defaults, heartbeats, retries.
+
+- :func:`sample_d3ql_params` / :func:`convert_d3ql_params` are what :func:`sb3_d3ql.zoo.register`
+  puts in rl-zoo3's ``HYPERPARAMS_SAMPLER`` / ``HYPERPARAMS_CONVERTER`` under ``"d3ql"``. They
+  follow the zoo's conventions (``one_minus_gamma``, ``batch_size_pow``, named ``net_arch``) by
+  delegating to ``rl_zoo3.hyperparams_opt.convert_offpolicy_params``.
+- :func:`default_storage` / :func:`default_study_name`: where ``sb3-d3ql train -optimize`` keeps a
+  study when no ``--storage`` is given (a SQLite file in the log folder, so an interrupted study
+  resumes with nothing lost).
+- :func:`make_storage` / :func:`heartbeat_storages`: every RDB storage (SQLite, PostgreSQL,
+  MySQL) the zoo opens gets Optuna's heartbeat and a retry callback, so the trial of a killed
+  worker is marked failed and re-run with the same parameters.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import optuna
+from optuna.storages import RDBStorage, RetryHeartbeatStaleTrialCallback
+from rl_zoo3.hyperparams_opt import convert_offpolicy_params
+
+#: Seconds between two heartbeats of a running trial (Optuna's ``heartbeat_interval``).
+DEFAULT_HEARTBEAT_INTERVAL = 60
+#: Times the trial of a dead worker is re-run before it is left failed.
+DEFAULT_MAX_RETRY = 3
+#: Seconds SQLite waits for a lock held by another worker before failing.
+SQLITE_LOCK_TIMEOUT = 60
+
+#: Values sampled by :func:`sample_d3ql_params` for the categorical hyperparameters.
+BUFFER_SIZES = (10_000, 50_000, 100_000, 1_000_000)
+LEARNING_STARTS = (0, 1_000, 5_000, 10_000)
+NET_ARCHS = ("small", "medium", "big")  # rl-zoo3's names: [64, 64], [256, 256], [400, 300]
+DUELING_AGGREGATIONS = ("mean", "max")
+
+
+def worker_name() -> str:
+    """``host:pid`` of this process, stored on each trial as the ``worker`` user attribute."""
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def sample_d3ql_params(
+    trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict[str, Any]
+) -> dict[str, Any]:
+    """Sample D3QL hyperparameters (rl-zoo3 sampler signature).
+
+    Search space (units: steps are env steps, i.e. slots for the UAV envs):
+
+    - ``gamma = 1 - one_minus_gamma``, ``one_minus_gamma`` log-uniform in ``[1e-4, 0.1]``
+      (``gamma`` in ``[0.9, 0.9999]``; the paper uses 0.9);
+    - ``learning_rate`` log-uniform in ``[1e-5, 3e-3]``; ``batch_size = 2**k``, ``k`` in 4..9;
+    - ``buffer_size`` in :data:`BUFFER_SIZES`, ``learning_starts`` in :data:`LEARNING_STARTS`;
+    - ``exploration_fraction`` in ``[0.01, 0.5]``, ``exploration_final_eps`` in ``[0, 0.2]``;
+    - ``target_update_interval`` log-uniform integer in ``[1, 20000]`` steps;
+    - ``train_freq`` log-uniform integer in ``[1, 16]`` steps, ``gradient_steps`` in 1..4;
+    - ``n_steps`` (n-step return) in 1..5;
+    - ``net_arch`` in :data:`NET_ARCHS`, ``dueling_aggregation`` in ``("mean", "max")``,
+      ``double_q`` in ``(True, False)``.
+
+    ``n_actions``, ``n_envs`` and ``additional_args`` are part of the zoo's signature and unused.
+    The trial also gets the user attributes ``gamma``, ``batch_size`` and ``worker``.
+    """
+    sampled: dict[str, Any] = {
+        "one_minus_gamma": trial.suggest_float("one_minus_gamma", 1e-4, 0.1, log=True),
+        "learning_rate": trial.suggest_float("learning_rate", 1e-5, 3e-3, log=True),
+        "batch_size_pow": trial.suggest_int("batch_size_pow", 4, 9),
+        "buffer_size": trial.suggest_categorical("buffer_size", list(BUFFER_SIZES)),
+        "learning_starts": trial.suggest_categorical("learning_starts", list(LEARNING_STARTS)),
+        "exploration_fraction": trial.suggest_float("exploration_fraction", 0.01, 0.5),
+        "exploration_final_eps": trial.suggest_float("exploration_final_eps", 0.0, 0.2),
+        "target_update_interval": trial.suggest_int("target_update_interval", 1, 20_000, log=True),
+        "train_freq": trial.suggest_int("train_freq", 1, 16, log=True),
+        "gradient_steps": trial.suggest_int("gradient_steps", 1, 4),
+        "n_steps": trial.suggest_int("n_steps", 1, 5),
+        "net_arch": trial.suggest_categorical("net_arch", list(NET_ARCHS)),
+        "dueling_aggregation": trial.suggest_categorical(
+            "dueling_aggregation", list(DUELING_AGGREGATIONS)
+        ),
+        "double_q": trial.suggest_categorical("double_q", [True, False]),
+    }
+    trial.set_user_attr("gamma", 1.0 - sampled["one_minus_gamma"])
+    trial.set_user_attr("batch_size", 2 ** sampled["batch_size_pow"])
+    trial.set_user_attr("worker", worker_name())
+    return convert_d3ql_params(sampled)
+
+
+def convert_d3ql_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
+    """Turn the params of a D3QL trial into ``D3QL`` keyword arguments.
+
+    The zoo's off-policy converter maps ``one_minus_gamma``, ``batch_size_pow`` and the
+    ``net_arch`` name; then ``gradient_steps`` is the sampled one (the zoo's converter would
+    tie it to ``train_freq``) and ``dueling_aggregation`` moves into ``policy_kwargs``.
+    """
+    params = dict(sampled_params)
+    aggregation = params.pop("dueling_aggregation", None)
+    gradient_steps = params.pop("gradient_steps", None)
+    hyperparams = convert_offpolicy_params(params)
+    if gradient_steps is not None:
+        hyperparams["gradient_steps"] = gradient_steps
+    if aggregation is not None:
+        hyperparams["policy_kwargs"]["dueling_aggregation"] = aggregation
+    return hyperparams
+
+
+def default_study_name(algo: str, env_id: str) -> str:
+    """The study name used when ``--study-name`` is not given: ``<algo>_<env_id>``."""
+    return f"{algo}_{env_id}"
+
+
+def default_storage(log_folder: str | os.PathLike[str], algo: str) -> str:
+    """The storage used when ``--storage`` is not given: ``sqlite:///<log_folder>/<algo>/optuna.db``.
+
+    The folder is created. One file per algorithm holds every study of that algorithm (one per
+    env, see :func:`default_study_name`).
+    """
+    folder = Path(log_folder).resolve() / algo
+    folder.mkdir(parents=True, exist_ok=True)
+    return f"sqlite:///{folder / 'optuna.db'}"
+
+
+def is_rdb_url(storage: object) -> bool:
+    """Whether rl-zoo3 passes ``storage`` to Optuna as an SQLAlchemy URL (SQLite, PostgreSQL...).
+
+    rl-zoo3 opens a ``*.log`` path as a journal file itself; ``redis`` URLs are not RDB.
+    """
+    return (
+        isinstance(storage, str)
+        and "://" in storage
+        and not storage.endswith(".log")
+        and not storage.startswith("redis")
+    )
+
+
+def _check_positive(name: str, value: int | None, allow_none: bool = True) -> None:
+    if value is None and allow_none:
+        return
+    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+        raise ValueError(f"{name} must be a positive integer (seconds or count), got {value!r}")
+
+
+def make_storage(
+    url: str,
+    heartbeat_interval: int = DEFAULT_HEARTBEAT_INTERVAL,
+    grace_period: int | None = None,
+    max_retry: int | None = DEFAULT_MAX_RETRY,
+) -> RDBStorage:
+    """An Optuna ``RDBStorage`` with heartbeats and retries of stale trials.
+
+    :param url: SQLAlchemy URL (``sqlite:///path.db``, ``postgresql://user:pw@host/db``, ...).
+    :param heartbeat_interval: seconds between heartbeats of a running trial (> 0).
+    :param grace_period: seconds without heartbeat after which a running trial is stale
+        (> 0; ``None``: Optuna's default, twice the interval).
+    :param max_retry: times a stale trial is re-run (a new ``WAITING`` trial with the same
+        params, ``system_attrs["failed_trial"]`` naming the original); ``None``: no limit.
+    """
+    _check_positive("heartbeat_interval", heartbeat_interval, allow_none=False)
+    _check_positive("grace_period", grace_period)
+    if max_retry is not None and (
+        isinstance(max_retry, bool) or not isinstance(max_retry, int) or max_retry < 0
+    ):
+        raise ValueError(f"max_retry must be None or an integer >= 0, got {max_retry!r}")
+    engine_kwargs: dict[str, Any] = {"pool_pre_ping": True}
+    if url.startswith("sqlite"):
+        engine_kwargs = {"connect_args": {"timeout": SQLITE_LOCK_TIMEOUT}}
+    return RDBStorage(
+        url,
+        engine_kwargs=engine_kwargs,
+        heartbeat_interval=heartbeat_interval,
+        grace_period=grace_period,
+        heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=max_retry),
+    )
+
+
+@contextlib.contextmanager
+def heartbeat_storages(
+    heartbeat_interval: int = DEFAULT_HEARTBEAT_INTERVAL,
+    grace_period: int | None = None,
+    max_retry: int | None = DEFAULT_MAX_RETRY,
+) -> Iterator[None]:
+    """Within the block, ``optuna.create_study(storage=<RDB URL>)`` gets :func:`make_storage`.
+
+    rl-zoo3's ``ExperimentManager.hyperparameters_optimization`` passes ``--storage`` to
+    ``optuna.create_study`` as a string, which Optuna opens without heartbeat. This is the one
+    place where a storage object can be put in its stead without copying the zoo's code; other
+    storages (``*.log`` journals, in-memory, objects) pass through unchanged.
+    """
+    # Validate now, not at the first create_study call
+    make_kwargs = {
+        "heartbeat_interval": heartbeat_interval,
+        "grace_period": grace_period,
+        "max_retry": max_retry,
+    }
+    _check_positive("heartbeat_interval", heartbeat_interval, allow_none=False)
+    _check_positive("grace_period", grace_period)
+    original = optuna.create_study
+
+    def create_study(*args: Any, storage: Any = None, **kwargs: Any) -> optuna.Study:
+        if is_rdb_url(storage):
+            storage = make_storage(storage, **make_kwargs)
+        return original(*args, storage=storage, **kwargs)
+
+    optuna.create_study = create_study  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        optuna.create_study = original  # type: ignore[assignment]

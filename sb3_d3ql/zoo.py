@@ -1,0 +1,127 @@
+"""sb3-d3ql inside rl-zoo3: registration of the algorithms, the Optuna samplers and the UAV envs.
+
+rl-zoo3 looks everything up in module-level tables: the algorithm classes in
+``rl_zoo3.ALGOS`` (``rl_zoo3.utils.ALGOS``), the Optuna samplers in
+``rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER`` and the converters from a trial's params back to
+hyperparameters (``--trial-id``) in ``HYPERPARAMS_CONVERTER``. :func:`register` adds this
+project's entries to those very dicts (in place, so every module that imported them sees them)
+and imports :mod:`envs`, which registers the UAV Gymnasium ids. After it, rl-zoo3's own
+``train()``/``enjoy()`` know ``--algo d3ql`` and ``--env UAVDataCollection-v0``.
+
+:class:`PerSlotEpisodeStatistics` is the hook that turns the zoo's objective into the paper's
+metric: see its docstring and ``docs/zoo.md``.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import yaml
+
+#: Environment variable naming a folder of ``<algo>.yml`` files that replaces :func:`config_dir`.
+CONFIG_DIR_ENV = "SB3_D3QL_ZOO_CONFIGS"
+
+
+def config_dir() -> Path:
+    """The folder of this project's rl-zoo3 hyperparameter files (``zoo_configs/``).
+
+    ``$SB3_D3QL_ZOO_CONFIGS`` if set, else ``zoo_configs/`` next to the ``sb3_d3ql`` package
+    (the repository root of a source checkout or an editable install).
+    """
+    override = os.environ.get(CONFIG_DIR_ENV)
+    if override:
+        return Path(override)
+    return Path(__file__).resolve().parent.parent / "zoo_configs"
+
+
+def default_config(algo: str, env_id: str) -> Path | None:
+    """This project's hyperparameter file for ``algo`` if it has an entry for ``env_id``.
+
+    :return: ``<config_dir>/<algo>.yml`` when it exists and either has a top-level key
+        ``env_id`` or is the file of an algorithm rl-zoo3 does not ship (:data:`ZOO_ALGOS`);
+        else ``None`` (rl-zoo3's own ``hyperparams/<algo>.yml`` then applies).
+    """
+    path = config_dir() / f"{algo}.yml"
+    if not path.is_file():
+        return None
+    with open(path) as f:
+        entries = yaml.safe_load(f) or {}
+    if env_id in entries or algo in ZOO_ALGOS:
+        return path
+    return None
+
+
+def uav_env_ids() -> tuple[str, ...]:
+    """The registered UAV Gymnasium ids (importing :mod:`envs` registers them)."""
+    import envs
+
+    return tuple(envs.ENV_IDS)
+
+
+#: Algorithms this project adds to ``rl_zoo3.ALGOS``: zoo name -> "module:class".
+ZOO_ALGOS: dict[str, str] = {
+    "d3ql": "sb3_d3ql.d3ql:D3QL",
+}
+
+
+def _load(target: str) -> Any:
+    import importlib
+
+    module, name = target.split(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def register() -> None:
+    """Add this project's algorithms, samplers and envs to rl-zoo3's tables (idempotent).
+
+    - ``rl_zoo3.ALGOS["d3ql"] = sb3_d3ql.D3QL``;
+    - ``HYPERPARAMS_SAMPLER["d3ql"] = sb3_d3ql.tuning.sample_d3ql_params`` and
+      ``HYPERPARAMS_CONVERTER["d3ql"] = sb3_d3ql.tuning.convert_d3ql_params``;
+    - ``import envs`` (the UAV ids), so ``--gym-packages envs`` is optional.
+
+    Existing entries of rl-zoo3 (``dqn``, ``qrdqn``, ...) are left untouched.
+    """
+    from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
+    from rl_zoo3.utils import ALGOS
+
+    import envs  # noqa: F401  (registers the UAV Gymnasium ids)
+    from sb3_d3ql import tuning
+
+    for name, target in ZOO_ALGOS.items():
+        ALGOS[name] = _load(target)
+    HYPERPARAMS_SAMPLER["d3ql"] = tuning.sample_d3ql_params
+    HYPERPARAMS_CONVERTER["d3ql"] = tuning.convert_d3ql_params
+
+
+class PerSlotEpisodeStatistics(gym.Wrapper):
+    """Report each episode's reward per slot instead of its return, in ``info["episode"]``.
+
+    rl-zoo3 wraps every env (training and evaluation) in SB3's ``Monitor`` and then in the
+    ``env_wrapper`` of the YAML entry. SB3's ``evaluate_policy`` (used by the zoo's
+    ``EvalCallback`` and Optuna's ``TrialEvalCallback``) and the ``rollout/ep_rew_mean`` log
+    read the episode statistic from ``info["episode"]["r"]`` that ``Monitor`` writes at the end
+    of an episode. This wrapper, declared as ``env_wrapper`` of the UAV entries, replaces that
+    ``r`` by ``r / l`` (the episode's average reward per slot, eq. 5 over the episode) and keeps
+    the return as ``info["episode"]["return"]``. So the zoo's objective, ``eval/mean_reward``
+    and ``rollout/ep_rew_mean`` are in reward per slot, whatever the episode length; rewards,
+    observations and learning are unchanged (the ``monitor.csv`` files keep the returns).
+
+    With a UAV env, one slot = one step, so this is the paper's average reward per slot.
+    """
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        episode = info.get("episode")
+        if episode is not None and episode.get("l", 0) > 0:
+            info = {
+                **info,
+                "episode": {
+                    **episode,
+                    "r": float(episode["r"]) / int(episode["l"]),
+                    "return": episode["r"],
+                },
+            }
+        return obs, reward, terminated, truncated, info
