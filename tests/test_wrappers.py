@@ -1,0 +1,146 @@
+"""DecisionWrapper / HoldPolicy (semi-MDP view) and SemiMDPReplayBuffer."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from envs import RETURN, UAVDataCollectionEnv, evaluate, fixed_speed_policies
+from envs.wrappers import DecisionWrapper, HoldPolicy
+from sb3_d3ql.semi_mdp import SemiMDPReplayBuffer
+
+
+def wrapped(hold=1, gamma=1.0, **overrides):
+    env = DecisionWrapper(UAVDataCollectionEnv(**overrides), hold=hold, gamma=gamma)
+    env.reset(seed=0)
+    return env
+
+
+def test_a_speed_decision_lasts_hold_slots():
+    env = wrapped(hold=3, p=(0.0,) * 4)
+    _obs, reward, _, _, info = env.step(3)
+    assert info["slots"] == 3 and env.unwrapped.state == (15, 300 - 12, 0)
+    assert reward == pytest.approx(3 * (1 - 0.3226 * 4))
+    assert info["energy_used"] == 12 and info["packets"] == 0
+
+
+def test_rewards_inside_a_decision_are_discounted_per_slot():
+    env = wrapped(hold=3, gamma=0.5, p=(1.0,) * 4)
+    _, reward, _, _, _ = env.step(1)
+    r = 1 + 1 - 0.3226 * 2
+    assert reward == pytest.approx(r * (1 + 0.5 + 0.25))
+
+
+def test_a_return_decision_spans_the_whole_replenishment():
+    env = wrapped(hold=4, t_b=10)
+    env.step(1)  # s = 4 after 4 slots
+    obs, reward, _, _, info = env.step(RETURN)
+    assert info["slots"] == 10 + 2 * 4 and info["voluntary_return"]
+    assert reward == pytest.approx(env.unwrapped.config.r_b_floor)  # full-ish battery: floor
+    np.testing.assert_allclose(obs, [0.04, 0.0, 1.0], rtol=1e-6)  # resumed, never (-1, -1, -1)
+
+
+def test_a_forced_return_ends_the_decision_after_the_replenishment():
+    env = wrapped(hold=5, E=4, t_b=3)
+    obs, _reward, _, _, info = env.step(3)  # slot 1 empties the battery, slot 2 is forced back
+    assert info["forced_return"] and not info["voluntary_return"]
+    assert info["slots"] == 1 + (2 * 5 + 3)
+    assert env.unwrapped.state == (5, 4, 0) and obs[2] == 1.0
+
+
+def test_truncation_inside_a_decision_ends_it():
+    env = DecisionWrapper(gym.make("UAVDataCollection-v0", max_episode_steps=5), hold=3)
+    env.reset(seed=0)
+    assert env.step(1)[3] is False
+    _, _, _, truncated, info = env.step(1)
+    assert truncated and info["slots"] == 2
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"hold": 0}, "hold must be an integer >= 1"),
+        ({"gamma": 0.0}, r"gamma must be in \(0, 1\]"),
+    ],
+)
+def test_bad_arguments(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        DecisionWrapper(UAVDataCollectionEnv(), **kwargs)
+    with pytest.raises(ValueError, match="needs a UAVDataCollectionEnv"):
+        DecisionWrapper(gym.make("CartPole-v1"))
+
+
+class Alternating:
+    """Flies level 1 and 3 on alternate decisions; counts how often it is asked."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        self.calls += 1
+        return np.full(len(obs), 1 + 2 * (self.calls % 2 == 0)), None
+
+
+def test_hold_policy_replays_the_wrapped_decisions_in_the_per_slot_env():
+    hold, slots = 3, 2_000
+    inner = Alternating()
+    per_slot = evaluate(HoldPolicy(inner, hold), "M_S", n_slots=slots, seed=4)
+    env = wrapped(hold=hold)
+    env.reset(seed=4)
+    policy, total, used = Alternating(), 0.0, 0
+    obs = np.zeros((1, 3))
+    while used < slots:
+        _, reward, _, _, info = env.step(int(policy.predict(obs)[0][0]))
+        total, used = total + reward, used + info["slots"]
+    # Same decisions, same packets: the last decision may overrun the evaluation's window.
+    assert abs(total / used - per_slot.average_reward) < 0.01
+    assert inner.calls == pytest.approx(policy.calls, abs=2)
+
+
+def test_hold_of_one_is_the_policy_itself():
+    lowest = fixed_speed_policies()["lowest"]
+    assert evaluate(HoldPolicy(lowest, 1), n_slots=3_000) == evaluate(lowest, n_slots=3_000)
+
+
+def test_semi_mdp_buffer_discounts_by_duration():
+    env = UAVDataCollectionEnv()
+    buf = SemiMDPReplayBuffer(10, env.observation_space, env.action_space, gamma=0.9)
+    obs = np.zeros((1, 3), np.float32)
+    for slots in (1, 3, 10):
+        buf.add(obs, obs, np.array([[1]]), np.array([1.0]), np.array([False]), [{"slots": slots}])
+    buf.add(obs, obs, np.array([[1]]), np.array([1.0]), np.array([False]), [{}])
+    samples = buf._get_samples(np.arange(4))
+    np.testing.assert_allclose(
+        samples.discounts.numpy().ravel(), [0.9, 0.9**3, 0.9**10, 0.9], rtol=1e-6
+    )
+    with pytest.raises(ValueError, match=r"gamma must be in \(0, 1\]"):
+        SemiMDPReplayBuffer(10, env.observation_space, env.action_space, gamma=1.5)
+
+
+def test_d3ql_targets_use_the_semi_mdp_discounts():
+    import torch as th
+
+    from sb3_d3ql import D3QL
+
+    env = DecisionWrapper(UAVDataCollectionEnv(), hold=2, gamma=0.9)
+    model = D3QL(
+        "MlpPolicy",
+        env,
+        gamma=0.9,
+        learning_starts=0,
+        buffer_size=100,
+        replay_buffer_class=SemiMDPReplayBuffer,
+        replay_buffer_kwargs={"gamma": 0.9},
+    )
+    model.learn(30)
+    data = model.replay_buffer._get_samples(np.arange(model.replay_buffer.size()))
+    slots = model.replay_buffer.slots[: model.replay_buffer.size(), 0]
+    assert (slots >= 2).all()
+    target = model.compute_target_q_values(data)
+    with th.no_grad():
+        next_q = model.q_net_target(data.next_observations).gather(
+            1, model.q_net(data.next_observations).argmax(1, keepdim=True)
+        )
+    expected = data.rewards.numpy() + 0.9 ** slots[:, None] * next_q.numpy()
+    np.testing.assert_allclose(target.numpy(), expected, rtol=1e-5)
