@@ -15,6 +15,7 @@ from gymnasium.envs.registration import register, registry
 from envs.baselines import FixedSpeedPolicy, fixed_speed_policies
 from envs.config import SCENARIOS, UAVConfig
 from envs.evaluation import EvaluationResult, evaluate
+from envs.solver import SolverResult, solve
 from envs.uav_env import RETURN, UAVDataCollectionEnv
 
 #: Time limit (slots) of the registered ids: about six battery cycles at the lowest speed.
@@ -42,8 +43,10 @@ __all__ = [
     "SCENARIOS",
     "EvaluationResult",
     "FixedSpeedPolicy",
+    "SolverResult",
     "UAVConfig",
     "UAVDataCollectionEnv",
     "evaluate",
     "fixed_speed_policies",
+    "solve",
 ]

@@ -1,0 +1,373 @@
+"""The exact optimum of the UAV MDP by dynamic programming (spec ``uav-mdp.md``).
+
+Given the action, the dynamics are deterministic; only the packet count ``d`` is random, and it
+enters the reward linearly. So the MDP is a finite graph: every (state, action) pair has one
+successor and an expected reward ``Omega + w1 p(s) - w2 m_k`` (flying) or eq. 4 (returning).
+:func:`solve` builds that graph from the same :attr:`UAVConfig.model <envs.config.UAVConfig.model>`
+tables the environment steps with, and solves it:
+
+- ``criterion="average"`` (eq. 5, reward per slot): Howard's multichain policy iteration. Each
+  deterministic policy is a functional graph; its gain is the mean reward of the cycle a state
+  falls into and its bias is accumulated along the path to that cycle, both computed exactly by
+  pointer doubling in ``O(N log N)``. Policy iteration stops when no action improves the gain or
+  the bias by more than ``tol / 2``; then ``T h - h <= g + tol / 2`` everywhere, so the gain is
+  within ``tol / 2`` of the optimum, and :attr:`SolverResult.gain_bounds` certifies it.
+- ``criterion="discounted"``: value iteration until the Bellman residual ``||T V - V||_inf`` is
+  at most ``tol``.
+
+States (``N`` in all): the ``L (E + 1)`` working states ``(s, e)``, index ``s (E + 1) + e``,
+then the replenishment countdown states ``(s, k)``: the UAV will resume at ``s`` with ``e = E``
+after ``k = 1 .. t_e(s) - 1`` more slots (a replenishment of ``t_e(s) = 1`` slot has none).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from envs.config import UAVConfig
+from envs.solver_policy import OptimalPolicy
+
+Criterion = Literal["average", "discounted"]
+
+
+@dataclass(frozen=True)
+class TransitionTable:
+    """The deterministic graph of the UAV MDP with expected rewards.
+
+    :param config: the scenario it was built from.
+    :param next_state: ``(N, n_actions)`` int64, the successor of each (state, action), actions
+        indexed as in the environment (``0`` = return when ``allow_return``).
+    :param reward: ``(N, n_actions)`` float64, the expected reward of that slot.
+    :param n_working: ``L (E + 1)``, the number of working states (they come first).
+    :param countdown_start: ``(L,)`` int64, index of the countdown state ``(s, k = 1)``
+        (``(s, k)`` is ``countdown_start[s] + k - 1``); meaningless where ``t_e(s) = 1``.
+    """
+
+    config: UAVConfig
+    next_state: np.ndarray
+    reward: np.ndarray
+    n_working: int
+    countdown_start: np.ndarray
+
+    @property
+    def n_states(self) -> int:
+        """``N``: working plus countdown states."""
+        return len(self.next_state)
+
+    def working_index(self, s: int | np.ndarray, e: int | np.ndarray) -> np.ndarray:
+        """Index of the working state(s) ``(s, e)`` (position in metres, energy in units)."""
+        return np.asarray(s) * (self.config.E + 1) + np.asarray(e)
+
+
+def build_transition_table(config: UAVConfig) -> TransitionTable:
+    """The graph of :class:`TransitionTable` for ``config``, vectorised over the states.
+
+    Follows ``UAVDataCollectionEnv.step``: a depleted UAV (``e = 0``) is sent back whatever the
+    action, with reward 0; a voluntary return earns eq. 4; both start ``t_e(s)`` slots of
+    replenishment (this slot included) after which the UAV resumes at ``s`` with ``e = E``;
+    flying at level ``k`` moves to ``((s + v_k) mod L, max(e - m_k, 0))``.
+    """
+    model = config.model
+    L, E = model.L, config.E
+    n_working = L * (E + 1)
+    t_e = model.t_e
+    countdown_len = t_e - 1
+    countdown_start = n_working + np.concatenate(([0], np.cumsum(countdown_len)[:-1]))
+    n_states = n_working + int(countdown_len.sum())
+    full = np.arange(L) * (E + 1) + E  # the working state (s, E) each replenishment ends in
+    # Where a return started at s leads: the longest countdown, or straight back to (s, E).
+    after_return = np.where(countdown_len > 0, countdown_start + countdown_len - 1, full)
+
+    n_actions = config.n_actions
+    first_speed = int(config.allow_return)
+    next_state = np.empty((n_states, n_actions), dtype=np.int64)
+    reward = np.zeros((n_states, n_actions), dtype=np.float64)
+
+    s, e = np.divmod(np.arange(n_working), E + 1)
+    work_next = next_state[:n_working]
+    work_reward = reward[:n_working]
+    for k in range(config.n_speeds):
+        a = first_speed + k
+        s_next = (s + model.speeds[k]) % L
+        e_next = np.maximum(e - model.costs[k], 0)
+        work_next[:, a] = s_next * (E + 1) + e_next
+        # Eq. 3 is linear in the packet count: its expectation uses p(s) in place of d.
+        work_reward[:, a] = model.speed_reward(k, model.p[s])
+    if config.allow_return:
+        work_next[:, 0] = after_return[s]
+        work_reward[:, 0] = model.return_reward(e, s)
+    depleted = e == 0  # forced return, reward 0, whatever the action
+    work_next[depleted] = after_return[s[depleted]][:, None]
+    work_reward[depleted] = 0.0
+
+    # Countdown (s, k): k > 1 -> (s, k - 1); k = 1 -> (s, E). Every action idles, reward 0.
+    cs = np.repeat(np.arange(L), countdown_len)
+    cidx = np.arange(n_working, n_states)
+    k = cidx - countdown_start[cs] + 1
+    next_state[n_working:] = np.where(k > 1, cidx - 1, full[cs])[:, None]
+    return TransitionTable(config, next_state, reward, n_working, countdown_start)
+
+
+@dataclass(frozen=True)
+class SolverResult:
+    """The exact optimum of one scenario under one criterion.
+
+    Arrays over working states are indexed ``[s, e]`` (``s`` in metres along the loop, ``e`` in
+    energy units), with a trailing action axis in the environment's action order.
+
+    :param config: the scenario solved (``allow_return`` as solved).
+    :param criterion: ``"average"`` or ``"discounted"``; :param gamma: the discount (discounted).
+    :param gain: optimal average reward per slot from the start state ``(0, E)`` (average);
+        ``None`` for the discounted criterion.
+    :param gain_bounds: ``(lower, upper)``, rigorous bounds on the optimal gain of every state,
+        ``min`` and ``max`` of ``T h - h`` (average); ``None`` for the discounted criterion.
+    :param values: ``(L, E + 1)``: the bias ``h`` (average; ``h = 0`` at each cycle's
+        lowest-index state) or the discounted value ``V`` (reward units).
+    :param q_values: ``(L, E + 1, n_actions)``: ``r + gamma V(next)`` (discounted) or the
+        relative values ``r - g + h(next)`` (average; their max over actions is ``h``).
+    :param actions: ``(L, E + 1)`` int64, the optimal action of each working state.
+    :param gain_by_state: ``(L, E + 1)``, the optimal gain of each working state (average);
+        constant when every state can reach an optimal cycle (as on ``M_S``).
+    :param countdown_values: ``(L, max t_e - 1)``: value (bias or discounted value) of the
+        countdown state resuming at ``s`` in ``k`` slots, at ``[s, k - 1]``; ``nan`` beyond
+        ``t_e(s) - 1``.
+    :param iterations: policy or value iterations run; :param converged: whether the
+        tolerance was met within ``max_iter``.
+    :param residual: average: ``upper - lower`` of ``gain_bounds`` (or, when the gain differs
+        between states, the largest violation of the multichain optimality equations);
+        discounted: ``||T V - V||_inf``.
+    :param tol: the tolerance asked for; :param seconds: wall time of the solve.
+    :param table: the transition graph solved.
+    """
+
+    config: UAVConfig
+    criterion: Criterion
+    gamma: float | None
+    gain: float | None
+    gain_bounds: tuple[float, float] | None
+    values: np.ndarray
+    q_values: np.ndarray
+    actions: np.ndarray
+    gain_by_state: np.ndarray | None
+    countdown_values: np.ndarray
+    iterations: int
+    converged: bool
+    residual: float
+    tol: float
+    seconds: float
+    table: TransitionTable = field(repr=False)
+
+    @property
+    def policy(self) -> OptimalPolicy:
+        """The optimal policy, acting in the real environment through SB3's ``predict``."""
+        return OptimalPolicy(self.actions, self.config)
+
+    @property
+    def value_error_bound(self) -> float | None:
+        """Discounted: ``||V - V*||_inf <= residual / (1 - gamma)``; ``None`` for average."""
+        if self.gamma is None:
+            return None
+        return self.residual / (1.0 - self.gamma)
+
+    def q(self, s: int, e: int) -> np.ndarray:
+        """Q-values ``(n_actions,)`` of the working state ``(s, e)``."""
+        return self.q_values[s, e]
+
+    def action(self, s: int, e: int) -> int:
+        """Optimal action of the working state ``(s, e)``."""
+        return int(self.actions[s, e])
+
+
+def solve(
+    config: UAVConfig | str | None = None,
+    criterion: Criterion = "average",
+    gamma: float | None = None,
+    tol: float = 1e-8,
+    max_iter: int | None = None,
+    allow_return: bool | None = None,
+) -> SolverResult:
+    """Solve the UAV MDP exactly.
+
+    :param config: a :class:`UAVConfig`, a scenario name (``"M_S"``...) or ``None`` (``M_S``).
+    :param criterion: ``"average"`` (reward per slot, eq. 5) or ``"discounted"``.
+    :param gamma: discount factor in (0, 1), required for (and only for) ``"discounted"``.
+    :param tol: tolerance > 0, reward units: the gain is within ``tol / 2`` of the optimum
+        (average) or the Bellman residual at most ``tol`` (discounted).
+    :param max_iter: iteration cap (>= 1); default 1000 policy iterations (average) or
+        ``100 000`` value iterations (discounted). Hitting it gives ``converged=False``.
+    :param allow_return: if given, overrides ``config.allow_return`` (``False`` = NoRA).
+    :return: a :class:`SolverResult`.
+    """
+    config = _config_of(config)
+    if allow_return is not None:
+        if not isinstance(allow_return, bool):
+            raise ValueError(f"allow_return must be True, False or None, got {allow_return!r}")
+        config = config.replace(allow_return=allow_return)
+    if criterion not in ("average", "discounted"):
+        raise ValueError(f"criterion must be 'average' or 'discounted', got {criterion!r}")
+    if criterion == "discounted":
+        if not isinstance(gamma, (int, float)) or isinstance(gamma, bool) or not 0 < gamma < 1:
+            raise ValueError(
+                f"gamma must be a number in (0, 1) for criterion='discounted', got {gamma!r}"
+            )
+        gamma = float(gamma)
+    elif gamma is not None:
+        raise ValueError(f"gamma must be None for criterion='average', got {gamma!r}")
+    if not isinstance(tol, (int, float)) or isinstance(tol, bool) or not tol > 0:
+        raise ValueError(f"tol must be a number > 0, got {tol!r}")
+    if max_iter is None:
+        max_iter = 1000 if criterion == "average" else 100_000
+    if not isinstance(max_iter, (int, np.integer)) or isinstance(max_iter, bool) or max_iter < 1:
+        raise ValueError(f"max_iter must be an integer >= 1, got {max_iter!r}")
+
+    start = time.perf_counter()
+    table = build_transition_table(config)
+    if criterion == "average":
+        out = _policy_iteration(table, float(tol), int(max_iter))
+    else:
+        out = _value_iteration(table, gamma, float(tol), int(max_iter))
+    values, q, policy, gain, iterations, converged, residual, bounds = out
+    seconds = time.perf_counter() - start
+
+    L, E, n_w = config.model.L, config.E, table.n_working
+    t_max = int(config.model.t_e.max()) - 1
+    countdown = np.full((L, t_max), np.nan)
+    lengths = config.model.t_e - 1
+    rows = np.repeat(np.arange(L), lengths)
+    cols = np.arange(n_w, table.n_states) - table.countdown_start[rows]
+    countdown[rows, cols] = values[n_w:]
+    start_state = int(table.working_index(0, E))
+    return SolverResult(
+        config=config,
+        criterion=criterion,
+        gamma=gamma,
+        gain=None if gain is None else float(gain[start_state]),
+        gain_bounds=bounds,
+        values=values[:n_w].reshape(L, E + 1),
+        q_values=q[:n_w].reshape(L, E + 1, -1),
+        actions=policy[:n_w].reshape(L, E + 1),
+        gain_by_state=None if gain is None else gain[:n_w].reshape(L, E + 1),
+        countdown_values=countdown,
+        iterations=iterations,
+        converged=converged,
+        residual=residual,
+        tol=float(tol),
+        seconds=seconds,
+        table=table,
+    )
+
+
+# ---------------------------------------------------------------------- average reward
+def evaluate_deterministic(succ: np.ndarray, reward: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact gain and bias of a deterministic policy, given as a functional graph.
+
+    :param succ: ``(N,)`` int64, the successor of each state under the policy.
+    :param reward: ``(N,)`` float64, the expected reward of each state under the policy.
+    :return: ``(gain, bias)``, both ``(N,)``: ``gain[x]`` is the mean reward of the cycle ``x``
+        ends in; ``bias`` solves ``h = r - g + h[succ]`` with ``h = 0`` at each cycle's
+        lowest-index state.
+    """
+    n = len(succ)
+    doublings = max(1, int(np.ceil(np.log2(n))))  # 2**doublings >= n covers any path
+    index = np.arange(n)
+    jump, lowest = succ.copy(), index.copy()
+    for _ in range(doublings):
+        lowest = np.minimum(lowest, lowest[jump])
+        jump = jump[jump]
+    # jump[x] = succ^(2**doublings)(x) lies on x's cycle, and lowest[c] of a cycle state c
+    # is the smallest index on its cycle: the cycle's head.
+    head = lowest[jump]
+    on_cycle = np.zeros(n, dtype=bool)
+    on_cycle[jump] = True
+    cyc = np.flatnonzero(on_cycle)
+    length = np.bincount(head[cyc], minlength=n)
+    total = np.bincount(head[cyc], weights=reward[cyc], minlength=n)
+    gain = total[head] / length[head]
+    # Bias: sum of (r - g) along the path to the head, the head made absorbing with weight 0.
+    is_head = head == index
+    step = np.where(is_head, index, succ)
+    bias = np.where(is_head, 0.0, reward - gain)
+    for _ in range(doublings):
+        bias = bias + bias[step]
+        step = step[step]
+    return gain, bias
+
+
+def _policy_iteration(table: TransitionTable, tol: float, max_iter: int) -> tuple[np.ndarray, ...]:
+    """Howard's multichain policy iteration (Puterman, Sec. 9.2) on the deterministic graph."""
+    # Action-major copies: reductions over a short leading axis are several times faster.
+    nxt, rew = np.ascontiguousarray(table.next_state.T), np.ascontiguousarray(table.reward.T)
+    n = table.n_states
+    cols = np.arange(n)
+    # Start from "always the lowest speed" (action 0 in countdown and depleted states is moot).
+    policy = np.full(n, int(table.config.allow_return), dtype=np.int64)
+    threshold = tol / 2
+    converged, iterations = False, 0
+    for iterations in range(1, max_iter + 1):
+        gain, bias = evaluate_deterministic(nxt[policy, cols], rew[policy, cols])
+        next_gain = gain[nxt]
+        best_gain = next_gain.max(axis=0)
+        improves_gain = best_gain > gain + threshold
+        # Among the actions reaching the best gain, the best bias (ties keep the current one).
+        lookahead = rew + bias[nxt]
+        lookahead[next_gain < best_gain - threshold] = -np.inf
+        best = lookahead.argmax(axis=0)
+        improves_bias = lookahead[best, cols] > lookahead[policy, cols] + threshold
+        switch = improves_gain | improves_bias
+        if not switch.any():
+            converged = True
+            break
+        if iterations < max_iter:  # else keep the policy that gain and bias describe
+            policy = np.where(switch, best, policy)
+    q = (rew - gain + bias[nxt]).T
+    backup = (rew + bias[nxt]).max(axis=0) - bias  # T h - h
+    bounds = (float(backup.min()), float(backup.max()))
+    if np.ptp(gain) <= threshold:
+        residual = bounds[1] - bounds[0]
+    else:  # multichain: violations of max g(next) = g and max (r + h(next)) = g + h
+        residual = float(
+            max(np.abs(best_gain - gain).max(), np.abs(lookahead.max(axis=0) - gain - bias).max())
+        )
+    converged = converged and residual <= tol
+    return bias, q, policy, gain, iterations, converged, residual, bounds
+
+
+# ---------------------------------------------------------------------- discounted
+def _value_iteration(
+    table: TransitionTable, gamma: float, tol: float, max_iter: int
+) -> tuple[np.ndarray, ...]:
+    """Value iteration from ``V = 0`` until ``||T V - V||_inf <= tol``; returns that ``V``."""
+    # Action-major copies: reductions over a short leading axis are several times faster.
+    nxt, rew = np.ascontiguousarray(table.next_state.T), np.ascontiguousarray(table.reward.T)
+    values = np.zeros(table.n_states)
+    q = np.empty_like(rew)
+    converged, residual, iterations = False, np.inf, 0
+    for iterations in range(1, max_iter + 1):
+        np.take(values, nxt, out=q)
+        q *= gamma
+        q += rew
+        backup = q.max(axis=0)
+        residual = float(np.abs(backup - values).max())
+        if residual <= tol:
+            converged = True
+            break
+        if iterations < max_iter:  # else keep the values that q and residual describe
+            values = backup
+    policy = q.argmax(axis=0)
+    return values, q.T, policy, None, iterations, converged, residual, None
+
+
+def _config_of(config: UAVConfig | str | None) -> UAVConfig:
+    if config is None:
+        return UAVConfig.source()
+    if isinstance(config, UAVConfig):
+        return config
+    if isinstance(config, str):
+        return UAVConfig.scenario(config)
+    raise ValueError(
+        f"config must be a UAVConfig, a scenario name or None, got {type(config).__name__}"
+    )
