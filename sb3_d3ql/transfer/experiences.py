@@ -1,0 +1,319 @@
+"""Transferable experiences: one loader for every format, and the ``.npz`` export.
+
+An *experience* is one transition ``<s, a, r, s'>`` of the paper (Section IV-C), stored with the
+two flags SB3's replay buffer keeps: ``done`` (the episode ended) and ``timeout`` (it ended only
+because of a time limit, so ``s'`` is not terminal).
+
+Formats read by :func:`load_experiences`:
+
+- a live SB3 off-policy model (anything with a ``replay_buffer``);
+- an SB3 :class:`~stable_baselines3.common.buffers.ReplayBuffer` object;
+- a replay buffer saved with ``model.save_replay_buffer(path)`` (a ``.pkl`` file);
+- an experience file written by :func:`export_experiences` (a ``.npz`` file, see below);
+- an :class:`Experiences` object; or a list/tuple of any of these (concatenated in order).
+
+The experience file is an uncompressed NumPy ``.npz`` archive (read with
+``np.load(path, allow_pickle=False)``) holding, for ``n`` experiences:
+
+=====================  ====================  ==========================================
+key                    shape, dtype          meaning
+=====================  ====================  ==========================================
+``observations``       ``(n, *obs_shape)``   ``s`` (UAV: ``(x/100, y/100, e/E)``)
+``actions``            ``(n, *act_shape)``   ``a`` (``Discrete``: ``(n,)`` integers)
+``rewards``            ``(n,)`` float32      ``r``
+``next_observations``  ``(n, *obs_shape)``   ``s'``
+``dones``              ``(n,)`` bool         the episode ended after this transition
+``timeouts``           ``(n,)`` bool         ... only because of a time limit
+``format_version``     ``()`` int64          :data:`FORMAT_VERSION`
+=====================  ====================  ==========================================
+
+Optional keys record the source's spaces when they are a ``Box`` observation space
+(``observation_low``, ``observation_high``: ``obs_shape`` arrays) and a ``Discrete`` action
+space (``action_n``, ``action_start``: ``()`` int64); the transfer checks them against the
+target's spaces.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import pathlib
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Union
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+from stable_baselines3.common.save_util import load_from_pkl
+
+#: Version of the ``.npz`` experience-file layout written by :func:`export_experiences`.
+FORMAT_VERSION = 1
+#: The arrays of an experience file, in order.
+FIELDS = ("observations", "actions", "rewards", "next_observations", "dones", "timeouts")
+
+ExperienceSource = Union[
+    "Experiences", ReplayBuffer, str, os.PathLike, Any, Sequence["ExperienceSource"]
+]
+
+
+@dataclass(frozen=True)
+class Experiences:
+    """``n`` transitions, one row each (time order of the source).
+
+    :param observations: ``s``, shape ``(n, *obs_shape)``.
+    :param actions: ``a``, shape ``(n, *action_shape)`` (``(n,)`` for ``Discrete``).
+    :param rewards: ``r``, shape ``(n,)``.
+    :param next_observations: ``s'``, shape ``(n, *obs_shape)``.
+    :param dones: ``(n,)`` bool, the episode ended after the transition.
+    :param timeouts: ``(n,)`` bool, it ended by a time limit (``s'`` is not terminal).
+    :param observation_space: the source's observation space, when known (else ``None``).
+    :param action_space: the source's action space, when known (else ``None``).
+    """
+
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    next_observations: np.ndarray
+    dones: np.ndarray
+    timeouts: np.ndarray
+    observation_space: spaces.Space | None = field(default=None, compare=False)
+    action_space: spaces.Space | None = field(default=None, compare=False)
+
+    def __post_init__(self) -> None:
+        n = len(self.observations)
+        for name in FIELDS:
+            if len(getattr(self, name)) != n:
+                raise ValueError(
+                    f"Experiences.{name} has {len(getattr(self, name))} rows, "
+                    f"observations has {n}: every field needs one row per experience"
+                )
+        if self.next_observations.shape != self.observations.shape:
+            raise ValueError(
+                f"Experiences.next_observations has shape {self.next_observations.shape}, "
+                f"observations {self.observations.shape}: they must match"
+            )
+        for name in ("rewards", "dones", "timeouts"):
+            if getattr(self, name).ndim != 1:
+                raise ValueError(
+                    f"Experiences.{name} must have shape (n,), got {getattr(self, name).shape}"
+                )
+
+    def __len__(self) -> int:
+        return len(self.observations)
+
+    @property
+    def observation_shape(self) -> tuple[int, ...]:
+        """Shape of one observation."""
+        return tuple(self.observations.shape[1:])
+
+    def subset(self, indices: np.ndarray) -> Experiences:
+        """The experiences at ``indices`` (integer array), in that order."""
+        return Experiences(
+            *(getattr(self, name)[indices] for name in FIELDS),
+            observation_space=self.observation_space,
+            action_space=self.action_space,
+        )
+
+    @classmethod
+    def concatenate(cls, parts: Sequence[Experiences]) -> Experiences:
+        """All experiences of ``parts``, in order (observation shapes must agree)."""
+        if not parts:
+            raise ValueError("experiences: an empty list of experience sources")
+        shapes = {p.observation_shape for p in parts}
+        if len(shapes) > 1:
+            raise ValueError(f"experiences: sources with different observation shapes {shapes}")
+        known = {}
+        for side in ("observation_space", "action_space"):
+            values = [getattr(p, side) for p in parts if getattr(p, side) is not None]
+            if any(v != values[0] for v in values[1:]):
+                raise ValueError(f"experiences: sources with different {side}s {values}")
+            known[side] = values[0] if len(values) == len(parts) else None
+        return cls(
+            *(np.concatenate([getattr(p, name) for p in parts]) for name in FIELDS),
+            **known,
+        )
+
+
+def experiences_from_buffer(buffer: ReplayBuffer) -> Experiences:
+    """The valid transitions of an SB3 replay buffer, oldest first.
+
+    Rows are time-major: ``(t0, env 0), (t0, env 1), ..., (t1, env 0), ...``. A buffer with
+    ``optimize_memory_usage=True`` (next observations stored in the next row) is read the way
+    SB3 samples it: when full, the row at ``pos`` is not a valid transition and is left out.
+    """
+    if isinstance(buffer, DictReplayBuffer):
+        raise ValueError(
+            "experiences: dict observation spaces (DictReplayBuffer) are not supported; "
+            "accepted: a ReplayBuffer with a Box or Discrete observation space"
+        )
+    if not isinstance(buffer, ReplayBuffer):
+        raise ValueError(f"experiences: expected an SB3 ReplayBuffer, got {type(buffer).__name__}")
+    size = buffer.buffer_size
+    if buffer.full:
+        start = buffer.pos + 1 if buffer.optimize_memory_usage else buffer.pos
+        rows = (start + np.arange(size - (start - buffer.pos))) % size
+    else:
+        rows = np.arange(buffer.pos)
+    if buffer.optimize_memory_usage:
+        next_obs = buffer.observations[(rows + 1) % size]
+    else:
+        next_obs = buffer.next_observations[rows]
+    n_envs = buffer.n_envs
+
+    def flat(array: np.ndarray) -> np.ndarray:
+        return array.reshape(len(rows) * n_envs, *array.shape[2:])
+
+    actions = flat(buffer.actions[rows])
+    if isinstance(buffer.action_space, spaces.Discrete):
+        actions = actions.reshape(-1)
+    timeouts = buffer.timeouts[rows] if buffer.handle_timeout_termination else None
+    return Experiences(
+        observations=flat(buffer.observations[rows]).copy(),
+        actions=actions.copy(),
+        rewards=flat(buffer.rewards[rows]).astype(np.float32),
+        next_observations=flat(next_obs).copy(),
+        dones=flat(buffer.dones[rows]).astype(bool),
+        timeouts=(
+            np.zeros(len(rows) * n_envs, bool) if timeouts is None else flat(timeouts).astype(bool)
+        ),
+        observation_space=buffer.observation_space,
+        action_space=buffer.action_space,
+    )
+
+
+def load_experiences(source: ExperienceSource) -> Experiences:
+    """Read experiences from any supported format (see the module docstring).
+
+    Files are only read, never modified.
+
+    :param source: a model with a ``replay_buffer``, a ``ReplayBuffer``, a path to a
+        ``.pkl`` (saved replay buffer) or ``.npz`` (experience file), an :class:`Experiences`,
+        or a list/tuple of these.
+    """
+    if isinstance(source, Experiences):
+        return source
+    if isinstance(source, ReplayBuffer):
+        return experiences_from_buffer(source)
+    if isinstance(source, (str, os.PathLike)):
+        return _load_file(pathlib.Path(source))
+    if isinstance(source, (list, tuple)):
+        return Experiences.concatenate([load_experiences(s) for s in source])
+    buffer = getattr(source, "replay_buffer", None)
+    if buffer is not None:
+        return experiences_from_buffer(buffer)
+    raise ValueError(
+        f"experiences: cannot read {type(source).__name__}; accepted: a model with a "
+        "replay_buffer, a ReplayBuffer, a .pkl saved replay buffer, a .npz experience file, "
+        "an Experiences object, or a list of these"
+    )
+
+
+def _load_file(path: pathlib.Path) -> Experiences:
+    if not path.is_file():
+        raise FileNotFoundError(f"experiences: no such file {str(path)!r}")
+    if path.suffix == ".npz":
+        with np.load(path, allow_pickle=False) as data:
+            missing = [name for name in FIELDS if name not in data]
+            if missing:
+                raise ValueError(
+                    f"experiences: {str(path)!r} is not an experience file (missing {missing}); "
+                    f"expected the arrays {list(FIELDS)}"
+                )
+            version = int(data["format_version"]) if "format_version" in data else 1
+            if version > FORMAT_VERSION:
+                raise ValueError(
+                    f"experiences: {str(path)!r} has format_version {version}; this version "
+                    f"reads format_version <= {FORMAT_VERSION}"
+                )
+            return Experiences(*(data[name] for name in FIELDS), **_spaces_from_npz(data))
+    if path.suffix == ".pkl":
+        return experiences_from_buffer(load_from_pkl(path))
+    raise ValueError(
+        f"experiences: unknown file type {path.suffix!r} of {str(path)!r}; accepted: "
+        "'.pkl' (model.save_replay_buffer) or '.npz' (export_experiences)"
+    )
+
+
+def _spaces_to_npz(experiences: Experiences) -> dict[str, np.ndarray]:
+    """The optional space arrays: a ``Box`` observation space and a ``Discrete`` action space."""
+    out = {}
+    if isinstance(experiences.observation_space, spaces.Box):
+        out["observation_low"] = experiences.observation_space.low
+        out["observation_high"] = experiences.observation_space.high
+    if isinstance(experiences.action_space, spaces.Discrete):
+        out["action_n"] = np.int64(experiences.action_space.n)
+        out["action_start"] = np.int64(experiences.action_space.start)
+    return out
+
+
+def _spaces_from_npz(data: Any) -> dict[str, spaces.Space | None]:
+    obs_space = act_space = None
+    if "observation_low" in data and "observation_high" in data:
+        low = data["observation_low"]
+        obs_space = spaces.Box(low, data["observation_high"], dtype=low.dtype)
+    if "action_n" in data:
+        start = int(data["action_start"]) if "action_start" in data else 0
+        act_space = spaces.Discrete(int(data["action_n"]), start=start)
+    return {"observation_space": obs_space, "action_space": act_space}
+
+
+def save_experiences(experiences: Experiences, path: str | os.PathLike) -> pathlib.Path:
+    """Write ``experiences`` to the ``.npz`` experience file ``path``, atomically.
+
+    The archive is written to a temporary file in the same directory, then renamed over
+    ``path``: an interrupted call leaves any existing file at ``path`` intact.
+    """
+    path = pathlib.Path(path)
+    if path.suffix != ".npz":
+        raise ValueError(f"path must end in '.npz', got {str(path)!r}")
+    buffer = io.BytesIO()
+    np.savez(
+        buffer,
+        format_version=np.int64(FORMAT_VERSION),
+        **{name: getattr(experiences, name) for name in FIELDS},
+        **_spaces_to_npz(experiences),
+    )
+    atomic_write_bytes(path, buffer.getvalue())
+    return path
+
+
+def atomic_write_bytes(path: pathlib.Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file and an atomic rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def export_experiences(
+    source: ExperienceSource,
+    path: str | os.PathLike,
+    n_experiences: int | None = None,
+    selector: Any = None,
+    seed: int | None = 0,
+) -> pathlib.Path:
+    """Select experiences of ``source`` and write them to the experience file ``path`` (.npz).
+
+    :param source: any format :func:`load_experiences` reads.
+    :param path: destination, ending in ``.npz``; written atomically.
+    :param n_experiences: how many to keep (``None``: all the selector keeps).
+    :param selector: an :class:`~sb3_d3ql.transfer.selection.ExperienceSelector`, a predicate
+        (see :func:`~sb3_d3ql.transfer.selection.as_selector`) or ``None`` (uniform).
+    :param seed: seed of the random choice among the kept experiences.
+    :return: the path written.
+    """
+    from sb3_d3ql.transfer.selection import select_experiences
+
+    experiences = load_experiences(source)
+    selected = select_experiences(experiences, n_experiences, selector, seed)
+    return save_experiences(experiences.subset(selected), path)
