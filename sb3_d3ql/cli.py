@@ -10,6 +10,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "baselines": ("sb3_d3ql.compare:baselines_main", "fixed-speed baselines on a scenario"),
     "transfer": ("sb3_d3ql.experiments.transfer:main", "transfer-learning scenarios 1 and 2"),
     "train": ("sb3_d3ql.train:main", "rl-zoo3 train (and -optimize) with d3ql and the UAV envs"),
+    "reproduce": ("sb3_d3ql.experiments.reproduce:main", "Section V figures as CSV/PNG/Markdown"),
     "enjoy": ("sb3_d3ql.enjoy:main", "rl-zoo3 enjoy with d3ql and the UAV envs"),
 }
 

@@ -1,0 +1,310 @@
+"""The run grid of an experiment as an Optuna study: Optuna hands out the runs, any number of
+worker processes on any number of machines share one grid through one storage.
+
+Design (no scheduler of our own):
+
+- The grid is a list of :class:`~sb3_d3ql.experiments.runners.RunSpec`; the study samples the
+  run index with :class:`optuna.samplers.GridSampler` over ``{"run": [0, ..., n - 1]}``. The
+  study name carries a hash of the run keys, so workers only share a study if they share
+  the grid.
+- A run's record (metrics, curve, trace) is the ``"record"`` user attribute of its COMPLETE
+  trial; a worker also writes it to ``OUT/runs/<hash>.json`` atomically (temporary file, then
+  a hard link that fails if the file exists: first result wins, nothing half-written is
+  ever under the final name).
+- GridSampler semantics (optuna/samplers/_grid.py): trial ``i < n`` gets grid point ``i``;
+  later trials get an unvisited point, and once every point has started, a point that has not
+  *finished*, i.e. one still running in another worker. A finished point is "visited" even if
+  its trial FAILED. So, before running, the objective
+
+  1. prunes the trial if the run already has a result (storage or ``OUT/runs``);
+  2. with heartbeats (RDB storages: SQLite, PostgreSQL, ...), stops this worker if another
+     live trial is running the same point (the sampler only offers running points once
+     nothing else is left), so a grid's tail is not computed twice;
+
+  and the driver re-enqueues, at start-up, runs whose trials all FAILED (or were lost). Stale
+  trials of crashed workers are failed by Optuna's heartbeat and retried by
+  :class:`optuna.storages.RetryHeartbeatStaleTrialCallback`. Two workers can still, rarely,
+  compute the same run at the same moment (or without heartbeats, e.g. a journal file); the
+  results are deduplicated (the first record of a run key wins), so every grid point appears
+  exactly once in the results.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import multiprocessing
+import os
+import tempfile
+import time
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import optuna
+from optuna.storages._heartbeat import is_heartbeat_enabled
+from optuna.trial import TrialState
+
+from sb3_d3ql.experiments.runners import RunSpec, execute
+
+#: Heartbeat of RDB storages (seconds) and the silence after which a trial is stale.
+HEARTBEAT_INTERVAL = 5
+GRACE_PERIOD = 30
+#: Retries of a trial whose worker vanished (heartbeat stale).
+MAX_RETRY = 3
+
+
+def default_storage(out: Path) -> str:
+    """The embedded storage of an output directory: ``sqlite:///OUT/grid.db``."""
+    return f"sqlite:///{Path(out).resolve() / 'grid.db'}"
+
+
+def open_storage(storage: str) -> optuna.storages.BaseStorage:
+    """An Optuna storage from a URL (RDB, with heartbeats) or a journal file path.
+
+    :param storage: ``sqlite:///path.db``, ``postgresql://...`` (any SQLAlchemy URL), or a path
+        to a ``JournalFileBackend`` file (no heartbeat: crashed runs are recomputed, and
+        simultaneous duplicates are deduplicated).
+    """
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    if "://" in storage:
+        engine_kwargs = {"connect_args": {"timeout": 60}} if storage.startswith("sqlite") else {}
+        return optuna.storages.RDBStorage(
+            storage,
+            engine_kwargs=engine_kwargs,
+            heartbeat_interval=HEARTBEAT_INTERVAL,
+            grace_period=GRACE_PERIOD,
+            heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(
+                max_retry=MAX_RETRY
+            ),
+        )
+    from optuna.storages.journal import JournalFileBackend, JournalStorage
+
+    Path(storage).parent.mkdir(parents=True, exist_ok=True)
+    return JournalStorage(JournalFileBackend(str(storage)))
+
+
+def study_name(experiment: str, specs: Sequence[RunSpec]) -> str:
+    """``reproduce-<experiment>-<hash of the run keys>``: one study per grid."""
+    digest = hashlib.sha1("\n".join(s.key for s in specs).encode()).hexdigest()[:12]
+    return f"reproduce-{experiment}-{digest}"
+
+
+def _record_path(out: Path, key: str) -> Path:
+    return Path(out) / "runs" / (hashlib.sha1(key.encode()).hexdigest()[:20] + ".json")
+
+
+def write_record(out: Path, record: dict[str, Any]) -> bool:
+    """Write ``record`` to ``OUT/runs`` atomically, unless that run already has a file.
+
+    :return: whether this call wrote it (``False``: an earlier result is kept).
+    """
+    path = _record_path(out, record["key"])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(record, f)
+            f.flush()
+            os.fsync(f.fileno())
+        try:
+            os.link(tmp, path)
+        except FileExistsError:
+            return False
+        return True
+    finally:
+        os.unlink(tmp)
+
+
+def read_local_record(out: Path, key: str) -> dict[str, Any] | None:
+    """The record of run ``key`` in ``OUT/runs``, or ``None``."""
+    path = _record_path(out, key)
+    if not path.exists():
+        return None
+    with path.open() as f:
+        record = json.load(f)
+    return record if record.get("key") == key else None
+
+
+def _storage_records(study: optuna.Study) -> dict[str, dict[str, Any]]:
+    """First (lowest trial number) COMPLETE record of each run key in the study."""
+    records: dict[str, dict[str, Any]] = {}
+    for t in sorted(
+        study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)), key=lambda t: t.number
+    ):
+        record = t.user_attrs.get("record")
+        if record is not None:
+            records.setdefault(record["key"], record)
+    return records
+
+
+def _load_or_create(name: str, storage: str, n: int) -> optuna.Study:
+    sampler = optuna.samplers.GridSampler({"run": list(range(n))}, seed=0)
+    return optuna.create_study(
+        study_name=name,
+        storage=open_storage(storage),
+        sampler=sampler,
+        direction="maximize",
+        load_if_exists=True,
+    )
+
+
+class _Objective:
+    def __init__(self, specs: Sequence[RunSpec], out: Path, heartbeat: bool) -> None:
+        self.specs, self.out, self.heartbeat = list(specs), Path(out), heartbeat
+
+    def __call__(self, trial: optuna.Trial) -> float:
+        index = trial.suggest_int("run", 0, len(self.specs) - 1)
+        spec = self.specs[index]
+        trial.set_user_attr("run_key", spec.key)
+        study = trial.study
+        local = read_local_record(self.out, spec.key)
+        if local is not None or spec.key in _storage_records(study):
+            raise optuna.TrialPruned(f"{spec.key} already has a result")
+        if self.heartbeat and self._running_elsewhere(study, index, trial.number):
+            study.stop()  # only running points are left: nothing for this worker to do
+            raise optuna.TrialPruned(f"{spec.key} is running in another worker")
+        record = execute(spec)
+        trial.set_user_attr("record", record)
+        write_record(self.out, record)
+        return float(record["average_reward"])
+
+    @staticmethod
+    def _running_elsewhere(study: optuna.Study, index: int, number: int) -> bool:
+        running = study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
+        return any(t.number != number and t.params.get("run") == index for t in running)
+
+
+def _enqueue_lost(study: optuna.Study, specs: Sequence[RunSpec], done: set[str]) -> int:
+    """Enqueue the runs without a result whose trials all finished (FAILED, or pruned while
+    another worker ran them and then failed); GridSampler counts those points as visited."""
+    active = {TrialState.RUNNING, TrialState.WAITING}
+    tried: set[int] = set()
+    busy: set[int] = set()
+    for t in study.get_trials(deepcopy=False):
+        index = t.params.get("run")
+        if index is None:
+            continue
+        (busy if t.state in active else tried).add(index)
+    lost = [i for i, s in enumerate(specs) if s.key not in done and i in tried and i not in busy]
+    for i in lost:
+        study.enqueue_trial({"run": i})
+    return len(lost)
+
+
+def collect(
+    specs: Sequence[RunSpec], out: Path, storage: str | None = None, experiment: str = "grid"
+) -> dict[str, dict[str, Any]]:
+    """The records of ``specs`` found in ``OUT/runs`` and in the study: one per run key."""
+    records = {}
+    for spec in specs:
+        record = read_local_record(out, spec.key)
+        if record is not None:
+            records[spec.key] = record
+    if storage is not None and len(records) < len(specs):
+        name = study_name(experiment, specs)
+        with contextlib.suppress(KeyError):
+            study = optuna.load_study(study_name=name, storage=open_storage(storage))
+            wanted = {s.key for s in specs}
+            for key, record in _storage_records(study).items():
+                if key in wanted:
+                    records.setdefault(key, record)
+    return records
+
+
+def _worker(name: str, storage: str, specs: Sequence[RunSpec], out: Path, threads: int = 1) -> None:
+    """One worker: take runs from the study until the grid is exhausted."""
+    import torch
+
+    torch.set_num_threads(threads)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = _load_or_create(name, storage, len(specs))
+    heartbeat = is_heartbeat_enabled(study._storage)
+    study.optimize(_Objective(specs, out, heartbeat), n_trials=None, gc_after_trial=True)
+
+
+def run_grid(
+    specs: Sequence[RunSpec],
+    out: Path,
+    experiment: str = "grid",
+    storage: str | None = None,
+    n_jobs: int = 1,
+    progress: bool = True,
+) -> dict[str, dict[str, Any]]:
+    """Run every spec that has no result yet, with ``n_jobs`` local worker processes.
+
+    Other machines join with the same arguments and ``storage``. Returns the records found
+    at the end (one per run key; a run still running elsewhere may be missing).
+
+    :param specs: the grid (keys must be unique).
+    :param out: output directory (``OUT/runs/*.json``; the default storage ``OUT/grid.db``).
+    :param experiment: name of the experiment (part of the study name).
+    :param storage: Optuna storage URL or journal path; default :func:`default_storage`.
+    :param n_jobs: local worker processes (>= 1); 1 runs in this process.
+    """
+    if not isinstance(n_jobs, int) or n_jobs < 1:
+        raise ValueError(f"n_jobs must be an integer >= 1, got {n_jobs!r}")
+    specs = list(specs)
+    keys = [s.key for s in specs]
+    if len(set(keys)) != len(keys):
+        raise ValueError("specs: run keys must be unique")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    storage = storage or default_storage(out)
+    done = collect(specs, out, storage, experiment)
+    if len(done) == len(specs) or not specs:
+        return done
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    name = study_name(experiment, specs)
+    study = _load_or_create(name, storage, len(specs))
+    _enqueue_lost(study, specs, set(done))
+    bar = _progress_bar(len(specs), len(done), experiment, progress)
+    try:
+        if n_jobs == 1:
+            _run_here(name, storage, specs, out, bar)
+        else:
+            context = multiprocessing.get_context("spawn")
+            workers = [
+                context.Process(target=_worker, args=(name, storage, specs, out), daemon=False)
+                for _ in range(n_jobs)
+            ]
+            for w in workers:
+                w.start()
+            while any(w.is_alive() for w in workers):
+                time.sleep(1.0)
+                _update(bar, len(collect(specs, out)))
+            failed = [w.exitcode for w in workers if w.exitcode]
+            if failed:
+                raise RuntimeError(f"{len(failed)} worker(s) failed (exit codes {failed})")
+    finally:
+        records = collect(specs, out, storage, experiment)
+        _update(bar, len(records))
+        if bar is not None:
+            bar.close()
+    return records
+
+
+def _run_here(name: str, storage: str, specs: Sequence[RunSpec], out: Path, bar: Any) -> None:
+    study = _load_or_create(name, storage, len(specs))
+    heartbeat = is_heartbeat_enabled(study._storage)
+
+    def tick(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
+        if bar is not None and trial.state == TrialState.COMPLETE:
+            bar.update(1)
+
+    study.optimize(_Objective(specs, out, heartbeat), n_trials=None, callbacks=[tick])
+
+
+def _progress_bar(total: int, initial: int, experiment: str, enabled: bool) -> Any:
+    if not enabled:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=initial, desc=f"reproduce {experiment}", unit="run")
+
+
+def _update(bar: Any, n: int) -> None:
+    if bar is not None and n > bar.n:
+        bar.update(n - bar.n)

@@ -1,0 +1,241 @@
+"""The paper's figures (Section V) from the result tables, with matplotlib's Agg backend.
+
+Every function takes the tables written by :mod:`sb3_d3ql.experiments.reproduce` (pandas
+DataFrames, one row per run or per curve point) and writes one PNG per paper figure, with
+labelled axes and units. Files are written atomically (temporary file, then rename).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from sb3_d3ql.experiments.presets import SWEEP_AXES
+from sb3_d3ql.experiments.runners import ALGORITHMS
+
+#: Line style per algorithm: (colour, marker, linestyle).
+STYLES: dict[str, tuple[str, str, str]] = {
+    "lowest": ("tab:gray", "v", ":"),
+    "middle": ("tab:brown", "s", ":"),
+    "highest": ("tab:pink", "^", ":"),
+    "q_learning": ("tab:green", "o", "-"),
+    "d3ql": ("tab:blue", "D", "-"),
+    "d3ql_nora": ("tab:purple", "x", "-"),
+    "d3ql_tl": ("tab:red", "*", "-"),
+    "optimum": ("black", "", "--"),
+    "optimum_discounted": ("tab:olive", "P", "-."),
+}
+METRICS = {
+    "average_reward": "average reward (per slot)",
+    "throughput": "throughput (packets/slot)",
+    "energy_per_slot": "energy consumption (units/slot)",
+}
+SPEED_COLOURS = {0: "tab:gray", 1: "tab:green", 3: "tab:orange", 5: "tab:red"}
+
+
+def label(algorithm: str) -> str:
+    """Legend label of an algorithm."""
+    entry = ALGORITHMS.get(algorithm)
+    return entry.label if entry else algorithm
+
+
+def save(fig: plt.Figure, path: Path) -> Path:
+    """Save ``fig`` to ``path`` atomically and close it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=120, bbox_inches="tight")
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        plt.close(fig)
+    return path
+
+
+def plot_convergence(curves: pd.DataFrame, runs: pd.DataFrame, path: Path) -> Path:
+    """Fig. 6a: average reward vs training steps, mean and min-max band over seeds, with the
+    exact optimum and the best fixed speed as horizontal lines.
+
+    :param curves: columns ``algorithm, seed, step, average_reward``.
+    :param runs: one row per run (``algorithm, average_reward``) for the reference lines.
+    """
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for algorithm, group in curves.groupby("algorithm", sort=False):
+        colour, marker, _ = STYLES.get(algorithm, ("tab:cyan", "o", "-"))
+        stats = group.groupby("step")["average_reward"].agg(["mean", "min", "max", "count"])
+        n = int(stats["count"].max())
+        ax.plot(
+            stats.index,
+            stats["mean"],
+            color=colour,
+            marker=marker,
+            markersize=4,
+            label=f"{label(algorithm)} (n={n})",
+        )
+        if n > 1:
+            ax.fill_between(stats.index, stats["min"], stats["max"], color=colour, alpha=0.15)
+    _reference_lines(ax, runs)
+    ax.set_xlabel("training steps (slots)")
+    ax.set_ylabel(METRICS["average_reward"])
+    ax.set_title("Fig. 6a: convergence on $M_S$ (mean, min-max over seeds)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    return save(fig, path)
+
+
+def _reference_lines(ax: plt.Axes, runs: pd.DataFrame) -> None:
+    if "optimum" in set(runs["algorithm"]):
+        value = runs.loc[runs["algorithm"] == "optimum", "average_reward"].mean()
+        ax.axhline(value, color="black", linestyle="--", label=f"exact optimum ({value:.3f})")
+    fixed = runs[runs["algorithm"].isin(["lowest", "middle", "highest"])]
+    if len(fixed):
+        best = fixed.groupby("algorithm")["average_reward"].mean()
+        ax.axhline(
+            best.max(),
+            color="tab:gray",
+            linestyle=":",
+            label=f"best fixed speed: {best.idxmax()} ({best.max():.3f})",
+        )
+
+
+def plot_policy(trace: pd.DataFrame, path: Path) -> Path:
+    """Fig. 6b: energy level vs time slot for each traced policy, one panel per policy.
+
+    Segments are coloured by the speed flown (their slope is the energy cost); returns are
+    marked (triangle: voluntary, cross: forced), and zone boundaries are shaded.
+
+    :param trace: columns ``algorithm, slot, energy, zone, speed, voluntary_return,
+        forced_return`` (``energy`` and ``zone`` are -1 while away replacing the battery).
+    """
+    algorithms = list(dict.fromkeys(trace["algorithm"]))
+    fig, axes = plt.subplots(
+        len(algorithms), 1, figsize=(8, 3.2 * len(algorithms)), squeeze=False, sharex=True
+    )
+    for ax, algorithm in zip(axes[:, 0], algorithms, strict=True):
+        t = trace[trace["algorithm"] == algorithm].sort_values("slot")
+        slots, energy = t["slot"].to_numpy(), t["energy"].to_numpy(dtype=float)
+        zones, speeds = t["zone"].to_numpy(), t["speed"].to_numpy()
+        for z in sorted(set(zones) - {-1}):
+            ax.fill_between(
+                slots,
+                0,
+                1,
+                where=zones == z,
+                step="post",
+                alpha=0.08 + 0.06 * z,
+                color="tab:blue",
+                transform=ax.get_xaxis_transform(),
+                linewidth=0,
+            )
+        for i in range(len(slots) - 1):
+            if energy[i] >= 0 and energy[i + 1] >= 0:
+                ax.plot(
+                    slots[i : i + 2],
+                    energy[i : i + 2],
+                    color=SPEED_COLOURS.get(int(speeds[i]), "k"),
+                    linewidth=1.5,
+                )
+        working = energy >= 0
+        ax.plot(slots[working], energy[working], "k.", markersize=3)
+        vol, forced = t["voluntary_return"].to_numpy(bool), t["forced_return"].to_numpy(bool)
+        ax.plot(slots[vol], energy[vol], "v", color="tab:red", markersize=8, label="return")
+        ax.plot(
+            slots[forced], energy[forced], "x", color="black", markersize=8, label="forced return"
+        )
+        ax.set_ylabel("energy level (units)")
+        ax.set_title(f"{label(algorithm)}: zones shaded (darker = higher zone index)")
+        ax.grid(alpha=0.3)
+    handles = [
+        plt.Line2D([], [], color=c, label=f"speed {v} m/slot")
+        for v, c in SPEED_COLOURS.items()
+        if v
+    ]
+    handles += [
+        plt.Line2D([], [], marker="v", color="tab:red", linestyle="", label="return"),
+        plt.Line2D([], [], marker="x", color="k", linestyle="", label="forced return"),
+    ]
+    axes[0, 0].legend(handles=handles, fontsize=8, loc="upper right")
+    axes[-1, 0].set_xlabel("time slot")
+    fig.suptitle("Fig. 6b: energy level vs time slot on $M_S$")
+    return save(fig, path)
+
+
+def plot_sweep(runs: pd.DataFrame, sweep: str, path: Path) -> Path:
+    """Figs. 7-10: average reward, throughput and energy per slot vs the swept parameter,
+    mean over seeds (error bars: min-max) for each algorithm.
+
+    :param runs: one row per run: ``algorithm, value, average_reward, throughput,
+        energy_per_slot``.
+    """
+    figure, axis_label = SWEEP_AXES[sweep]
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    order = [a for a in STYLES if a in set(runs["algorithm"])]
+    order += [a for a in dict.fromkeys(runs["algorithm"]) if a not in order]
+    for ax, (metric, metric_label) in zip(axes, METRICS.items(), strict=True):
+        for algorithm in order:
+            group = runs[runs["algorithm"] == algorithm]
+            stats = group.groupby("value")[metric].agg(["mean", "min", "max"]).sort_index()
+            colour, marker, style = STYLES.get(algorithm, ("tab:cyan", "o", "-"))
+            err = np.vstack([stats["mean"] - stats["min"], stats["max"] - stats["mean"]])
+            ax.errorbar(
+                stats.index,
+                stats["mean"],
+                yerr=err,
+                color=colour,
+                marker=marker,
+                linestyle=style,
+                markersize=5,
+                capsize=2,
+                label=label(algorithm),
+            )
+        ax.set_xlabel(axis_label)
+        ax.set_ylabel(metric_label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{figure}: varying {axis_label}")
+    return save(fig, path)
+
+
+def plot_discount(runs: pd.DataFrame, path: Path) -> Path:
+    """The gamma-discounted optimum, scored by average reward, vs the average-reward optimum
+    and the lowest fixed speed on ``M_S``.
+
+    :param runs: rows of ``optimum_discounted`` (``value`` = gamma), ``optimum``, ``lowest``.
+    """
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    disc = runs[runs["algorithm"] == "optimum_discounted"].sort_values("value")
+    ax.semilogx(
+        1 - disc["value"],
+        disc["average_reward"],
+        "P-",
+        color="tab:olive",
+        label="exact discounted optimum, scored by average reward",
+    )
+    ax.invert_xaxis()
+    for algorithm, style in (("optimum", "--"), ("lowest", ":")):
+        rows = runs[runs["algorithm"] == algorithm]
+        if len(rows):
+            value = rows["average_reward"].mean()
+            ax.axhline(
+                value,
+                color=STYLES[algorithm][0],
+                linestyle=style,
+                label=f"{label(algorithm)} ({value:.3f})",
+            )
+    ax.set_xlabel(r"$1-\gamma$ (discount factor $\gamma$ = 0.9 at the left end)")
+    ax.set_ylabel(METRICS["average_reward"])
+    ax.set_title(r"$M_S$: the $\gamma$-discounted optimum vs the average-reward optimum")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    return save(fig, path)

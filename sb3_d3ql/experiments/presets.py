@@ -1,0 +1,143 @@
+"""Scales of the paper's evaluation (Section V): the ``quick`` and ``paper`` presets.
+
+A :class:`Preset` fixes every budget of ``sb3-d3ql reproduce``: training steps per learner run,
+evaluation slots, seeds, the points of the learning curve, and the values of each parameter
+sweep (Figs. 7-10). ``paper`` uses the paper's budgets (1.5e5 training steps, the full sweep
+ranges); ``quick`` runs in minutes on 2 cores and is what the tests use.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from envs import UAVConfig
+
+#: Sweeps of Figs. 7-10: name -> (figure, axis label with unit).
+SWEEP_AXES: dict[str, tuple[str, str]] = {
+    "t_b": ("Fig. 7", "battery replacement time $t_b$ (slots)"),
+    "v_r": ("Fig. 8", "return speed $v_r$ (m/slot)"),
+    "p3": ("Fig. 9", "packet arrival probability $p_3$ of zone 3"),
+    "E": ("Fig. 10", "energy capacity $E$ (units)"),
+}
+
+#: The paper's sweep values (Section V-B).
+PAPER_SWEEPS: dict[str, tuple[float, ...]] = {
+    "t_b": (5, 10, 15, 20, 25, 30, 35, 40, 45, 50),
+    "v_r": (1, 2, 3, 4, 5, 6, 7, 8, 9, 10),
+    "p3": (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0),
+    "E": (100, 200, 300, 400, 500, 600, 700, 800, 900, 1000),
+}
+
+
+def sweep_config(sweep: str, value: float, base: UAVConfig | None = None) -> UAVConfig:
+    """The scenario of one sweep point: ``M_S`` with one parameter changed.
+
+    :param sweep: ``"t_b"`` (slots), ``"v_r"`` (m/slot), ``"p3"`` (``p = (0.1, 0.25, p3, 0.15)``)
+        or ``"E"`` (energy units).
+    :param value: the swept parameter's value.
+    :param base: the scenario swept (default ``M_S``).
+    """
+    base = base or UAVConfig.source()
+    if sweep == "p3":
+        p = list(base.p)
+        if len(p) < 3:
+            raise ValueError(f"sweep 'p3' needs a scenario with >= 3 zones, got {len(p)}")
+        p[2] = float(value)
+        return base.replace(p=tuple(p))
+    if sweep in ("t_b", "E"):
+        return base.replace(**{sweep: int(value)})
+    if sweep == "v_r":
+        return base.replace(v_r=float(value))
+    raise ValueError(f"unknown sweep {sweep!r}; accepted: {sorted(SWEEP_AXES)}")
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Budgets of one scale of the evaluation.
+
+    :param name: ``"quick"`` or ``"paper"`` (or a custom name).
+    :param train_steps: environment steps (slots) per learner run; the paper uses 1.5e5.
+    :param eval_slots: slots of the long evaluation episode of every policy (``envs.evaluate``).
+    :param seeds: seeds of the learner runs (the fixed speeds and the exact optimum are
+        deterministic up to the packet draws and run with the first seed only).
+    :param curve_points: evaluations along each learning curve (Fig. 6a), evenly spaced,
+        the untrained policy (step 0) included.
+    :param curve_eval_slots: slots of each learning-curve evaluation.
+    :param policy_slots: slots of the policy trace of Fig. 6b.
+    :param sweeps: sweep name -> values (Figs. 7-10).
+    :param sweep_train_steps: training steps of the learner runs of the sweeps
+        (default ``train_steps``).
+    :param hyperparameters: per-algorithm overrides of the learners' hyperparameters
+        (e.g. a shorter ``learning_starts`` for a tiny budget).
+    :param transfer_args: extra arguments of ``sb3-d3ql transfer`` (Fig. 11); the seeds and
+        the output directory are added.
+    """
+
+    name: str
+    train_steps: int
+    eval_slots: int
+    seeds: tuple[int, ...]
+    curve_points: int
+    curve_eval_slots: int
+    policy_slots: int = 100
+    sweeps: dict[str, tuple[float, ...]] = field(default_factory=lambda: dict(PAPER_SWEEPS))
+    sweep_train_steps: int | None = None
+    hyperparameters: dict[str, dict[str, Any]] = field(default_factory=dict)
+    transfer_args: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in ("train_steps", "eval_slots", "curve_points", "curve_eval_slots"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"Preset.{name} must be an integer >= 1, got {value!r}")
+        if not self.seeds or any(not isinstance(s, int) or s < 0 for s in self.seeds):
+            raise ValueError(f"Preset.seeds must be non-empty integers >= 0, got {self.seeds!r}")
+        unknown = sorted(set(self.sweeps) - set(SWEEP_AXES))
+        if unknown:
+            raise ValueError(
+                f"Preset.sweeps: unknown sweep(s) {unknown}; accepted: {sorted(SWEEP_AXES)}"
+            )
+
+    @property
+    def sweep_steps(self) -> int:
+        """Training steps of a sweep's learner run."""
+        return self.sweep_train_steps or self.train_steps
+
+    def replace(self, **overrides: Any) -> Preset:
+        """A validated copy with some fields changed."""
+        return dataclasses.replace(self, **overrides)
+
+
+PRESETS: dict[str, Preset] = {
+    "quick": Preset(
+        name="quick",
+        train_steps=3_000,
+        eval_slots=3_000,
+        seeds=(0,),
+        curve_points=3,
+        curve_eval_slots=1_000,
+        sweeps={"t_b": (5, 50), "v_r": (1, 10), "p3": (0.1, 1.0), "E": (100, 1000)},
+        hyperparameters={
+            "d3ql": {"learning_starts": 500, "target_update_interval": 500, "buffer_size": 10_000},
+        },
+        transfer_args=("--quick",),
+    ),
+    "paper": Preset(
+        name="paper",
+        train_steps=150_000,
+        eval_slots=50_000,
+        seeds=(0, 1, 2),
+        curve_points=16,
+        curve_eval_slots=10_000,
+    ),
+}
+
+
+def get_preset(name: str) -> Preset:
+    """The preset called ``name`` (``"quick"`` or ``"paper"``)."""
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise ValueError(f"unknown preset {name!r}; accepted: {sorted(PRESETS)}") from None

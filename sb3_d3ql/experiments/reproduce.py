@@ -1,0 +1,313 @@
+"""``sb3-d3ql reproduce NAME``: the paper's evaluation (Section V), figure by figure.
+
+Experiments (each writes ``OUT/<name>.csv`` with one row per run, the PNG of its paper
+figure and ``OUT/<name>.md``, a summary table):
+
+- ``convergence`` (Fig. 6a): average reward vs training steps of the learners on ``M_S``,
+  with the exact optimum and the best fixed speed as reference lines
+  (also ``convergence_curves.csv``);
+- ``policy`` (Fig. 6b): energy vs time slot of the trained D3QL-TL next to the exact optimum
+  (also ``policy_trace.csv``);
+- ``t_b``, ``v_r``, ``p3``, ``E`` (Figs. 7-10): the sweeps, for the fixed speeds, the learners
+  and the exact optimum;
+- ``discount``: the exact gamma-discounted optimum scored by average reward, against the
+  average-reward optimum and the lowest speed (why gamma = 0.9 cannot reach the optimum);
+- ``transfer`` (Fig. 11): delegates to ``sb3-d3ql transfer``;
+- ``all``: every one of them.
+
+Runs are the points of an Optuna grid (:mod:`sb3_d3ql.experiments.grid`): reruns skip the
+runs that have a result, ``--n-jobs`` spreads them over local processes and ``--storage``
+shares one grid between machines.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from sb3_d3ql.experiments import plots
+from sb3_d3ql.experiments.grid import run_grid
+from sb3_d3ql.experiments.presets import PRESETS, SWEEP_AXES, Preset, get_preset
+from sb3_d3ql.experiments.runners import ALGORITHMS, FIXED_SPEEDS, LEARNERS, RunSpec
+
+#: Discount factors of the ``discount`` experiment (the paper uses 0.9).
+DISCOUNTS = (0.9, 0.95, 0.99, 0.995, 0.999)
+#: Exact references of the convergence plot and the sweeps.
+OPTIMA = ("optimum", "optimum_nora")
+EXPERIMENTS = ("convergence", "policy", *SWEEP_AXES, "discount", "transfer")
+#: Columns of the per-run CSV files, in order.
+COLUMNS = (
+    "experiment", "setting", "sweep", "value", "algorithm", "seed",
+    "average_reward", "throughput", "energy_per_slot", "voluntary_returns", "forced_returns",
+    "mean_energy_at_return", "exact_gain", "budget", "eval_slots", "wall_time_s", "key",
+)  # fmt: skip
+
+
+# ---------------------------------------------------------------------- grids
+def available(names: Sequence[str]) -> tuple[list[str], dict[str, list[str]]]:
+    """Split algorithm names into the available ones and ``{name: missing requirements}``."""
+    ok, missing = [], {}
+    for name in names:
+        lacking = ALGORITHMS[name].missing()
+        if lacking:
+            missing[name] = lacking
+        else:
+            ok.append(name)
+    return ok, missing
+
+
+def _hp(preset: Preset, algorithm: str) -> tuple[tuple[str, Any], ...]:
+    family = "d3ql" if algorithm.startswith("d3ql") else algorithm
+    return tuple(sorted(preset.hyperparameters.get(family, {}).items()))
+
+
+def build_grid(
+    experiment: str, preset: Preset, algorithms: Sequence[str] | None = None
+) -> list[RunSpec]:
+    """The runs of one experiment (``transfer`` has none here: it is delegated).
+
+    :param algorithms: restrict to these algorithm names (default: the experiment's own).
+    """
+    if experiment not in EXPERIMENTS:
+        raise ValueError(f"unknown experiment {experiment!r}; accepted: {[*EXPERIMENTS, 'all']}")
+
+    def keep(names: Sequence[str]) -> list[str]:
+        return [n for n in names if algorithms is None or n in algorithms]
+
+    first = preset.seeds[0]
+    specs: list[RunSpec] = []
+    if experiment == "convergence":
+        for name in keep([*FIXED_SPEEDS, *OPTIMA]):
+            specs.append(RunSpec(experiment, name, first, eval_slots=preset.eval_slots))
+        for name in keep(LEARNERS):
+            for seed in preset.seeds:
+                specs.append(
+                    RunSpec(experiment, name, seed, budget=preset.train_steps,
+                            eval_slots=preset.eval_slots, curve_points=preset.curve_points,
+                            curve_eval_slots=preset.curve_eval_slots,
+                            hyperparameters=_hp(preset, name))
+                )  # fmt: skip
+    elif experiment == "policy":
+        for name in keep(["d3ql_tl", "optimum"]):
+            budget = preset.train_steps if ALGORITHMS[name].learner else 0
+            specs.append(RunSpec(experiment, name, first, budget=budget,
+                                 eval_slots=preset.eval_slots, trace_slots=preset.policy_slots,
+                                 hyperparameters=_hp(preset, name) if budget else ()))  # fmt: skip
+    elif experiment == "discount":
+        for name in keep(["lowest", "optimum"]):
+            specs.append(RunSpec(experiment, name, first, eval_slots=preset.eval_slots))
+        if algorithms is None or "optimum_discounted" in algorithms:
+            for gamma in DISCOUNTS:
+                specs.append(RunSpec(experiment, "optimum_discounted", first, value=gamma,
+                                     eval_slots=preset.eval_slots))  # fmt: skip
+    elif experiment in SWEEP_AXES:
+        for value in preset.sweeps.get(experiment, ()):
+            for name in keep([*FIXED_SPEEDS, *OPTIMA]):
+                specs.append(RunSpec(experiment, name, first, sweep=experiment,
+                                     value=float(value), eval_slots=preset.eval_slots))  # fmt: skip
+            for name in keep(LEARNERS):
+                for seed in preset.seeds:
+                    specs.append(RunSpec(experiment, name, seed, sweep=experiment,
+                                         value=float(value), budget=preset.sweep_steps,
+                                         eval_slots=preset.eval_slots,
+                                         hyperparameters=_hp(preset, name)))  # fmt: skip
+    return specs
+
+
+# ---------------------------------------------------------------------- outputs
+def write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (temporary file, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def runs_table(records: Sequence[dict[str, Any]]) -> pd.DataFrame:
+    """One row per run with :data:`COLUMNS` (missing metrics are empty)."""
+    frame = pd.DataFrame([{c: r.get(c) for c in COLUMNS} for r in records], columns=COLUMNS)
+    return frame.sort_values(["sweep", "value", "algorithm", "seed"], na_position="first",
+                             kind="stable").reset_index(drop=True)  # fmt: skip
+
+
+def summary_table(runs: pd.DataFrame) -> str:
+    """Markdown table: mean (min-max over seeds) of each metric per setting and algorithm."""
+    lines = [
+        "| setting | algorithm | runs | avg reward/slot | throughput (pkt/slot) | "
+        "energy (units/slot) | returns (vol./forced) | budget (steps) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    runs = runs.copy()
+    runs["_order"] = runs["value"].fillna(-1.0)
+    for (_, setting, algorithm), g in runs.groupby(["_order", "setting", "algorithm"], sort=True):
+
+        def cell(metric: str, g: pd.DataFrame = g) -> str:
+            values = g[metric].astype(float)
+            if len(values) == 1:
+                return f"{values.iloc[0]:.4f}"
+            return f"{values.mean():.4f} ({values.min():.3f}..{values.max():.3f})"
+
+        lines.append(
+            f"| {setting} | {plots.label(algorithm)} | {len(g)} | {cell('average_reward')} | "
+            f"{cell('throughput')} | {cell('energy_per_slot')} | "
+            f"{g['voluntary_returns'].mean():.0f}/{g['forced_returns'].mean():.0f} | "
+            f"{int(g['budget'].max())} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _save_csv(frame: pd.DataFrame, path: Path) -> None:
+    write_text(path, frame.to_csv(index=False))
+
+
+def write_outputs(
+    experiment: str, records: Sequence[dict[str, Any]], out: Path, notes: Sequence[str] = ()
+) -> list[Path]:
+    """Write the CSV, PNG and Markdown of one experiment from its records."""
+    out = Path(out)
+    runs = runs_table(records)
+    written = [out / f"{experiment}.csv"]
+    _save_csv(runs, written[0])
+    if experiment == "convergence":
+        curves = pd.DataFrame(
+            [{"algorithm": r["algorithm"], "seed": r["seed"], "step": step,
+              "average_reward": reward, "key": r["key"]}
+             for r in records for step, reward in r.get("curve") or []],
+            columns=["algorithm", "seed", "step", "average_reward", "key"],
+        )  # fmt: skip
+        _save_csv(curves, out / "convergence_curves.csv")
+        written.append(out / "convergence_curves.csv")
+        if len(curves) or len(runs):
+            written.append(plots.plot_convergence(curves, runs, out / "fig6a_convergence.png"))
+    elif experiment == "policy":
+        trace = pd.DataFrame(
+            [{"algorithm": r["algorithm"], **row} for r in records for row in r.get("trace") or []]
+        )
+        _save_csv(trace, out / "policy_trace.csv")
+        written.append(out / "policy_trace.csv")
+        if len(trace):
+            written.append(plots.plot_policy(trace, out / "fig6b_policy.png"))
+    elif experiment in SWEEP_AXES and len(runs):
+        figure = SWEEP_AXES[experiment][0].replace(". ", "").lower()
+        written.append(plots.plot_sweep(runs, experiment, out / f"{figure}_{experiment}.png"))
+    elif experiment == "discount" and len(runs):
+        written.append(plots.plot_discount(runs, out / "discount.png"))
+    text = [f"# {experiment}\n"]
+    text += [f"- {note}\n" for note in notes]
+    text += ["\n", summary_table(runs) if len(runs) else "(no runs)\n"]
+    write_text(out / f"{experiment}.md", "".join(text))
+    written.append(out / f"{experiment}.md")
+    return written
+
+
+# ---------------------------------------------------------------------- experiments
+def run_experiment(
+    experiment: str,
+    preset: Preset,
+    out: Path,
+    algorithms: Sequence[str] | None = None,
+    storage: str | None = None,
+    n_jobs: int = 1,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run one experiment's grid and write its outputs.
+
+    :return: ``{"records": {key: record}, "missing_algorithms": {...}, "pending": [keys],
+        "files": [paths]}``.
+    """
+    out = Path(out)
+    if experiment == "transfer":
+        return _transfer(preset, out, n_jobs)
+    specs = build_grid(experiment, preset, algorithms)
+    names = list(dict.fromkeys(s.algorithm for s in specs))
+    ok, missing = available(names)
+    specs = [s for s in specs if s.algorithm in ok]
+    records = run_grid(specs, out, experiment, storage, n_jobs, progress)
+    ordered = [records[s.key] for s in specs if s.key in records]
+    pending = [s.key for s in specs if s.key not in records]
+    notes = [f"preset `{preset.name}`: train steps {preset.train_steps} "
+             f"(sweeps {preset.sweep_steps}), evaluation {preset.eval_slots} slots, "
+             f"seeds {list(preset.seeds)}"]  # fmt: skip
+    notes += [f"not run, `{n}` unavailable: missing {', '.join(m)}" for n, m in missing.items()]
+    if pending:
+        notes.append(f"{len(pending)} run(s) without a result yet (running elsewhere?)")
+    files = write_outputs(experiment, ordered, out, notes)
+    return {"records": records, "missing_algorithms": missing, "pending": pending, "files": files}
+
+
+def _transfer(preset: Preset, out: Path, n_jobs: int = 1) -> dict[str, Any]:
+    """Fig. 11: ``sb3-d3ql transfer`` for both scenarios, into ``OUT/transfer``."""
+    try:
+        module = importlib.import_module("sb3_d3ql.experiments.transfer")
+    except ImportError as error:
+        return {"records": {}, "missing_algorithms": {"transfer": [str(error)]}, "pending": [],
+                "files": []}  # fmt: skip
+    target = Path(out) / "transfer"
+    for scenario in (1, 2):
+        argv = [*preset.transfer_args, "--scenario", str(scenario), "--out", str(target),
+                "--seeds", *map(str, preset.seeds), "--jobs", str(n_jobs)]  # fmt: skip
+        code = module.main(argv)
+        if code:
+            raise RuntimeError(f"sb3-d3ql transfer {' '.join(argv)} exited with {code}")
+    return {"records": {}, "missing_algorithms": {}, "pending": [], "files": [target]}
+
+
+def main(argv: list[str]) -> int:
+    """Entry point of ``sb3-d3ql reproduce``."""
+    parser = argparse.ArgumentParser(
+        prog="sb3-d3ql reproduce",
+        description="Reproduce the paper's evaluation (Section V): CSV, PNG and Markdown per "
+        "figure. Reruns skip the runs already in the output.",
+    )
+    parser.add_argument("name", choices=[*EXPERIMENTS, "all"], help="experiment (figure)")
+    parser.add_argument("--preset", default="quick", choices=sorted(PRESETS))
+    parser.add_argument("--seeds", type=int, nargs="+", help="seeds of the learner runs")
+    parser.add_argument("--train-steps", type=int, help="override the preset's training steps")
+    parser.add_argument("--sweep-train-steps", type=int, help="training steps of sweep learners")
+    parser.add_argument("--eval-slots", type=int, help="override the evaluation slots")
+    parser.add_argument("--algorithms", nargs="+", choices=sorted(ALGORITHMS),
+                        help="run only these algorithms")  # fmt: skip
+    parser.add_argument("--out", type=Path, default=Path("results"), help="output directory")
+    parser.add_argument("--storage", help="Optuna storage shared by the workers "
+                        "(default: sqlite in OUT); e.g. postgresql://user@host/db")  # fmt: skip
+    parser.add_argument("--n-jobs", "--workers", dest="n_jobs", type=int, default=1,
+                        help="worker processes on this machine")  # fmt: skip
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    overrides: dict[str, Any] = {}
+    if args.seeds:
+        overrides["seeds"] = tuple(args.seeds)
+    for name in ("train_steps", "sweep_train_steps", "eval_slots"):
+        if getattr(args, name) is not None:
+            overrides[name] = getattr(args, name)
+    try:
+        preset = get_preset(args.preset).replace(**overrides)
+    except ValueError as error:
+        parser.error(str(error))
+    if args.n_jobs < 1:
+        parser.error(f"--n-jobs must be >= 1, got {args.n_jobs}")
+    names = EXPERIMENTS if args.name == "all" else (args.name,)
+    for name in names:
+        result = run_experiment(name, preset, args.out, args.algorithms, args.storage,
+                                args.n_jobs, not args.no_progress)  # fmt: skip
+        for algorithm, lacking in result["missing_algorithms"].items():
+            print(f"[{name}] skipped {algorithm}: missing {', '.join(lacking)}", file=sys.stderr)
+        if result["pending"]:
+            print(f"[{name}] {len(result['pending'])} run(s) pending", file=sys.stderr)
+        for path in result["files"]:
+            print(f"[{name}] wrote {path}")
+    return 0
