@@ -7,6 +7,7 @@ import sys
 
 #: subcommand -> ("module:function", one-line help). Each function takes ``argv`` (a list).
 COMMANDS: dict[str, tuple[str, str]] = {
+    "evaluate": ("sb3_d3ql.compare:evaluate_main", "train, solve, compare every policy (main job)"),
     "baselines": ("sb3_d3ql.compare:baselines_main", "fixed-speed baselines on a scenario"),
     "transfer": ("sb3_d3ql.experiments.transfer:main", "transfer-learning scenarios 1 and 2"),
     "train": ("sb3_d3ql.train:main", "rl-zoo3 train (and -optimize) with d3ql and the UAV envs"),

@@ -1,16 +1,150 @@
-"""``sb3-d3ql baselines`` (and, later, ``evaluate``): tables of the UAV metrics."""
+"""``sb3-d3ql evaluate`` and ``sb3-d3ql baselines``: the UAV metrics of every policy, one table.
+
+``evaluate`` is the project's main job: it trains D3QL with the shipped rl-zoo3 settings
+(``zoo_configs/d3ql.yml``, through ``sb3-d3ql train``) and tabular Q-learning (the paper's
+Algorithm 1 defaults) on a scenario, solves the scenario exactly, and prints one Markdown table:
+the exact optimum (average reward, and the gamma = 0.9 discounted optimum's policy), the NoRA
+optimum, the fixed speeds and the two learners, with the ratio of each to the exact optimum.
+"""
 
 from __future__ import annotations
 
 import argparse
+import time
+from pathlib import Path
+from typing import Any
 
-from envs import UAVConfig, evaluate, fixed_speed_policies
+from envs import ENV_IDS, UAVConfig, evaluate, fixed_speed_policies, solve
+
+#: Scenario name -> registered Gymnasium id.
+SCENARIO_IDS = {scenario: env_id for env_id, scenario in ENV_IDS.items()}
+
+HEADER = (
+    "| policy | avg reward/slot | ratio to optimum | throughput (pkt/slot) | energy (units/slot) "
+    "| voluntary returns | forced returns | mean energy at return |\n"
+    "|---|---|---|---|---|---|---|---|"
+)
+
+
+def table_row(name: str, result: Any, optimum: float) -> str:
+    """One Markdown row of :data:`HEADER` for an :class:`envs.EvaluationResult`."""
+    return (
+        f"| {name} | {result.average_reward:.4f} | {result.average_reward / optimum:.3f} | "
+        f"{result.throughput:.4f} | {result.energy_per_slot:.3f} | {result.voluntary_returns} | "
+        f"{result.forced_returns} | {result.mean_energy_at_return:.1f} |"
+    )
+
+
+def train_d3ql(env_id: str, budget: int | None, seed: int, log_folder: Path) -> Any:
+    """Train D3QL with the shipped zoo settings through ``sb3-d3ql train``; return the model."""
+    from rl_zoo3.utils import get_latest_run_id
+
+    from sb3_d3ql import D3QL
+    from sb3_d3ql.train import main as train_main
+
+    argv = [
+        "--algo",
+        "d3ql",
+        "--env",
+        env_id,
+        "--seed",
+        str(seed),
+        "-f",
+        str(log_folder),
+        "--eval-freq",
+        "-1",
+        "--verbose",
+        "0",
+    ]
+    if budget is not None:
+        argv += ["-n", str(budget)]
+    train_main(argv)
+    run = log_folder / "d3ql" / f"{env_id}_{get_latest_run_id(str(log_folder / 'd3ql'), env_id)}"
+    return D3QL.load(run / f"{env_id}.zip", device="cpu")
+
+
+def train_q_learning(config: UAVConfig, budget: int, seed: int) -> Any:
+    """Tabular Q-learning with the paper's defaults (beta 0.1, gamma 0.9, epsilon 1 -> 0.01)."""
+    from envs import UAVDataCollectionEnv
+    from sb3_d3ql import QLearning
+
+    model = QLearning("TabularPolicy", UAVDataCollectionEnv(config), seed=seed)
+    return model.learn(budget)
+
+
+def evaluate_main(argv: list[str]) -> int:
+    """Train, solve, evaluate and print the comparison table (see the module docstring)."""
+    parser = argparse.ArgumentParser(prog="sb3-d3ql evaluate", description=__doc__)
+    parser.add_argument("--scenario", default="M_S", choices=sorted(SCENARIO_IDS))
+    parser.add_argument(
+        "--budget",
+        type=int,
+        default=None,
+        help="training steps of each learner (default: the zoo config's "
+        "n_timesteps, 1.5e5 for the UAV ids)",
+    )
+    parser.add_argument("--n-slots", type=int, default=50_000, help="evaluation slots")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--log-folder",
+        type=Path,
+        default=Path("logs"),
+        help="where sb3-d3ql train writes the D3QL run",
+    )
+    parser.add_argument(
+        "--d3ql-model",
+        type=Path,
+        default=None,
+        help="evaluate this saved D3QL model instead of training one",
+    )
+    parser.add_argument(
+        "--quick", action="store_true", help="smoke run: 3000 training steps, 5000 evaluation slots"
+    )
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.budget, args.n_slots = args.budget or 3_000, min(args.n_slots, 5_000)
+    if args.budget is not None and args.budget < 1:
+        parser.error(f"--budget must be >= 1 step, got {args.budget}")
+    config = UAVConfig.scenario(args.scenario)
+    env_id = SCENARIO_IDS[args.scenario]
+    rows: list[tuple[str, Any]] = []
+
+    def run(name: str, policy: Any, cfg: UAVConfig = config) -> None:
+        rows.append((name, evaluate(policy, cfg, n_slots=args.n_slots, seed=args.seed)))
+
+    started = time.perf_counter()
+    optimum = solve(config)
+    run("exact optimum (average reward)", optimum.policy)
+    run("exact optimum, discounted gamma=0.9", solve(config, "discounted", gamma=0.9).policy)
+    nora = config.replace(allow_return=False)
+    run("exact optimum without return (NoRA)", solve(nora).policy, nora)
+    for name, policy in fixed_speed_policies(config).items():
+        run(f"always {name} speed", policy)
+    if args.d3ql_model is not None:
+        from sb3_d3ql import D3QL
+
+        d3ql, label = D3QL.load(args.d3ql_model, device="cpu"), f"D3QL ({args.d3ql_model})"
+    else:
+        d3ql = train_d3ql(env_id, args.budget, args.seed, args.log_folder)
+        label = f"D3QL ({d3ql.num_timesteps} steps, zoo config)"
+    run(label, d3ql)
+    q_budget = args.budget or d3ql.num_timesteps
+    run(f"Q-learning ({q_budget} steps)", train_q_learning(config, q_budget, args.seed))
+    print(
+        f"\n{args.scenario}: exact optimum gain {optimum.gain:.4f} reward/slot; "
+        f"each policy evaluated over {args.n_slots} slots from s=0, e=E (seed {args.seed})\n"
+    )
+    print(HEADER)
+    for name, result in rows:
+        print(table_row(name, result, optimum.gain))
+    print(f"\n({time.perf_counter() - started:.0f} s)")
+    return 0
 
 
 def baselines_main(argv: list[str]) -> int:
-    """Print the fixed-speed baselines' metrics on one scenario."""
+    """Print the fixed-speed baselines' metrics on one scenario (no training, no solver)."""
     parser = argparse.ArgumentParser(prog="sb3-d3ql baselines")
-    parser.add_argument("--scenario", default="M_S", help="M_S, M_T1 or M_T2")
+    parser.add_argument("--scenario", default="M_S", choices=sorted(SCENARIO_IDS))
     parser.add_argument("--n-slots", type=int, default=100_000)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
