@@ -72,8 +72,6 @@ PAPER_TARGET_BUDGET = 50_000
 #: Radius (metres) around the station of the transferred experiences. The paper says "near the
 #: station" without a number; 20 m covers the first/last 20 m of each loop.
 DEFAULT_RADIUS = 20.0
-#: rl-zoo3 keys that are not constructor arguments.
-_ZOO_ONLY_KEYS = {"n_timesteps", "policy", "n_envs", "normalize", "env_wrapper", "frame_stack"}
 ZOO_ENV_ID = "UAVDataCollection-v0"
 
 
@@ -130,7 +128,13 @@ def d3ql_hyperparameters(overrides: dict[str, Any] | None = None) -> dict[str, A
         import yaml
 
         entry = (yaml.safe_load(path.read_text()) or {}).get(ZOO_ENV_ID) or {}
-        entry = {k: v for k, v in entry.items() if k not in _ZOO_ONLY_KEYS}
+        import inspect
+
+        from sb3_d3ql import D3QL
+
+        accepted = set(inspect.signature(D3QL.__init__).parameters) - {"self", "policy", "env"}
+        # rl-zoo3-only keys (n_timesteps, env_wrapper, callback, ...) are not D3QL arguments.
+        entry = {k: v for k, v in entry.items() if k in accepted}
         if isinstance(entry.get("policy_kwargs"), str):
             import torch
 
