@@ -5,6 +5,7 @@ __version__ = "0.1.0"
 from sb3_d3ql.callbacks import UAVMetricsCallback  # noqa: F401
 from sb3_d3ql.d3ql import D3QL, DuelingDQNPolicy, DuelingQNetwork  # noqa: F401
 from sb3_d3ql.learning_curve import LearningCurveCallback  # noqa: F401
+from sb3_d3ql.qlearning import QLearning  # noqa: F401
 from sb3_d3ql.transfer import (  # noqa: F401
     Experiences,
     ExperienceSelector,
