@@ -173,6 +173,11 @@ class SolverResult:
             return None
         return self.residual / (1.0 - self.gamma)
 
+    def policy_gain(self) -> float:
+        """Exact average reward per slot of :attr:`actions` from ``(0, E)`` (for a discounted
+        result: how the discount-optimal policy does under eq. 5)."""
+        return policy_gain(self.table, self.actions)
+
     def q(self, s: int, e: int) -> np.ndarray:
         """Q-values ``(n_actions,)`` of the working state ``(s, e)``."""
         return self.q_values[s, e]
@@ -262,6 +267,26 @@ def solve(
 
 
 # ---------------------------------------------------------------------- average reward
+def policy_gain(table: TransitionTable, actions: np.ndarray) -> float:
+    """Exact average reward per slot, from ``(0, E)``, of a table of actions.
+
+    :param actions: ``(L, E + 1)`` actions over the working states, env action order.
+    """
+    actions = np.asarray(actions, dtype=np.int64)
+    if actions.shape != (table.config.loop_length, table.config.E + 1):
+        raise ValueError(
+            f"actions must have shape (L, E + 1) = "
+            f"{(table.config.loop_length, table.config.E + 1)}, got {actions.shape}"
+        )
+    if actions.size and not (actions.min() >= 0 and actions.max() < table.config.n_actions):
+        raise ValueError(f"actions must be in [0, {table.config.n_actions - 1}]")
+    rows = np.arange(table.n_states)
+    policy = np.zeros(table.n_states, dtype=np.int64)
+    policy[: table.n_working] = actions.ravel()
+    gain, _ = evaluate_deterministic(table.next_state[rows, policy], table.reward[rows, policy])
+    return float(gain[int(table.working_index(0, table.config.E))])
+
+
 def evaluate_deterministic(succ: np.ndarray, reward: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact gain and bias of a deterministic policy, given as a functional graph.
 

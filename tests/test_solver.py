@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from envs import UAVConfig, UAVDataCollectionEnv, evaluate, fixed_speed_policies, solve
-from envs.solver import build_transition_table, evaluate_deterministic
+from envs.solver import build_transition_table, evaluate_deterministic, policy_gain
 
 #: A 4 m square loop with two 2 m zones: t_e = (2, 4, 6, 4) slots, 36 reachable states.
 TINY = UAVConfig(
@@ -159,14 +159,11 @@ def test_source_optimum_beats_baselines_and_nora() -> None:
     assert np.ptp(result.gain_by_state) <= result.tol  # every state can reach the optimum
     # No voluntary-return policy can beat the optimum over a superset of policies.
     assert nora.gain <= result.gain + result.tol
-    # Nor can a fixed-speed baseline: evaluate each one exactly on the same graph.
-    table = result.table
-    rows = np.arange(table.n_states)
-    start = int(table.working_index(0, config.E))
+    # Nor can a fixed-speed baseline or the discount-optimal policy (exact averages).
+    shape = result.actions.shape
     for baseline in fixed_speed_policies(config).values():
-        policy = np.full(table.n_states, baseline.action)
-        gain, _ = evaluate_deterministic(table.next_state[rows, policy], table.reward[rows, policy])
-        assert gain[start] <= result.gain + result.tol
+        assert policy_gain(result.table, np.full(shape, baseline.action)) <= result.gain
+    assert result.policy_gain() == pytest.approx(result.gain, abs=1e-12)
     # The policy, played in the real environment, earns the gain.
     n_slots = 60_000
     simulated = evaluate(result.policy, config, n_slots=n_slots, seed=0).average_reward
@@ -191,6 +188,17 @@ def test_discounted_values_satisfy_bellman_equation(gamma: float) -> None:
             q = [r + gamma * value(nxt) for nxt, r in outcomes]
             np.testing.assert_allclose(result.q(key[0], key[1]), q, atol=1e-12)
             assert result.action(key[0], key[1]) == int(np.argmax(result.q(key[0], key[1])))
+
+
+def test_discount_optimal_policy_is_no_better_than_the_average_optimum() -> None:
+    optimum = solve(TINY).gain
+    for gamma in (0.3, 0.9):
+        discounted = solve(TINY, "discounted", gamma=gamma)
+        assert discounted.policy_gain() <= optimum + 1e-12
+    with pytest.raises(ValueError, match="actions must have shape"):
+        policy_gain(discounted.table, np.zeros((2, 2), dtype=int))
+    with pytest.raises(ValueError, match="actions must be in"):
+        policy_gain(discounted.table, np.full(discounted.actions.shape, 7))
 
 
 def test_average_q_values_are_relative_values() -> None:
