@@ -396,3 +396,50 @@ def _config_of(config: UAVConfig | str | None) -> UAVConfig:
     raise ValueError(
         f"config must be a UAVConfig, a scenario name or None, got {type(config).__name__}"
     )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``sb3-d3ql solve``: print the exact optimum of a scenario (see ``--help``)."""
+    import argparse
+    import json
+
+    parser = argparse.ArgumentParser(prog="sb3-d3ql solve", description="exact optimum (DP)")
+    parser.add_argument("--scenario", default="M_S", help="M_S, M_T1 or M_T2 (default M_S)")
+    parser.add_argument("--criterion", choices=("average", "discounted"), default="average")
+    parser.add_argument("--gamma", type=float, default=None, help="discount (discounted only)")
+    parser.add_argument("--tol", type=float, default=1e-8)
+    parser.add_argument("--no-return", action="store_true", help="the NoRA variant")
+    parser.add_argument(
+        "--evaluate-slots", type=int, default=0, help="also simulate the policy (envs.evaluate)"
+    )
+    args = parser.parse_args(argv)
+    try:
+        result = solve(
+            args.scenario,
+            args.criterion,
+            gamma=args.gamma,
+            tol=args.tol,
+            allow_return=False if args.no_return else None,
+        )
+    except ValueError as error:
+        parser.error(str(error))
+    report = {
+        "scenario": result.config.name,
+        "allow_return": result.config.allow_return,
+        "criterion": result.criterion,
+        "gamma": result.gamma,
+        "gain": result.gain,
+        "gain_bounds": result.gain_bounds,
+        "policy_average_reward": result.policy_gain(),
+        "iterations": result.iterations,
+        "converged": result.converged,
+        "residual": result.residual,
+        "seconds": round(result.seconds, 3),
+    }
+    if args.evaluate_slots > 0:
+        from envs.evaluation import evaluate
+
+        simulated = evaluate(result.policy, result.config, n_slots=args.evaluate_slots)
+        report["simulated"] = simulated.as_dict()
+    print(json.dumps(report, indent=2))
+    return 0 if result.converged else 1

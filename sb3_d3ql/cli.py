@@ -13,6 +13,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("sb3_d3ql.train:main", "rl-zoo3 train (and -optimize) with d3ql and the UAV envs"),
     "reproduce": ("sb3_d3ql.experiments.reproduce:main", "Section V figures as CSV/PNG/Markdown"),
     "enjoy": ("sb3_d3ql.enjoy:main", "rl-zoo3 enjoy with d3ql and the UAV envs"),
+    "solve": ("envs.solver:main", "exact optimum of a scenario by dynamic programming"),
 }
 
 

@@ -262,3 +262,17 @@ def test_invalid_config() -> None:
         solve(42)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="unknown scenario"):
         solve("M_X")
+
+
+def test_cli_solve(capsys) -> None:
+    import json
+
+    from sb3_d3ql.cli import main
+
+    code = main(["solve", "--scenario", "M_T1", "--criterion", "discounted", "--gamma", "0.5"])
+    report = json.loads(capsys.readouterr().out)
+    assert code == 0 and report["converged"] and report["gain"] is None
+    assert report["scenario"] == "M_T1" and report["gamma"] == 0.5
+    with pytest.raises(SystemExit):
+        main(["solve", "--criterion", "discounted"])  # no gamma
+    assert "gamma must be a number in (0, 1)" in capsys.readouterr().err
