@@ -318,7 +318,7 @@ def _fmt(value: float, digits: int = 3) -> str:
     if isinstance(value, float) and math.isnan(value):
         return "n/a"
     if isinstance(value, float) and math.isinf(value):
-        return "never" if value > 0 else "-inf"
+        return "inf" if value > 0 else "-inf"
     return f"{value:.{digits}f}" if isinstance(value, float) else str(value)
 
 
