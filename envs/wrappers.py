@@ -2,7 +2,10 @@
 
 :class:`DecisionWrapper` turns one agent decision into one or more slots of the per-slot MDP:
 
-- a speed decision is held for ``hold`` slots (fewer if the battery runs out);
+- a speed decision is held for ``hold`` slots, or, with ``segment``, until the UAV has flown
+  ``segment`` metres (fewer if the battery runs out). With a segment that every speed divides
+  (15 m for speeds 1, 3, 5), decisions fall on a fixed grid of positions that contains the
+  station and the zone boundaries;
 - a return decision, and a forced return at an empty battery, span the whole replenishment,
   so the next observation is the resumed working state ``(x, y, 1)``, never the aliased
   ``(-1, -1, -1)`` whose true value depends on a countdown the agent cannot see.
@@ -10,9 +13,10 @@
 Each step's ``info["slots"]`` says how many slots it took; the reward is the sum of the slots'
 rewards discounted within the decision by ``gamma`` (``gamma=1``: plain sum). Learn with
 :class:`sb3_d3ql.semi_mdp.SemiMDPReplayBuffer`, which bootstraps with ``gamma ** slots``, so the
-learner optimises exactly the per-slot discounted criterion. The policy is still scored in the
-per-slot MDP: with ``hold=1`` the learned Q-network acts per slot as it is; with ``hold > 1``
-:class:`HoldPolicy` repeats each decision for ``hold`` slots in the per-slot env.
+learner optimises the per-slot discounted criterion over the policies that decide this way.
+The policy is still scored in the per-slot MDP: :class:`HoldPolicy` replays each decision for
+its slots in the per-slot env (with ``hold=1`` and no segment, the Q-network acts per slot as
+it is).
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from envs.config import UAVConfig
 from envs.uav_env import UAVDataCollectionEnv
 
 #: ``info`` keys summed over the slots of a decision.
@@ -30,39 +35,54 @@ SUMMED_KEYS = ("packets", "energy_used")
 ANY_KEYS = ("voluntary_return", "forced_return")
 
 
+def _check_duration(hold: Any, segment: Any) -> tuple[int, int | None]:
+    if not isinstance(hold, (int, np.integer)) or hold < 1:
+        raise ValueError(f"hold must be an integer >= 1 slot, got {hold!r}")
+    if segment is not None:
+        if not isinstance(segment, (int, np.integer)) or segment < 1:
+            raise ValueError(f"segment must be None or an integer >= 1 metre, got {segment!r}")
+        if hold != 1:
+            raise ValueError(f"give hold (slots) or segment (metres), not both: {hold}, {segment}")
+        segment = int(segment)
+    return int(hold), segment
+
+
 class DecisionWrapper(gym.Wrapper):
-    """Hold speeds for ``hold`` slots and make each replenishment part of one decision.
+    """Hold speeds for ``hold`` slots (or ``segment`` metres); one decision per replenishment.
 
     :param env: a UAV env (possibly wrapped, e.g. by ``gym.make``'s time limit; a truncation
         inside a decision ends it).
     :param hold: slots a speed decision lasts (>= 1).
+    :param segment: metres a speed decision lasts (>= 1), instead of ``hold``.
     :param gamma: per-slot discount applied to rewards inside a decision, in (0, 1].
     """
 
-    def __init__(self, env: gym.Env, hold: int = 1, gamma: float = 1.0) -> None:
+    def __init__(
+        self, env: gym.Env, hold: int = 1, segment: int | None = None, gamma: float = 1.0
+    ) -> None:
         super().__init__(env)
         if not isinstance(env.unwrapped, UAVDataCollectionEnv):
             raise ValueError(
                 f"DecisionWrapper needs a UAVDataCollectionEnv, got {type(env.unwrapped).__name__}"
             )
-        if not isinstance(hold, (int, np.integer)) or hold < 1:
-            raise ValueError(f"hold must be an integer >= 1 slot, got {hold!r}")
+        self.hold, self.segment = _check_duration(hold, segment)
         if not 0.0 < gamma <= 1.0:
             raise ValueError(f"gamma must be in (0, 1], got {gamma!r}")
-        self.hold = int(hold)
         self.gamma = float(gamma)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        """Run one decision: ``hold`` slots of a speed, or a whole return and replenishment."""
+        """Run one decision: a held speed, or a whole return and replenishment."""
         uav: UAVDataCollectionEnv = self.env.unwrapped
-        total, discount, slots = 0.0, 1.0, 0
+        total, discount, slots, metres = 0.0, 1.0, 0, 0
         sums = dict.fromkeys(SUMMED_KEYS, 0)
         flags = dict.fromkeys(ANY_KEYS, False)
         while True:
+            s_before = uav.state[0]
             obs, reward, terminated, truncated, info = self.env.step(action)
             total += discount * reward
             discount *= self.gamma
             slots += 1
+            metres += (info["position"] - s_before) % uav.model.L if info["energy_used"] else 0
             for key in SUMMED_KEYS:
                 sums[key] += info[key]
             for key in ANY_KEYS:
@@ -71,26 +91,37 @@ class DecisionWrapper(gym.Wrapper):
                 break
             if uav.replenishing:
                 continue  # idle through the replacement: it belongs to this decision
-            if flags["voluntary_return"] or flags["forced_return"] or slots >= self.hold:
+            if flags["voluntary_return"] or flags["forced_return"]:
+                break
+            if (metres >= self.segment) if self.segment else (slots >= self.hold):
                 break
         info = {**info, **sums, **flags, "slots": slots}
         return obs, total, terminated, truncated, info
 
 
 class HoldPolicy:
-    """Run a policy trained with :class:`DecisionWrapper` (``hold`` slots) in the per-slot env.
+    """Run a policy trained with :class:`DecisionWrapper` in the per-slot env.
 
-    A new decision is asked of ``policy`` when the previous one has run ``hold`` slots, or when
-    the UAV is back from a replenishment; the slot counter is carried in ``predict``'s ``state``.
+    A new decision is asked of ``policy`` when the previous one has run ``hold`` slots (or
+    flown ``segment`` metres), or when the UAV is back from a replenishment; the progress of
+    the current decision is carried in ``predict``'s ``state``.
 
-    :param policy: anything with SB3's ``predict``; :param hold: as in the wrapper.
+    :param policy: anything with SB3's ``predict``; :param hold, segment: as in the wrapper.
+    :param config: the scenario (its speeds measure a segment); needed with ``segment``.
     """
 
-    def __init__(self, policy: Any, hold: int) -> None:
-        if not isinstance(hold, (int, np.integer)) or hold < 1:
-            raise ValueError(f"hold must be an integer >= 1 slot, got {hold!r}")
+    def __init__(
+        self,
+        policy: Any,
+        hold: int = 1,
+        segment: int | None = None,
+        config: UAVConfig | None = None,
+    ) -> None:
         self.policy = policy
-        self.hold = int(hold)
+        self.hold, self.segment = _check_duration(hold, segment)
+        config = config or UAVConfig()
+        # Metres flown per slot by each action (the return action flies none).
+        self._metres = np.array([0] * int(config.allow_return) + list(config.speeds))
 
     def predict(
         self,
@@ -99,21 +130,22 @@ class HoldPolicy:
         episode_start: np.ndarray | None = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
-        """Actions for a batch ``(n, 3)``; ``state`` = (last actions, slots they have run)."""
+        """Actions for a batch ``(n, 3)``; ``state`` = (current actions, their progress)."""
         observation = np.asarray(observation).reshape(-1, 3)
         n = len(observation)
+        limit = self.segment or self.hold
         if state is None:
-            last, age = np.zeros(n, dtype=np.int64), np.full(n, self.hold)
+            last, progress = np.zeros(n, dtype=np.int64), np.full(n, limit)
         else:
-            last, age = (x.copy() for x in state)
+            last, progress = (x.copy() for x in state)
         if episode_start is not None:
-            age[np.asarray(episode_start, dtype=bool)] = self.hold
-        replenishing = (observation == -1).all(axis=1)
-        age[replenishing] = self.hold  # a new decision once back on the loop
-        new = ~replenishing & (age >= self.hold)
+            progress[np.asarray(episode_start, dtype=bool)] = limit
+        working = ~(observation == -1).all(axis=1)
+        progress[~working] = limit  # a new decision once back on the loop
+        new = working & (progress >= limit)
         if new.any():
             actions, _ = self.policy.predict(observation[new], deterministic=deterministic)
             last[new] = np.asarray(actions).reshape(-1)
-            age[new] = 0
-        age[~replenishing] += 1
-        return last.copy(), (last, age)
+            progress[new] = 0
+        progress[working] += self._metres[last[working]] if self.segment else 1
+        return last.copy(), (last, progress)

@@ -11,8 +11,10 @@ from envs.wrappers import DecisionWrapper, HoldPolicy
 from sb3_d3ql.semi_mdp import SemiMDPReplayBuffer
 
 
-def wrapped(hold=1, gamma=1.0, **overrides):
-    env = DecisionWrapper(UAVDataCollectionEnv(**overrides), hold=hold, gamma=gamma)
+def wrapped(hold=1, gamma=1.0, segment=None, **overrides):
+    env = DecisionWrapper(
+        UAVDataCollectionEnv(**overrides), hold=hold, segment=segment, gamma=gamma
+    )
     env.reset(seed=0)
     return env
 
@@ -85,7 +87,7 @@ class Alternating:
 def test_hold_policy_replays_the_wrapped_decisions_in_the_per_slot_env():
     hold, slots = 3, 2_000
     inner = Alternating()
-    per_slot = evaluate(HoldPolicy(inner, hold), "M_S", n_slots=slots, seed=4)
+    per_slot = evaluate(HoldPolicy(inner, hold=hold), "M_S", n_slots=slots, seed=4)
     env = wrapped(hold=hold)
     env.reset(seed=4)
     policy, total, used = Alternating(), 0.0, 0
@@ -98,9 +100,36 @@ def test_hold_policy_replays_the_wrapped_decisions_in_the_per_slot_env():
     assert inner.calls == pytest.approx(policy.calls, abs=2)
 
 
+@pytest.mark.parametrize(("level", "slots"), [(1, 15), (2, 5), (3, 3)])
+def test_a_segment_decision_lasts_until_the_segment_is_flown(level, slots):
+    env = wrapped(segment=15)
+    _, _, _, _, info = env.step(level)
+    assert info["slots"] == slots and env.unwrapped.state[0] == 15
+
+
+def test_hold_policy_replays_segment_decisions():
+    inner = Alternating()
+    per_slot = evaluate(HoldPolicy(inner, segment=15), "M_S", n_slots=3_000, seed=2)
+    env = wrapped(segment=15)
+    env.reset(seed=2)
+    policy, total, used = Alternating(), 0.0, 0
+    while used < 3_000:
+        _, reward, _, _, info = env.step(int(policy.predict(np.zeros((1, 3)))[0][0]))
+        total, used = total + reward, used + info["slots"]
+    assert abs(total / used - per_slot.average_reward) < 0.01
+    assert inner.calls == pytest.approx(policy.calls, abs=2)
+
+
+def test_hold_and_segment_are_exclusive():
+    with pytest.raises(ValueError, match="give hold"):
+        DecisionWrapper(UAVDataCollectionEnv(), hold=2, segment=15)
+    with pytest.raises(ValueError, match="segment must be None or an integer >= 1"):
+        HoldPolicy(Alternating(), segment=0)
+
+
 def test_hold_of_one_is_the_policy_itself():
     lowest = fixed_speed_policies()["lowest"]
-    assert evaluate(HoldPolicy(lowest, 1), n_slots=3_000) == evaluate(lowest, n_slots=3_000)
+    assert evaluate(HoldPolicy(lowest, hold=1), n_slots=3_000) == evaluate(lowest, n_slots=3_000)
 
 
 def test_semi_mdp_buffer_discounts_by_duration():
