@@ -69,6 +69,14 @@ def _hp(preset: Preset, algorithm: str) -> tuple[tuple[str, Any], ...]:
     return tuple(sorted(preset.hyperparameters.get(family, {}).items()))
 
 
+def _convergence_run(preset: Preset, algorithm: str, seed: int) -> RunSpec:
+    """A learner run of Fig. 6a, with its learning curve and the energy trace of Fig. 6b."""
+    return RunSpec("convergence", algorithm, seed, budget=preset.train_steps,
+                   eval_slots=preset.eval_slots, curve_points=preset.curve_points,
+                   curve_eval_slots=preset.curve_eval_slots, trace_slots=preset.policy_slots,
+                   hyperparameters=_hp(preset, algorithm))  # fmt: skip
+
+
 def build_grid(
     experiment: str, preset: Preset, algorithms: Sequence[str] | None = None
 ) -> list[RunSpec]:
@@ -88,19 +96,14 @@ def build_grid(
         for name in keep([*FIXED_SPEEDS, *OPTIMA]):
             specs.append(RunSpec(experiment, name, first, eval_slots=preset.eval_slots))
         for name in keep(LEARNERS):
-            for seed in preset.seeds:
-                specs.append(
-                    RunSpec(experiment, name, seed, budget=preset.train_steps,
-                            eval_slots=preset.eval_slots, curve_points=preset.curve_points,
-                            curve_eval_slots=preset.curve_eval_slots,
-                            hyperparameters=_hp(preset, name))
-                )  # fmt: skip
+            specs += [_convergence_run(preset, name, seed) for seed in preset.seeds]
     elif experiment == "policy":
-        for name in keep(["d3ql_tl", "optimum"]):
-            budget = preset.train_steps if ALGORITHMS[name].learner else 0
-            specs.append(RunSpec(experiment, name, first, budget=budget,
-                                 eval_slots=preset.eval_slots, trace_slots=preset.policy_slots,
-                                 hyperparameters=_hp(preset, name) if budget else ()))  # fmt: skip
+        # The trained D3QL-TL is the convergence run of the first seed (shared, not rerun).
+        if algorithms is None or "d3ql_tl" in algorithms:
+            specs.append(_convergence_run(preset, "d3ql_tl", first))
+        if algorithms is None or "optimum" in algorithms:
+            specs.append(RunSpec(experiment, "optimum", first, eval_slots=preset.eval_slots,
+                                 trace_slots=preset.policy_slots))  # fmt: skip
     elif experiment == "discount":
         for name in keep(["lowest", "optimum"]):
             specs.append(RunSpec(experiment, name, first, eval_slots=preset.eval_slots))

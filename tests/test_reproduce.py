@@ -1,0 +1,154 @@
+"""``sb3-d3ql reproduce``: grids, outputs, the exact reference, resume and the CLI."""
+
+from __future__ import annotations
+
+import itertools
+
+import pandas as pd
+import pytest
+
+from envs import UAVConfig
+from sb3_d3ql.cli import COMMANDS
+from sb3_d3ql.cli import main as cli_main
+from sb3_d3ql.experiments import grid, reproduce, runners
+from sb3_d3ql.experiments.presets import PRESETS, SWEEP_AXES, Preset, get_preset, sweep_config
+from sb3_d3ql.experiments.reproduce import COLUMNS, build_grid, run_experiment
+from sb3_d3ql.experiments.runners import ALGORITHMS, RunSpec, execute
+
+PNG = b"\x89PNG\r\n\x1a\n"
+TINY = Preset(
+    name="tiny",
+    train_steps=600,
+    eval_slots=800,
+    seeds=(0,),
+    curve_points=3,
+    curve_eval_slots=200,
+    policy_slots=60,
+    sweeps={"t_b": (5, 50), "v_r": (1, 10), "p3": (0.1, 1.0), "E": (100, 1000)},
+    hyperparameters={"d3ql": {"learning_starts": 100, "buffer_size": 2_000}},
+)
+REFERENCES = ["lowest", "middle", "highest", "optimum"]
+
+
+@pytest.mark.parametrize(
+    ("sweep", "value", "field", "expected"),
+    [("t_b", 25, "t_b", 25), ("v_r", 4, "v_r", 4.0), ("E", 700, "E", 700),
+     ("p3", 0.9, "p", (0.1, 0.25, 0.9, 0.15))],
+)  # fmt: skip
+def test_sweep_configs_change_one_parameter_of_m_s(sweep, value, field, expected):
+    config = sweep_config(sweep, value)
+    assert getattr(config, field) == expected
+    base = UAVConfig.source()
+    assert config.replace(**{field: getattr(base, field)}) == base
+
+
+def test_bad_presets_and_sweeps_name_the_accepted_values():
+    with pytest.raises(ValueError, match="quick"):
+        get_preset("huge")
+    with pytest.raises(ValueError, match="t_b"):
+        sweep_config("w9", 1.0)
+    with pytest.raises(ValueError, match="train_steps"):
+        TINY.replace(train_steps=0)
+    with pytest.raises(ValueError, match="seeds"):
+        TINY.replace(seeds=())
+    with pytest.raises(ValueError, match="experiment"):
+        build_grid("fig99", TINY)
+
+
+def test_grids_cover_every_setting_algorithm_and_seed():
+    preset = PRESETS["paper"]
+    for sweep in SWEEP_AXES:
+        specs = build_grid(sweep, preset)
+        keys = [s.key for s in specs]
+        assert len(set(keys)) == len(keys)
+        assert {s.value for s in specs} == {float(v) for v in preset.sweeps[sweep]}
+        for name in ("q_learning", "d3ql", "d3ql_nora", "d3ql_tl"):
+            runs = [s for s in specs if s.algorithm == name]
+            assert len(runs) == len(preset.sweeps[sweep]) * len(preset.seeds)
+            assert all(s.budget == preset.sweep_steps for s in runs)
+        assert all(s.budget == 0 for s in specs if not ALGORITHMS[s.algorithm].learner)
+    convergence = build_grid("convergence", preset)
+    assert all(s.curve_points == preset.curve_points for s in convergence if s.budget)
+    # Fig. 6b's D3QL-TL is the convergence run itself (same key: trained once).
+    policy = build_grid("policy", preset)
+    assert {s.key for s in policy if s.algorithm == "d3ql_tl"} <= {s.key for s in convergence}
+
+
+def test_sweep_outputs_and_the_exact_optimum_as_the_upper_line(tmp_path):
+    result = run_experiment("t_b", TINY, tmp_path, algorithms=REFERENCES, progress=False)
+    assert result["pending"] == [] and result["missing_algorithms"] == {}
+    runs = pd.read_csv(tmp_path / "t_b.csv")
+    assert list(runs.columns) == list(COLUMNS)
+    assert len(runs) == len(TINY.sweeps["t_b"]) * len(REFERENCES)
+    assert runs["key"].is_unique
+    assert (tmp_path / "fig7_t_b.png").read_bytes().startswith(PNG)
+    summary = (tmp_path / "t_b.md").read_text()
+    assert "exact optimum" in summary and "t_b=50" in summary
+    optimum = runs[runs["algorithm"] == "optimum"].set_index("value")
+    for _, row in runs[runs["algorithm"] != "optimum"].iterrows():
+        assert row["average_reward"] < optimum.loc[row["value"], "exact_gain"]
+    # The paper's Fig. 7 claim holds exactly for the optimum: a longer replacement, less reward.
+    assert optimum.loc[5.0, "exact_gain"] > optimum.loc[50.0, "exact_gain"]
+    # Rerun: nothing is recomputed.
+    calls = []
+    real = grid.execute
+    grid_execute = lambda spec: calls.append(spec) or real(spec)  # noqa: E731
+    try:
+        grid.execute = grid_execute
+        again = run_experiment("t_b", TINY, tmp_path, algorithms=REFERENCES, progress=False)
+    finally:
+        grid.execute = real
+    assert calls == [] and again["records"].keys() == result["records"].keys()
+
+
+def test_unavailable_algorithms_are_reported_not_run(tmp_path, monkeypatch):
+    missing = runners.Algorithm("future", "future", runners._fixed("lowest"),
+                                requires=("sb3_d3ql:NotYetWritten",))  # fmt: skip
+    monkeypatch.setitem(ALGORITHMS, "future", missing)
+    monkeypatch.setattr(reproduce, "FIXED_SPEEDS", ("future", "lowest"))
+    result = run_experiment("E", TINY, tmp_path, algorithms=["future", "lowest"], progress=False)
+    assert result["missing_algorithms"] == {"future": ["sb3_d3ql:NotYetWritten"]}
+    runs = pd.read_csv(tmp_path / "E.csv")
+    assert set(runs["algorithm"]) == {"lowest"}
+    assert "NotYetWritten" in (tmp_path / "E.md").read_text()
+
+
+def test_learner_run_records_its_curve_and_a_consistent_trace():
+    spec = RunSpec("convergence", "d3ql", 0, budget=600, eval_slots=500, curve_points=3,
+                   curve_eval_slots=100, trace_slots=80,
+                   hyperparameters=(("buffer_size", 2000), ("learning_starts", 100)))  # fmt: skip
+    record = execute(spec)
+    steps = [step for step, _ in record["curve"]]
+    assert steps[0] == 0 and steps[-1] == 600 and len(steps) == 3
+    assert record["budget"] == 600 and record["key"] == spec.key
+    trace = record["trace"]
+    assert [row["slot"] for row in trace] == list(range(80))
+    config = spec.config()
+    cost = dict(zip(config.speeds, config.costs, strict=True))
+    for now, nxt in itertools.pairwise(trace):
+        if now["speed"] and nxt["energy"] >= 0:
+            assert nxt["energy"] == max(now["energy"] - cost[now["speed"]], 0)
+
+
+def test_policy_trace_of_the_optimum_returns_near_the_station():
+    spec = RunSpec("policy", "optimum", 0, eval_slots=500, trace_slots=400)
+    trace = pd.DataFrame(execute(spec)["trace"])
+    returns = trace[trace["voluntary_return"]]
+    assert len(returns) >= 1
+    distance = UAVConfig.source().model.distance
+    assert all(distance[s] <= 5.0 for s in returns["position"])
+    assert (trace.loc[trace["energy"] < 0, "speed"] == 0).all()
+
+
+def test_cli_has_reproduce_and_rejects_bad_input(tmp_path, capsys):
+    assert "reproduce" in COMMANDS
+    with pytest.raises(SystemExit):
+        cli_main(["reproduce", "fig99"])
+    with pytest.raises(SystemExit):
+        cli_main(["reproduce", "E", "--n-jobs", "0", "--out", str(tmp_path)])
+    code = cli_main(["reproduce", "discount", "--eval-slots", "300", "--out", str(tmp_path),
+                     "--algorithms", "lowest", "optimum", "--no-progress"])  # fmt: skip
+    assert code == 0
+    runs = pd.read_csv(tmp_path / "discount.csv")
+    assert sorted(runs["algorithm"]) == ["lowest", "optimum"]
+    assert (tmp_path / "discount.png").read_bytes().startswith(PNG)
