@@ -102,9 +102,19 @@ class UAVDataCollectionEnv(gym.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Start at ``s = 0`` with ``e = E``; ``seed`` seeds the packet arrivals."""
+        """Start at ``s = 0`` with ``e = E``; ``seed`` seeds the packet arrivals.
+
+        ``options={"state": (s, e)}`` starts in another working state instead (``s`` in
+        ``[0, L)`` metres, ``e`` in ``[0, E]`` units): for tests, analysis and exploring starts.
+        """
         super().reset(seed=seed)
-        self._s, self._e, self._slots_left = 0, self.config.E, 0
+        s, e = (options or {}).get("state", (0, self.config.E))
+        if not (0 <= s < self._L and 0 <= e <= self.config.E) or s != int(s) or e != int(e):
+            raise ValueError(
+                f"options['state'] must be integers (s, e) with s in [0, {self._L - 1}] and "
+                f"e in [0, {self.config.E}], got {(s, e)!r}"
+            )
+        self._s, self._e, self._slots_left = int(s), int(e), 0
         return self._obs(), self._info(0, 0, False, False, -1)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:

@@ -99,6 +99,42 @@ class DecisionWrapper(gym.Wrapper):
         return obs, total, terminated, truncated, info
 
 
+class ExploringStarts(gym.Wrapper):
+    """Start each training episode in a uniformly random working state (exploring starts).
+
+    Positions ``s in [0, L)`` and energies ``e in [e_min, E]`` are drawn from the env's own
+    seeded generator, so the states an ``epsilon``-greedy learner would rarely reach (near the
+    station with little energy left) are visited from the start. A training-time device only:
+    evaluations start at ``s = 0``, ``e = E`` as the spec says.
+
+    :param env: a UAV env (possibly wrapped); :param e_min: lowest starting energy (units).
+    """
+
+    def __init__(self, env: gym.Env, e_min: int = 1) -> None:
+        super().__init__(env)
+        uav = env.unwrapped
+        if not isinstance(uav, UAVDataCollectionEnv):
+            raise ValueError(
+                f"ExploringStarts needs a UAVDataCollectionEnv, got {type(uav).__name__}"
+            )
+        if not isinstance(e_min, (int, np.integer)) or not 0 <= e_min <= uav.config.E:
+            raise ValueError(f"e_min must be an integer in [0, {uav.config.E}], got {e_min!r}")
+        self.e_min = int(e_min)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset the wrapped env into a random working state (unless ``options`` gives one)."""
+        uav: UAVDataCollectionEnv = self.env.unwrapped
+        if seed is not None:
+            uav.reset(seed=seed)  # seed first, so the draw below is reproducible
+        if options is None or "state" not in options:
+            rng = uav.np_random
+            s, e = rng.integers(uav.model.L), rng.integers(self.e_min, uav.config.E + 1)
+            options = {**(options or {}), "state": (int(s), int(e))}
+        return self.env.reset(options=options)
+
+
 class HoldPolicy:
     """Run a policy trained with :class:`DecisionWrapper` in the per-slot env.
 

@@ -173,3 +173,29 @@ def test_d3ql_targets_use_the_semi_mdp_discounts():
         )
     expected = data.rewards.numpy() + 0.9 ** slots[:, None] * next_q.numpy()
     np.testing.assert_allclose(target.numpy(), expected, rtol=1e-5)
+
+
+def test_exploring_starts_draw_reproducible_working_states():
+    from envs.wrappers import ExploringStarts
+
+    env = ExploringStarts(UAVDataCollectionEnv(), e_min=10)
+    starts = []
+    for seed in (0, 0, 1):
+        env.reset(seed=seed)
+        starts.append(env.unwrapped.state)
+    assert starts[0] == starts[1] != starts[2]
+    more = {env.reset()[1]["position"] for _ in range(50)}
+    assert len(more) > 30  # spread over the loop
+    assert all(10 <= env.reset()[1]["energy"] <= 300 for _ in range(50))
+    _obs, info = env.reset(options={"state": (5, 7)})
+    assert (info["position"], info["energy"]) == (5, 7)
+
+
+def test_reset_into_a_given_state_is_validated():
+    env = UAVDataCollectionEnv()
+    obs, _info = env.reset(options={"state": (70, 150)})
+    np.testing.assert_allclose(obs, [0.6, 0.1, 0.5], rtol=1e-6)
+    with pytest.raises(ValueError, match=r"s in \[0, 239\] and e in \[0, 300\]"):
+        env.reset(options={"state": (240, 10)})
+    with pytest.raises(ValueError, match=r"options\['state'\] must be integers"):
+        env.reset(options={"state": (1, 301)})
