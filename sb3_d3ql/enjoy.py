@@ -4,11 +4,17 @@
 flag keeps its meaning (``python -m rl_zoo3.enjoy -h``). One default differs: ``--folder``
 is ``logs`` (where ``sb3-d3ql train`` saves) instead of the zoo's ``rl-trained-agents``, whose
 absence makes the zoo try to download from the Hugging Face Hub.
+
+rl-zoo3 2.9's ``enjoy`` module imports its Hub downloader, which needs ``requests`` (not a
+declared dependency of rl-zoo3). Without ``requests``, :func:`main` gives the zoo a downloader
+that raises a clear error instead, so enjoying a local model works offline.
 """
 
 from __future__ import annotations
 
 import sys
+import types
+from typing import Any
 
 from sb3_d3ql import zoo
 
@@ -23,10 +29,30 @@ def zoo_argv(argv: list[str]) -> list[str]:
     return [*argv, "--folder", DEFAULT_FOLDER]
 
 
+def _offline_hub_downloader() -> None:
+    """Install a stand-in ``rl_zoo3.load_from_hub`` if the real one cannot be imported."""
+    try:
+        import rl_zoo3.load_from_hub  # noqa: F401
+    except ModuleNotFoundError as error:
+        missing = error.name
+
+        def download_from_hub(*args: Any, **kwargs: Any) -> None:
+            raise FileNotFoundError(
+                "no trained agent in --folder, and downloading one from the Hugging Face Hub "
+                f"needs the missing module {missing!r}; train one first (sb3-d3ql train) or "
+                "pass --folder"
+            )
+
+        stub = types.ModuleType("rl_zoo3.load_from_hub")
+        stub.download_from_hub = download_from_hub  # type: ignore[attr-defined]
+        sys.modules["rl_zoo3.load_from_hub"] = stub
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run rl-zoo3's ``enjoy()`` on ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
     zoo.register()
+    _offline_hub_downloader()
     import rl_zoo3.enjoy
 
     saved_argv = sys.argv

@@ -17,11 +17,14 @@ from __future__ import annotations
 import contextlib
 import os
 import socket
+import time
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import optuna
+import sqlalchemy.exc
 from optuna.storages import RDBStorage, RetryHeartbeatStaleTrialCallback
 from rl_zoo3.hyperparams_opt import convert_offpolicy_params
 
@@ -31,6 +34,9 @@ DEFAULT_HEARTBEAT_INTERVAL = 60
 DEFAULT_MAX_RETRY = 3
 #: Seconds SQLite waits for a lock held by another worker before failing.
 SQLITE_LOCK_TIMEOUT = 60
+
+#: Attempts at opening an RDB storage whose tables other workers are creating at the same time.
+SCHEMA_ATTEMPTS = 5
 
 #: Values sampled by :func:`sample_d3ql_params` for the categorical hyperparameters.
 BUFFER_SIZES = (10_000, 50_000, 100_000, 1_000_000)
@@ -157,6 +163,10 @@ def make_storage(
         (> 0; ``None``: Optuna's default, twice the interval).
     :param max_retry: times a stale trial is re-run (a new ``WAITING`` trial with the same
         params, ``system_attrs["failed_trial"]`` naming the original); ``None``: no limit.
+
+    Opening retries (:data:`SCHEMA_ATTEMPTS` times) when another worker is creating Optuna's
+    tables in the same empty database at the same moment (PostgreSQL refuses the duplicate
+    ``CREATE TYPE``), so N workers can start together on a fresh database.
     """
     _check_positive("heartbeat_interval", heartbeat_interval, allow_none=False)
     _check_positive("grace_period", grace_period)
@@ -167,13 +177,27 @@ def make_storage(
     engine_kwargs: dict[str, Any] = {"pool_pre_ping": True}
     if url.startswith("sqlite"):
         engine_kwargs = {"connect_args": {"timeout": SQLITE_LOCK_TIMEOUT}}
-    return RDBStorage(
-        url,
-        engine_kwargs=engine_kwargs,
-        heartbeat_interval=heartbeat_interval,
-        grace_period=grace_period,
-        heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=max_retry),
-    )
+    for attempt in range(SCHEMA_ATTEMPTS):
+        try:
+            with warnings.catch_warnings():
+                # Heartbeats and the retry callback are marked experimental by Optuna
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                return RDBStorage(
+                    url,
+                    engine_kwargs=engine_kwargs,
+                    heartbeat_interval=heartbeat_interval,
+                    grace_period=grace_period,
+                    heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(
+                        max_retry=max_retry
+                    ),
+                )
+        except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.ProgrammingError):
+            # N workers started at once on an empty database all create Optuna's tables;
+            # PostgreSQL refuses all but one (duplicate type/table). The tables now exist.
+            if attempt == SCHEMA_ATTEMPTS - 1:
+                raise
+            time.sleep(0.5 * (attempt + 1))
+    raise AssertionError("unreachable")
 
 
 @contextlib.contextmanager

@@ -1,0 +1,261 @@
+"""rl-zoo3 integration: registration, the sampler, the per-slot statistic, configs, end to end."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import optuna
+import pytest
+import yaml
+from stable_baselines3.common.monitor import Monitor
+
+import envs
+from sb3_d3ql import D3QL, tuning, zoo
+from sb3_d3ql.train import UAV_EVAL_SLOTS, zoo_argv
+
+UAV_IDS = tuple(envs.ENV_IDS)
+CONFIGS = {"d3ql": "D3QL", "dqn": "DQN", "qrdqn": "QRDQN"}
+
+
+def cli(*args: str) -> list[str]:
+    """The ``sb3-d3ql`` console script (or its module when the script is not on PATH)."""
+    script = shutil.which("sb3-d3ql", path=os.path.dirname(sys.executable))
+    return [script, *args] if script else [sys.executable, "-m", "sb3_d3ql.cli", *args]
+
+
+def test_register_fills_the_zoo_tables_in_place():
+    from rl_zoo3 import ALGOS
+    from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
+    from stable_baselines3 import DQN
+
+    zoo.register()
+    zoo.register()  # idempotent
+    assert ALGOS["d3ql"] is D3QL
+    assert ALGOS["dqn"] is DQN  # the zoo's own entries are untouched
+    assert HYPERPARAMS_SAMPLER["d3ql"] is tuning.sample_d3ql_params
+    assert HYPERPARAMS_CONVERTER["d3ql"] is tuning.convert_d3ql_params
+    # The zoo's modules see the same dicts (their names were imported before register())
+    import rl_zoo3.exp_manager as exp_manager
+
+    assert exp_manager.ALGOS["d3ql"] is D3QL
+    assert exp_manager.HYPERPARAMS_SAMPLER["d3ql"] is tuning.sample_d3ql_params
+    for env_id in UAV_IDS:
+        assert env_id in gym.envs.registry
+
+
+def test_sampler_gives_valid_d3ql_kwargs_over_its_space():
+    """Every sampled point builds a D3QL; the zoo conventions are converted as documented."""
+    env = gym.make("UAVDataCollection-v0")
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=3))
+    gammas, aggregations, double_qs = [], set(), set()
+    for _ in range(24):
+        trial = study.ask()
+        kwargs = tuning.sample_d3ql_params(trial, 0, 1, {})
+        assert set(kwargs["policy_kwargs"]) == {"net_arch", "dueling_aggregation"}
+        assert kwargs["gradient_steps"] == trial.params["gradient_steps"]  # not train_freq
+        assert kwargs["batch_size"] == 2 ** trial.params["batch_size_pow"]
+        assert kwargs["gamma"] == pytest.approx(trial.user_attrs["gamma"])
+        assert trial.user_attrs["worker"] == tuning.worker_name()
+        model = D3QL("MlpPolicy", env, device="cpu", **{**kwargs, "buffer_size": 100})
+        assert (
+            model.policy.q_net.dueling_aggregation == kwargs["policy_kwargs"]["dueling_aggregation"]
+        )
+        assert model.double_q is kwargs["double_q"]
+        gammas.append(kwargs["gamma"])
+        aggregations.add(kwargs["policy_kwargs"]["dueling_aggregation"])
+        double_qs.add(kwargs["double_q"])
+        study.tell(trial, 0.0)
+    assert min(gammas) >= 0.9 and max(gammas) < 1.0
+    assert any(g >= 0.99 for g in gammas)
+    assert aggregations == {"mean", "max"} and double_qs == {True, False}
+
+
+def test_converter_reads_back_a_trials_params():
+    """``--trial-id`` loads params through HYPERPARAMS_CONVERTER: same kwargs as the sampler."""
+    trial = optuna.trial.FixedTrial(
+        {
+            "one_minus_gamma": 0.005,
+            "learning_rate": 3e-4,
+            "batch_size_pow": 6,
+            "buffer_size": 50_000,
+            "learning_starts": 1_000,
+            "exploration_fraction": 0.2,
+            "exploration_final_eps": 0.02,
+            "target_update_interval": 500,
+            "train_freq": 8,
+            "gradient_steps": 2,
+            "n_steps": 3,
+            "net_arch": "medium",
+            "dueling_aggregation": "max",
+            "double_q": False,
+        }
+    )
+    sampled = tuning.sample_d3ql_params(trial, 0, 1, {})
+    assert sampled == tuning.convert_d3ql_params(trial.params)
+    assert sampled["gamma"] == pytest.approx(0.995)
+    assert sampled["policy_kwargs"] == {"net_arch": [256, 256], "dueling_aggregation": "max"}
+    assert sampled["gradient_steps"] == 2 and sampled["train_freq"] == 8
+    assert sampled["n_steps"] == 3 and sampled["double_q"] is False
+
+
+def test_per_slot_statistic_is_return_over_length():
+    slots = 37
+    rewards, info, truncated, steps = [], {}, False, 0
+    env = zoo.PerSlotEpisodeStatistics(
+        Monitor(gym.make("UAVDataCollection-v0", max_episode_steps=slots))
+    )
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    while not truncated:
+        _, reward, terminated, truncated, info = env.step(int(rng.integers(env.action_space.n)))
+        rewards.append(reward)
+        steps += 1
+        assert not terminated
+        if not truncated:
+            assert "episode" not in info
+    assert steps == slots
+    assert info["episode"]["l"] == slots
+    assert info["episode"]["return"] == pytest.approx(sum(rewards), abs=1e-5)
+    assert info["episode"]["r"] == pytest.approx(sum(rewards) / slots, abs=1e-6)
+
+
+def test_train_argv_defaults_only_fill_absent_flags(tmp_path):
+    argv = ["--algo", "d3ql", "--env", "UAVDataCollection-v0", "--env-kwargs", "t_b:20"]
+    out = zoo_argv(argv)
+    assert out[: len(argv)] == argv
+    extra = out[len(argv) :]
+    assert extra[extra.index("--conf-file") + 1] == str(zoo.config_dir() / "d3ql.yml")
+    eval_kwargs = extra[extra.index("--eval-env-kwargs") + 1 : extra.index("--eval-episodes")]
+    assert eval_kwargs == ["t_b:20", f"max_episode_steps:{UAV_EVAL_SLOTS}"]
+    assert "--storage" not in extra  # no -optimize
+
+    # Explicit flags win; -optimize gets a persistent storage and a fixed study name
+    argv = [
+        "--algo",
+        "dqn",
+        "--env",
+        "UAVDataCollectionArrival-v0",
+        "-conf",
+        "my.yml",
+        "--eval-episodes",
+        "3",
+        "-optimize",
+        "-f",
+        str(tmp_path),
+    ]
+    extra = zoo_argv(argv)[len(argv) :]
+    assert "--conf-file" not in extra and "--eval-episodes" not in extra
+    assert extra[extra.index("--storage") + 1] == f"sqlite:///{tmp_path.resolve()}/dqn/optuna.db"
+    assert extra[extra.index("--study-name") + 1] == "dqn_UAVDataCollectionArrival-v0"
+
+    # Non-UAV env with an algorithm rl-zoo3 ships: nothing is added
+    assert zoo_argv(["--algo", "dqn", "--env", "CartPole-v1"]) == [
+        "--algo",
+        "dqn",
+        "--env",
+        "CartPole-v1",
+    ]
+
+
+@pytest.mark.parametrize("algo", sorted(CONFIGS))
+def test_configs_have_every_uav_entry_and_build_their_model(algo):
+    """Each entry is read and preprocessed by the zoo's own code, then builds its algorithm."""
+    from rl_zoo3.exp_manager import ExperimentManager
+    from rl_zoo3.utils import ALGOS
+
+    zoo.register()
+    path = zoo.config_dir() / f"{algo}.yml"
+    entries = yaml.safe_load(path.read_text())
+    expected = set(UAV_IDS) | ({"CartPole-v1"} if algo == "d3ql" else set())
+    assert expected <= set(entries)
+    for env_id in sorted(expected):
+        manager = ExperimentManager(None, algo, env_id, "unused", config=str(path), n_timesteps=10)  # type: ignore[arg-type]
+        hyperparams, _ = manager.read_hyperparameters()
+        hyperparams, wrapper, callbacks, _ = manager._preprocess_hyperparams(hyperparams)
+        if env_id in UAV_IDS:
+            assert wrapper is not None
+            assert isinstance(wrapper(gym.make(env_id)), zoo.PerSlotEpisodeStatistics)
+            assert [type(c).__name__ for c in callbacks] == ["UAVMetricsCallback"]
+        hyperparams["buffer_size"] = 100
+        model = ALGOS[algo](env=gym.make(env_id), device="cpu", **hyperparams)
+        assert type(model).__name__ == CONFIGS[algo]
+
+
+def test_end_to_end_train_then_load_and_evaluate(tmp_path):
+    """``sb3-d3ql train`` on M_S for 2000 steps; the saved model loads with D3QL.load."""
+    eval_slots = 1000
+    subprocess.run(
+        cli(
+            "train",
+            "--algo",
+            "d3ql",
+            "--env",
+            "UAVDataCollection-v0",
+            "-n",
+            "2000",
+            "--seed",
+            "3",
+            "--eval-freq",
+            "1000",
+            "--eval-env-kwargs",
+            f"max_episode_steps:{eval_slots}",
+            "--save-freq",
+            "1000",
+            "--num-threads",
+            "1",
+            "-params",
+            "learning_starts:100",
+        ),
+        cwd=tmp_path,
+        check=True,
+        capture_output=True,
+    )
+    run = tmp_path / "logs" / "d3ql" / "UAVDataCollection-v0_1"
+    model = D3QL.load(run / "UAVDataCollection-v0.zip", device="cpu")
+    entry = yaml.safe_load((zoo.config_dir() / "d3ql.yml").read_text())["UAVDataCollection-v0"]
+    policy_kwargs = eval(entry["policy_kwargs"])
+    assert model.num_timesteps == 2000
+    assert model.learning_starts == 100  # -params overrides the YAML
+    assert model.gamma == pytest.approx(entry["gamma"])
+    assert model.double_q is entry["double_q"]
+    assert model.policy.q_net.dueling_aggregation == policy_kwargs["dueling_aggregation"]
+    assert model._n_updates > 0
+    # Checkpoints (--save-freq) and evaluations (--eval-freq) of the zoo's own callbacks
+    assert (run / "rl_model_1000_steps.zip").is_file()
+    assert (run / "rl_model_2000_steps.zip").is_file()
+    evaluations = np.load(run / "evaluations.npz")
+    np.testing.assert_array_equal(evaluations["timesteps"], [1000, 2000])
+    np.testing.assert_array_equal(evaluations["ep_lengths"], [[eval_slots], [eval_slots]])
+    # Per-slot averages (PerSlotEpisodeStatistics), not 1500-slot returns
+    config = envs.UAVConfig.source()
+    assert np.all(evaluations["results"] >= config.r_b_floor)
+    assert np.all(evaluations["results"] <= config.omega + config.w1)
+    # The loaded greedy policy, in the paper's metric, and the zoo's record of the same policy
+    result = envs.evaluate(model, "M_S", n_slots=eval_slots, seed=0)
+    assert config.r_b_floor <= result.average_reward <= config.omega + config.w1
+    assert result.n_slots == eval_slots
+
+    enjoy = subprocess.run(
+        cli(
+            "enjoy",
+            "--algo",
+            "d3ql",
+            "--env",
+            "UAVDataCollection-v0",
+            "--no-render",
+            "-n",
+            "300",
+            "--deterministic",
+        ),
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
+    assert enjoy.returncode == 0, enjoy.stderr[-2000:]
+    assert "Loading" in enjoy.stdout and str(Path("logs/d3ql")) in enjoy.stdout
