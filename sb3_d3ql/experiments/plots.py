@@ -31,6 +31,7 @@ STYLES: dict[str, tuple[str, str, str]] = {
     "d3ql_nora": ("tab:purple", "x", "-"),
     "d3ql_tl": ("tab:red", "*", "-"),
     "optimum": ("black", "", "--"),
+    "optimum_nora": ("tab:cyan", "", "--"),
     "optimum_discounted": ("tab:olive", "P", "-."),
 }
 METRICS = {
@@ -202,7 +203,9 @@ def plot_sweep(runs: pd.DataFrame, sweep: str, path: Path) -> Path:
         ax.set_xlabel(axis_label)
         ax.set_ylabel(metric_label)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 5), fontsize=9,
+               bbox_to_anchor=(0.5, -0.12))  # fmt: skip
     fig.suptitle(f"{figure}: varying {axis_label}")
     return save(fig, path)
 
@@ -220,8 +223,11 @@ def plot_discount(runs: pd.DataFrame, path: Path) -> Path:
         disc["average_reward"],
         "P-",
         color="tab:olive",
-        label="exact discounted optimum, scored by average reward",
+        label="exact discounted optimum: average reward (simulated)",
     )
+    if "exact_gain" in disc and disc["exact_gain"].notna().any():
+        ax.semilogx(1 - disc["value"], disc["exact_gain"], "o", mfc="none", color="black",
+                    markersize=9, label="same policy: exact average reward (solver)")  # fmt: skip
     ax.invert_xaxis()
     for algorithm, style in (("optimum", "--"), ("lowest", ":")):
         rows = runs[runs["algorithm"] == algorithm]

@@ -148,11 +148,12 @@ def runs_table(records: Sequence[dict[str, Any]]) -> pd.DataFrame:
 
 
 def summary_table(runs: pd.DataFrame) -> str:
-    """Markdown table: mean (min-max over seeds) of each metric per setting and algorithm."""
+    """Markdown table: mean (min-max over seeds) of each metric per setting and algorithm;
+    ``exact gain`` is the solver's exact average reward per slot of the policy (solver rows)."""
     lines = [
         "| setting | algorithm | runs | avg reward/slot | throughput (pkt/slot) | "
-        "energy (units/slot) | returns (vol./forced) | budget (steps) |",
-        "|---|---|---|---|---|---|---|---|",
+        "energy (units/slot) | returns (vol./forced) | budget (steps) | exact gain |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     runs = runs.copy()
     runs["_order"] = runs["value"].fillna(-1.0)
@@ -164,11 +165,13 @@ def summary_table(runs: pd.DataFrame) -> str:
                 return f"{values.iloc[0]:.4f}"
             return f"{values.mean():.4f} ({values.min():.3f}..{values.max():.3f})"
 
+        gains = g["exact_gain"].dropna().astype(float)
+        gain = f"{gains.mean():.4f}" if len(gains) else ""
         lines.append(
             f"| {setting} | {plots.label(algorithm)} | {len(g)} | {cell('average_reward')} | "
             f"{cell('throughput')} | {cell('energy_per_slot')} | "
             f"{g['voluntary_returns'].mean():.0f}/{g['forced_returns'].mean():.0f} | "
-            f"{int(g['budget'].max())} |"
+            f"{int(g['budget'].max())} | {gain} |"
         )
     return "\n".join(lines) + "\n"
 

@@ -150,7 +150,9 @@ def _optimum(criterion: str, allow_return: bool = True) -> Callable[[RunSpec], A
         if criterion == "discounted":
             gamma = 0.9 if spec.value is None or spec.sweep is not None else float(spec.value)
         result = solve(config, criterion=criterion, gamma=gamma)
-        extra = {"exact_gain": float(result.gain)} if criterion == "average" else {}
+        # Exact average reward per slot of the policy from (0, E) (eq. 5, whatever criterion).
+        gain = result.gain if criterion == "average" else result.policy_gain
+        extra = {"exact_gain": float(gain)}
         return result.policy, config, extra, []
 
     return run
