@@ -259,3 +259,57 @@ def test_end_to_end_train_then_load_and_evaluate(tmp_path):
     )
     assert enjoy.returncode == 0, enjoy.stderr[-2000:]
     assert "Loading" in enjoy.stdout and str(Path("logs/d3ql")) in enjoy.stdout
+
+
+def test_transfer_callback_declared_in_yaml_makes_a_d3ql_tl_run(tmp_path, monkeypatch):
+    """A D3QL-TL run is one config entry: ``sb3_d3ql.TransferCallback`` under ``callback:``."""
+    from stable_baselines3.common.save_util import load_from_pkl
+
+    from sb3_d3ql.train import main
+
+    monkeypatch.chdir(tmp_path)
+    quiet = ["--eval-freq", "-1", "--verbose", "0", "--seed", "0", "--save-replay-buffer"]
+    main(["--algo", "d3ql", "--env", "UAVDataCollection-v0", "-n", "400", *quiet])
+    source = tmp_path / "logs" / "d3ql" / "UAVDataCollection-v0_1"
+
+    entries = yaml.safe_load((zoo.config_dir() / "d3ql.yml").read_text())
+    target = dict(entries["UAVDataCollectionTrajectory-v0"])
+    target["callback"] = [
+        "sb3_d3ql.callbacks.UAVMetricsCallback",
+        {
+            "sb3_d3ql.TransferCallback": {
+                "source": str(source / "UAVDataCollection-v0.zip"),
+                "mode": "hybrid",
+                "experiences": str(source / "replay_buffer.pkl"),
+                "n_experiences": 300,
+            }
+        },
+    ]
+    conf = tmp_path / "tl.yml"
+    conf.write_text(yaml.safe_dump({"UAVDataCollectionTrajectory-v0": target}))
+    # No gradient step in the target run: its weights are the transferred ones
+    override = ["--conf-file", str(conf), "-params", "learning_starts:100000"]
+    main(
+        [
+            "--algo",
+            "d3ql",
+            "--env",
+            "UAVDataCollectionTrajectory-v0",
+            "-n",
+            "200",
+            *quiet,
+            *override,
+        ]
+    )
+    run = tmp_path / "logs" / "d3ql" / "UAVDataCollectionTrajectory-v0_1"
+    source_model = D3QL.load(source / "UAVDataCollection-v0.zip", device="cpu")
+    target_model = D3QL.load(run / "UAVDataCollectionTrajectory-v0.zip", device="cpu")
+    for name, tensor in source_model.policy.state_dict().items():
+        np.testing.assert_array_equal(tensor.numpy(), target_model.policy.state_dict()[name])
+    # 300 source experiences, then the target's own 200 slots
+    source_buffer = load_from_pkl(source / "replay_buffer.pkl")
+    target_buffer = load_from_pkl(run / "replay_buffer.pkl")
+    assert target_buffer.pos == 300 + 200
+    transferred = target_buffer.observations[:300, 0]
+    source_rows = {tuple(o) for o in source_buffer.observations[: source_buffer.pos, 0]}
+    assert all(tuple(o) in source_rows for o in transferred)
