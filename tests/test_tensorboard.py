@@ -41,7 +41,7 @@ def test_training_writes_sb3_and_uav_scalars(tmp_path, monkeypatch):
     events = EventAccumulator(str(runs[0]))
     events.Reload()
     tags = set(events.Tags()["scalars"])
-    assert SB3_TAGS | UAV_TAGS <= tags
+    assert tags >= SB3_TAGS | UAV_TAGS
 
     def series(tag):
         scalars = events.Scalars(tag)
