@@ -53,11 +53,10 @@ def set_weights(q_net, seed: int) -> dict[str, np.ndarray]:
         "wa": rng.normal(size=(N_ACTIONS, 3)),
         "ba": rng.normal(size=N_ACTIONS),
     }
+    # both streams linear: one layer, output 0 = V, outputs 1.. = D
     with th.no_grad():
-        q_net.value_net[0].weight.copy_(th.as_tensor(weights["wv"]))
-        q_net.value_net[0].bias.copy_(th.as_tensor(weights["bv"]))
-        q_net.advantage_net[0].weight.copy_(th.as_tensor(weights["wa"]))
-        q_net.advantage_net[0].bias.copy_(th.as_tensor(weights["ba"]))
+        q_net.streams_head.weight.copy_(th.as_tensor(np.vstack((weights["wv"], weights["wa"]))))
+        q_net.streams_head.bias.copy_(th.as_tensor(np.concatenate((weights["bv"], weights["ba"]))))
     return weights
 
 

@@ -74,8 +74,24 @@ def test_aggregations_differ_on_same_streams():
 def test_list_net_arch_means_shared_layers_with_linear_streams():
     q_net = make_policy(net_arch=[32, 16]).q_net
     assert linears(q_net.shared_net) == [(3, 32), (32, 16)]
-    assert linears(q_net.value_net) == [(16, 1)]
-    assert linears(q_net.advantage_net) == [(16, 4)]
+    # both streams are linear: one layer holds them, output 0 = V, outputs 1..4 = D
+    assert q_net.value_net is None and q_net.advantage_net is None
+    assert linears(q_net.streams_head) == [(16, 1 + 4)]
+    obs = observations(8)
+    with th.no_grad():
+        value, advantage = q_net.forward_streams(obs)
+        out = q_net.streams_head(q_net.shared_net(obs))
+    th.testing.assert_close(value, out[:, :1])
+    th.testing.assert_close(advantage, out[:, 1:])
+    # no extra entry in the state dict (the aggregation matrix is not saved)
+    assert set(q_net.state_dict()) == {
+        "shared_net.0.weight",
+        "shared_net.0.bias",
+        "shared_net.2.weight",
+        "shared_net.2.bias",
+        "streams_head.weight",
+        "streams_head.bias",
+    }
 
 
 def test_dict_net_arch_sets_each_part():
@@ -88,9 +104,11 @@ def test_dict_net_arch_sets_each_part():
     assert linears(q_net.shared_net) == []
     assert linears(q_net.value_net) == [(3, 8), (8, 1)]
     assert linears(q_net.advantage_net) == [(3, 4)]
+    assert q_net.streams_head is None
 
 
 def test_default_hidden_layers_match_sb3_dqn():
+    """Same hidden layers as SB3's DQN; its output layer becomes the two linear streams."""
     env = gym.make("CartPole-v1")
     d3ql, dqn = D3QL("MlpPolicy", env), DQN("MlpPolicy", env)
     hidden = linears(dqn.q_net)[:-1]
@@ -163,7 +181,7 @@ def test_cnn_policy_on_images():
     assert isinstance(policy.q_net.features_extractor, NatureCNN)
     # as SB3's DQN with NatureCNN: no shared hidden layer by default, streams on the features
     assert linears(policy.q_net.shared_net) == []
-    assert linears(policy.q_net.advantage_net) == [(512, 4)]
+    assert linears(policy.q_net.streams_head) == [(512, 1 + 4)]
     images = th.randint(0, 256, (2, 1, 36, 36), dtype=th.uint8)
     with th.no_grad():
         value, _ = policy.q_net.forward_streams(images.float())

@@ -13,6 +13,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import (
     GymEnv,
     MaybeCallback,
+    PyTorchObs,
     ReplayBufferSamples,
     Schedule,
 )
@@ -134,12 +135,19 @@ class D3QL(DQN):
             _init_setup_model=_init_setup_model,
         )
 
-    def compute_target_q_values(self, replay_data: ReplayBufferSamples) -> th.Tensor:
+    def compute_target_q_values(
+        self, replay_data: ReplayBufferSamples, online_next_q_values: th.Tensor | None = None
+    ) -> th.Tensor:
         """TD targets ``G`` of a batch, shape ``(batch, 1)``, without gradient.
 
         Double-Q (eq. 16) if ``double_q``, else the max target; minus the advantage-learning
         gap if ``al_alpha > 0``. Rewards and ``discounts`` (``gamma^k``) come from the replay
         buffer, so n-step returns need nothing more.
+
+        :param replay_data: a batch of the replay buffer
+        :param online_next_q_values: ``Q(s', .)`` of the online network, ``(batch, n_actions)``,
+            if already computed (``train`` does, in the same pass as ``Q(s, .)``); else computed
+            here when ``double_q``.
         """
         # For n-step replay, the discount factor is gamma**n_steps (when no early termination)
         discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
@@ -147,7 +155,9 @@ class D3QL(DQN):
             next_q_values = self.q_net_target(replay_data.next_observations)
             if self.double_q:
                 # The online network selects the action, the target network evaluates it
-                next_actions = self.q_net(replay_data.next_observations).argmax(dim=1, keepdim=True)
+                if online_next_q_values is None:
+                    online_next_q_values = self.q_net(replay_data.next_observations)
+                next_actions = online_next_q_values.argmax(dim=1, keepdim=True)
                 next_q_values = th.gather(next_q_values, dim=1, index=next_actions)
             else:
                 next_q_values = next_q_values.max(dim=1, keepdim=True).values
@@ -170,10 +180,20 @@ class D3QL(DQN):
         losses = []
         for _ in range(gradient_steps):
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-            target_q_values = self.compute_target_q_values(replay_data)
+            if self.double_q:
+                # One pass of the online network over s and s' (the s' half, used only through
+                # its argmax, carries no gradient)
+                q_values = self.q_net(
+                    _concat_observations(replay_data.observations, replay_data.next_observations)
+                )
+                current_q_values, online_next_q_values = q_values.split(len(q_values) // 2)
+                online_next_q_values = online_next_q_values.detach()
+            else:
+                current_q_values = self.q_net(replay_data.observations)
+                online_next_q_values = None
+            target_q_values = self.compute_target_q_values(replay_data, online_next_q_values)
 
             # Q-values of the actions taken, from the online network
-            current_q_values = self.q_net(replay_data.observations)
             current_q_values = th.gather(current_q_values, dim=1, index=replay_data.actions.long())
 
             # Huber loss (less sensitive to outliers), as SB3's DQN
@@ -182,7 +202,8 @@ class D3QL(DQN):
 
             self.policy.optimizer.zero_grad()
             loss.backward()
-            th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+            # (the online network's parameters: the target network's have no gradient)
+            th.nn.utils.clip_grad_norm_(self.q_net.parameters(), self.max_grad_norm)
             self.policy.optimizer.step()
 
         self._n_updates += gradient_steps
@@ -207,3 +228,10 @@ class D3QL(DQN):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
+
+
+def _concat_observations(first: PyTorchObs, second: PyTorchObs) -> PyTorchObs:
+    """Stack two observation batches (tensors, or dicts of tensors) along the batch axis."""
+    if isinstance(first, dict):
+        return {key: th.cat((first[key], second[key])) for key in first}  # type: ignore[index]
+    return th.cat((first, second))

@@ -150,18 +150,38 @@ class DuelingQNetwork(BasePolicy):
         action_dim = int(self.action_space.n)
         latent_dim = layers.shared[-1] if layers.shared else features_dim
         self.shared_net = nn.Sequential(*create_mlp(features_dim, -1, layers.shared, activation_fn))
-        self.value_net = nn.Sequential(*create_mlp(latent_dim, 1, layers.value, activation_fn))
-        self.advantage_net = nn.Sequential(
-            *create_mlp(latent_dim, action_dim, layers.advantage, activation_fn)
-        )
+        self.value_net: nn.Module | None = None
+        self.advantage_net: nn.Module | None = None
+        self.streams_head: nn.Linear | None = None
+        if layers.value or layers.advantage:
+            self.value_net = nn.Sequential(*create_mlp(latent_dim, 1, layers.value, activation_fn))
+            self.advantage_net = nn.Sequential(
+                *create_mlp(latent_dim, action_dim, layers.advantage, activation_fn)
+            )
+        else:
+            # Both streams are one linear layer of the same input: one layer computes them,
+            # output 0 is V(s) and outputs 1..n are D(s, .) (the same function and the same
+            # initialisation as two layers, in fewer operations).
+            self.streams_head = nn.Linear(latent_dim, 1 + action_dim)
+            # Eq. 14 on (V, D) as one product: Q = [V, D] @ M with M = [1; I - 1/n]
+            mean_aggregation = th.cat(
+                (th.ones(1, action_dim), th.eye(action_dim) - 1.0 / action_dim)
+            )
+            self.register_buffer("mean_aggregation", mean_aggregation, persistent=False)
 
     def forward_streams(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
         """The two streams: ``V(s)``, shape ``(batch, 1)``; ``D(s, a)``, ``(batch, n_actions)``."""
         latent = self.shared_net(self.extract_features(obs, self.features_extractor))
-        return self.value_net(latent), self.advantage_net(latent)
+        if self.streams_head is not None:
+            out = self.streams_head(latent)
+            return out[:, :1], out[:, 1:]
+        return self.value_net(latent), self.advantage_net(latent)  # type: ignore[misc]
 
     def forward(self, obs: PyTorchObs) -> th.Tensor:
         """Q-values ``(batch, n_actions)`` from the aggregated streams."""
+        if self.streams_head is not None and self.dueling_aggregation == "mean":
+            latent = self.shared_net(self.extract_features(obs, self.features_extractor))
+            return self.streams_head(latent) @ self.mean_aggregation
         value, advantage = self.forward_streams(obs)
         return dueling_aggregate(value, advantage, self.dueling_aggregation)
 
