@@ -137,7 +137,14 @@ def _need(name: str) -> Any:
 def _fixed(level: str) -> Callable[[RunSpec], Any]:
     def run(spec: RunSpec) -> tuple[Any, UAVConfig, dict[str, float], list[list[float]]]:
         config = spec.config()
-        return fixed_speed_policies(config)[level], config, {}, []
+        policy = fixed_speed_policies(config)[level]
+        extra = {}
+        if spec.experiment == "discount":  # the exact reference of that comparison
+            solver = _need("envs.solver:policy_gain"), _need("envs.solver:build_transition_table")
+            policy_gain, build_transition_table = solver
+            actions = np.full((config.loop_length, config.E + 1), policy.action, dtype=np.int64)
+            extra["exact_gain"] = float(policy_gain(build_transition_table(config), actions))
+        return policy, config, extra, []
 
     return run
 
@@ -151,7 +158,7 @@ def _optimum(criterion: str, allow_return: bool = True) -> Callable[[RunSpec], A
             gamma = 0.9 if spec.value is None or spec.sweep is not None else float(spec.value)
         result = solve(config, criterion=criterion, gamma=gamma)
         # Exact average reward per slot of the policy from (0, E) (eq. 5, whatever criterion).
-        gain = result.gain if criterion == "average" else result.policy_gain
+        gain = result.gain if criterion == "average" else result.policy_gain()
         extra = {"exact_gain": float(gain)}
         return result.policy, config, extra, []
 
