@@ -4,6 +4,7 @@
   puts in rl-zoo3's ``HYPERPARAMS_SAMPLER`` / ``HYPERPARAMS_CONVERTER`` under ``"d3ql"``. They
   follow the zoo's conventions (``one_minus_gamma``, ``batch_size_pow``, named ``net_arch``) by
   delegating to ``rl_zoo3.hyperparams_opt.convert_offpolicy_params``.
+- :func:`sample_qlearning_params` / :func:`convert_qlearning_params`: the same for ``"qlearning"``.
 - :func:`default_storage` / :func:`default_study_name`: where ``sb3-d3ql train -optimize`` keeps a
   study when no ``--storage`` is given (a SQLite file in the log folder, so an interrupted study
   resumes with nothing lost).
@@ -110,6 +111,34 @@ def convert_d3ql_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
         hyperparams["gradient_steps"] = gradient_steps
     if aggregation is not None:
         hyperparams["policy_kwargs"]["dueling_aggregation"] = aggregation
+    return hyperparams
+
+
+def sample_qlearning_params(
+    trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict[str, Any]
+) -> dict[str, Any]:
+    """Sample tabular Q-learning hyperparameters (rl-zoo3 sampler signature).
+
+    ``gamma = 1 - one_minus_gamma`` with ``one_minus_gamma`` log-uniform in ``[1e-4, 0.1]``;
+    ``learning_rate`` (the paper's beta) log-uniform in ``[0.01, 1]``; ``exploration_fraction``
+    in ``[0.05, 1]``; ``exploration_final_eps`` in ``[0, 0.1]``. Sets the ``gamma`` and
+    ``worker`` user attributes.
+    """
+    sampled = {
+        "one_minus_gamma": trial.suggest_float("one_minus_gamma", 1e-4, 0.1, log=True),
+        "learning_rate": trial.suggest_float("learning_rate", 0.01, 1.0, log=True),
+        "exploration_fraction": trial.suggest_float("exploration_fraction", 0.05, 1.0),
+        "exploration_final_eps": trial.suggest_float("exploration_final_eps", 0.0, 0.1),
+    }
+    trial.set_user_attr("gamma", 1.0 - sampled["one_minus_gamma"])
+    trial.set_user_attr("worker", worker_name())
+    return convert_qlearning_params(sampled)
+
+
+def convert_qlearning_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
+    """Turn the params of a Q-learning trial into ``QLearning`` keyword arguments."""
+    hyperparams = dict(sampled_params)
+    hyperparams["gamma"] = 1.0 - hyperparams.pop("one_minus_gamma")
     return hyperparams
 
 

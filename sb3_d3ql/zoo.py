@@ -64,6 +64,7 @@ def uav_env_ids() -> tuple[str, ...]:
 #: Algorithms this project adds to ``rl_zoo3.ALGOS``: zoo name -> "module:class".
 ZOO_ALGOS: dict[str, str] = {
     "d3ql": "sb3_d3ql.d3ql:D3QL",
+    "qlearning": "sb3_d3ql.qlearning:QLearning",
 }
 
 
@@ -77,9 +78,11 @@ def _load(target: str) -> Any:
 def register() -> None:
     """Add this project's algorithms, samplers and envs to rl-zoo3's tables (idempotent).
 
-    - ``rl_zoo3.ALGOS["d3ql"] = sb3_d3ql.D3QL``;
+    - ``rl_zoo3.ALGOS["d3ql"] = sb3_d3ql.D3QL``, ``ALGOS["qlearning"] = sb3_d3ql.QLearning``
+      (tabular; its constructor has the zoo's ``policy, env, ..., seed, verbose, device``);
     - ``HYPERPARAMS_SAMPLER["d3ql"] = sb3_d3ql.tuning.sample_d3ql_params`` and
-      ``HYPERPARAMS_CONVERTER["d3ql"] = sb3_d3ql.tuning.convert_d3ql_params``;
+      ``HYPERPARAMS_CONVERTER["d3ql"] = sb3_d3ql.tuning.convert_d3ql_params``, the same for
+      ``"qlearning"`` (:func:`~sb3_d3ql.tuning.sample_qlearning_params`);
     - ``import envs`` (the UAV ids), so ``--gym-packages envs`` is optional.
 
     Existing entries of rl-zoo3 (``dqn``, ``qrdqn``, ...) are left untouched.
@@ -94,6 +97,8 @@ def register() -> None:
         ALGOS[name] = _load(target)
     HYPERPARAMS_SAMPLER["d3ql"] = tuning.sample_d3ql_params
     HYPERPARAMS_CONVERTER["d3ql"] = tuning.convert_d3ql_params
+    HYPERPARAMS_SAMPLER["qlearning"] = tuning.sample_qlearning_params
+    HYPERPARAMS_CONVERTER["qlearning"] = tuning.convert_qlearning_params
 
 
 class PerSlotEpisodeStatistics(gym.Wrapper):

@@ -17,10 +17,11 @@ from stable_baselines3.common.monitor import Monitor
 
 import envs
 from sb3_d3ql import D3QL, tuning, zoo
+from sb3_d3ql.qlearning import QLearning
 from sb3_d3ql.train import UAV_EVAL_SLOTS, zoo_argv
 
 UAV_IDS = tuple(envs.ENV_IDS)
-CONFIGS = {"d3ql": "D3QL", "dqn": "DQN", "qrdqn": "QRDQN"}
+CONFIGS = {"d3ql": "D3QL", "dqn": "DQN", "qrdqn": "QRDQN", "qlearning": "QLearning"}
 
 
 def cli(*args: str) -> list[str]:
@@ -37,6 +38,8 @@ def test_register_fills_the_zoo_tables_in_place():
     zoo.register()
     zoo.register()  # idempotent
     assert ALGOS["d3ql"] is D3QL
+    assert ALGOS["qlearning"] is QLearning
+    assert HYPERPARAMS_SAMPLER["qlearning"] is tuning.sample_qlearning_params
     assert ALGOS["dqn"] is DQN  # the zoo's own entries are untouched
     assert HYPERPARAMS_SAMPLER["d3ql"] is tuning.sample_d3ql_params
     assert HYPERPARAMS_CONVERTER["d3ql"] is tuning.convert_d3ql_params
@@ -74,6 +77,19 @@ def test_sampler_gives_valid_d3ql_kwargs_over_its_space():
     assert min(gammas) >= 0.9 and max(gammas) < 1.0
     assert any(g >= 0.99 for g in gammas)
     assert aggregations == {"mean", "max"} and double_qs == {True, False}
+
+
+def test_qlearning_sampler_gives_valid_kwargs():
+    env = gym.make("UAVDataCollection-v0")
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+    for _ in range(10):
+        trial = study.ask()
+        kwargs = tuning.sample_qlearning_params(trial, 0, 1, {})
+        assert kwargs == tuning.convert_qlearning_params(trial.params)
+        model = QLearning("TabularPolicy", env, **kwargs)
+        assert model.gamma == pytest.approx(trial.user_attrs["gamma"])
+        assert 0.9 <= model.gamma < 1.0
+        study.tell(trial, 0.0)
 
 
 def test_converter_reads_back_a_trials_params():
@@ -182,7 +198,8 @@ def test_configs_have_every_uav_entry_and_build_their_model(algo):
             assert wrapper is not None
             assert isinstance(wrapper(gym.make(env_id)), zoo.PerSlotEpisodeStatistics)
             assert [type(c).__name__ for c in callbacks] == ["UAVMetricsCallback"]
-        hyperparams["buffer_size"] = 100
+        if "buffer_size" in hyperparams:
+            hyperparams["buffer_size"] = 100
         model = ALGOS[algo](env=gym.make(env_id), device="cpu", **hyperparams)
         assert type(model).__name__ == CONFIGS[algo]
 
