@@ -39,6 +39,7 @@ METRICS = {
     "throughput": "throughput (packets/slot)",
     "energy_per_slot": "energy consumption (units/slot)",
 }
+ZONE_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple")
 SPEED_COLOURS = {0: "tab:gray", 1: "tab:green", 3: "tab:orange", 5: "tab:red"}
 
 
@@ -114,7 +115,8 @@ def plot_policy(trace: pd.DataFrame, path: Path) -> Path:
     """Fig. 6b: energy level vs time slot for each traced policy, one panel per policy.
 
     Segments are coloured by the speed flown (their slope is the energy cost); returns are
-    marked (triangle: voluntary, cross: forced), and zone boundaries are shaded.
+    marked (triangle: voluntary, cross: forced); the zone flown over is shaded and labelled
+    ``z1..z4`` (white: away replacing the battery).
 
     :param trace: columns ``algorithm, slot, energy, zone, speed, voluntary_return,
         forced_return`` (``energy`` and ``zone`` are -1 while away replacing the battery).
@@ -127,18 +129,7 @@ def plot_policy(trace: pd.DataFrame, path: Path) -> Path:
         t = trace[trace["algorithm"] == algorithm].sort_values("slot")
         slots, energy = t["slot"].to_numpy(), t["energy"].to_numpy(dtype=float)
         zones, speeds = t["zone"].to_numpy(), t["speed"].to_numpy()
-        for z in sorted(set(zones) - {-1}):
-            ax.fill_between(
-                slots,
-                0,
-                1,
-                where=zones == z,
-                step="post",
-                alpha=0.08 + 0.06 * z,
-                color="tab:blue",
-                transform=ax.get_xaxis_transform(),
-                linewidth=0,
-            )
+        _shade_zones(ax, slots, zones)
         for i in range(len(slots) - 1):
             if energy[i] >= 0 and energy[i + 1] >= 0:
                 ax.plot(
@@ -155,7 +146,7 @@ def plot_policy(trace: pd.DataFrame, path: Path) -> Path:
             slots[forced], energy[forced], "x", color="black", markersize=8, label="forced return"
         )
         ax.set_ylabel("energy level (units)")
-        ax.set_title(f"{label(algorithm)}: zones shaded (darker = higher zone index)")
+        ax.set_title(label(algorithm), pad=14)
         ax.grid(alpha=0.3)
     handles = [
         plt.Line2D([], [], color=c, label=f"speed {v} m/slot")
@@ -170,6 +161,21 @@ def plot_policy(trace: pd.DataFrame, path: Path) -> Path:
     axes[-1, 0].set_xlabel("time slot")
     fig.suptitle("Fig. 6b: energy level vs time slot on $M_S$")
     return save(fig, path)
+
+
+def _shade_zones(ax: plt.Axes, slots: np.ndarray, zones: np.ndarray) -> None:
+    """Shade each stretch of slots spent in one zone (white: away at the station)."""
+    start = 0
+    for i in range(1, len(slots) + 1):
+        if i == len(slots) or zones[i] != zones[start]:
+            zone = int(zones[start])
+            if zone >= 0:
+                ax.axvspan(slots[start], slots[i - 1] + 1, color=ZONE_COLOURS[zone % 4],
+                           alpha=0.25, linewidth=0)  # fmt: skip
+                ax.text((slots[start] + slots[i - 1] + 1) / 2, 1.0, f"z{zone + 1}",
+                        transform=ax.get_xaxis_transform(), ha="center", va="bottom",
+                        fontsize=7)  # fmt: skip
+            start = i
 
 
 def plot_sweep(runs: pd.DataFrame, sweep: str, path: Path) -> Path:

@@ -65,7 +65,9 @@ class Preset:
     :param curve_points: evaluations along each learning curve (Fig. 6a), evenly spaced,
         the untrained policy (step 0) included.
     :param curve_eval_slots: slots of each learning-curve evaluation.
-    :param policy_slots: slots of the policy trace of Fig. 6b.
+    :param policy_slots: slots of the learner's policy trace of Fig. 6b.
+    :param reference_trace_slots: slots of the exact optimum's trace (long enough to show
+        its battery replacement).
     :param sweeps: sweep name -> values (Figs. 7-10).
     :param sweep_train_steps: training steps of the learner runs of the sweeps
         (default ``train_steps``).
@@ -82,6 +84,7 @@ class Preset:
     curve_points: int
     curve_eval_slots: int
     policy_slots: int = 100
+    reference_trace_slots: int = 300
     sweeps: dict[str, tuple[float, ...]] = field(default_factory=lambda: dict(PAPER_SWEEPS))
     sweep_train_steps: int | None = None
     hyperparameters: dict[str, dict[str, Any]] = field(default_factory=dict)

@@ -103,7 +103,7 @@ def build_grid(
             specs.append(_convergence_run(preset, "d3ql_tl", first))
         if algorithms is None or "optimum" in algorithms:
             specs.append(RunSpec(experiment, "optimum", first, eval_slots=preset.eval_slots,
-                                 trace_slots=preset.policy_slots))  # fmt: skip
+                                 trace_slots=preset.reference_trace_slots))  # fmt: skip
     elif experiment == "discount":
         for name in keep(["lowest", "optimum"]):
             specs.append(RunSpec(experiment, name, first, eval_slots=preset.eval_slots))
