@@ -285,6 +285,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--train-steps", type=int, help="override the preset's training steps")
     parser.add_argument("--sweep-train-steps", type=int, help="training steps of sweep learners")
     parser.add_argument("--eval-slots", type=int, help="override the evaluation slots")
+    parser.add_argument("--curve-eval-slots", type=int, help="slots per learning-curve point")
     parser.add_argument("--algorithms", nargs="+", choices=sorted(ALGORITHMS),
                         help="run only these algorithms")  # fmt: skip
     parser.add_argument("--out", type=Path, default=Path("results"), help="output directory")
@@ -297,7 +298,7 @@ def main(argv: list[str]) -> int:
     overrides: dict[str, Any] = {}
     if args.seeds:
         overrides["seeds"] = tuple(args.seeds)
-    for name in ("train_steps", "sweep_train_steps", "eval_slots"):
+    for name in ("train_steps", "sweep_train_steps", "eval_slots", "curve_eval_slots"):
         if getattr(args, name) is not None:
             overrides[name] = getattr(args, name)
     try:
