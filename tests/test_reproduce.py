@@ -152,3 +152,21 @@ def test_cli_has_reproduce_and_rejects_bad_input(tmp_path, capsys):
     runs = pd.read_csv(tmp_path / "discount.csv")
     assert sorted(runs["algorithm"]) == ["lowest", "optimum"]
     assert (tmp_path / "discount.png").read_bytes().startswith(PNG)
+
+
+def test_transfer_delegates_both_scenarios_to_the_transfer_runner(tmp_path, monkeypatch):
+    import sb3_d3ql.experiments.transfer as transfer
+
+    calls = []
+    monkeypatch.setattr(transfer, "main", lambda argv: calls.append(argv) or 0)
+    result = run_experiment("transfer", TINY.replace(transfer_args=("--quick",)), tmp_path,
+                            n_jobs=2)  # fmt: skip
+    assert [argv[argv.index("--scenario") + 1] for argv in calls] == ["1", "2"]
+    for argv in calls:
+        assert argv[0] == "--quick"
+        assert argv[argv.index("--out") + 1] == str(tmp_path / "transfer")
+        assert argv[argv.index("--jobs") + 1] == "2"
+    assert result["files"] == [tmp_path / "transfer"]
+    monkeypatch.setattr(transfer, "main", lambda argv: 1)
+    with pytest.raises(RuntimeError, match="exited with 1"):
+        run_experiment("transfer", TINY, tmp_path)
