@@ -55,10 +55,19 @@ class DecisionWrapper(gym.Wrapper):
     :param hold: slots a speed decision lasts (>= 1).
     :param segment: metres a speed decision lasts (>= 1), instead of ``hold``.
     :param gamma: per-slot discount applied to rewards inside a decision, in (0, 1].
+    :param reward_offset: a constant subtracted from every slot's reward, replenishing slots
+        included (reward centering). In the continuing task every policy loses the same
+        ``offset / (1 - gamma)``, so the optimal policy is unchanged, while the Q-values the
+        network must fit shrink from about ``0.6 / (1 - gamma)`` to their differences.
     """
 
     def __init__(
-        self, env: gym.Env, hold: int = 1, segment: int | None = None, gamma: float = 1.0
+        self,
+        env: gym.Env,
+        hold: int = 1,
+        segment: int | None = None,
+        gamma: float = 1.0,
+        reward_offset: float = 0.0,
     ) -> None:
         super().__init__(env)
         if not isinstance(env.unwrapped, UAVDataCollectionEnv):
@@ -69,6 +78,9 @@ class DecisionWrapper(gym.Wrapper):
         if not 0.0 < gamma <= 1.0:
             raise ValueError(f"gamma must be in (0, 1], got {gamma!r}")
         self.gamma = float(gamma)
+        if not np.isfinite(reward_offset):
+            raise ValueError(f"reward_offset must be a finite number, got {reward_offset!r}")
+        self.reward_offset = float(reward_offset)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Run one decision: a held speed, or a whole return and replenishment."""
@@ -79,7 +91,7 @@ class DecisionWrapper(gym.Wrapper):
         while True:
             s_before = uav.state[0]
             obs, reward, terminated, truncated, info = self.env.step(action)
-            total += discount * reward
+            total += discount * (reward - self.reward_offset)
             discount *= self.gamma
             slots += 1
             metres += (info["position"] - s_before) % uav.model.L if info["energy_used"] else 0

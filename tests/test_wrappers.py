@@ -199,3 +199,11 @@ def test_reset_into_a_given_state_is_validated():
         env.reset(options={"state": (240, 10)})
     with pytest.raises(ValueError, match=r"options\['state'\] must be integers"):
         env.reset(options={"state": (1, 301)})
+
+
+def test_reward_offset_is_charged_on_every_slot_replenishment_included():
+    env = wrapped(hold=2, reward_offset=0.5, p=(0.0,) * 4)
+    _, reward, _, _, _ = env.step(1)
+    assert reward == pytest.approx(2 * (1 - 0.3226 * 2 - 0.5))
+    _, reward, _, _, info = env.step(RETURN)  # s = 2: 10 + 2 * 2 slots, floor reward
+    assert reward == pytest.approx(-10 - 0.5 * info["slots"]) and info["slots"] == 14
