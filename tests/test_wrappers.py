@@ -11,9 +11,13 @@ from envs.wrappers import DecisionWrapper, HoldPolicy
 from sb3_d3ql.semi_mdp import SemiMDPReplayBuffer
 
 
-def wrapped(hold=1, gamma=1.0, segment=None, **overrides):
+def wrapped(hold=1, gamma=1.0, segment=None, reward_offset=0.0, **overrides):
     env = DecisionWrapper(
-        UAVDataCollectionEnv(**overrides), hold=hold, segment=segment, gamma=gamma
+        UAVDataCollectionEnv(**overrides),
+        hold=hold,
+        segment=segment,
+        gamma=gamma,
+        reward_offset=reward_offset,
     )
     env.reset(seed=0)
     return env
