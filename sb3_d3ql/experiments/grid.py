@@ -49,6 +49,15 @@ from optuna.trial import TrialState
 
 from sb3_d3ql.experiments.runners import RunSpec, execute
 
+
+def _default_file_mode() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+#: Mode of the files written, as ``open()`` would make them (``mkstemp`` makes them 0600).
+FILE_MODE = _default_file_mode()
 #: Heartbeat of RDB storages (seconds) and the silence after which a trial is stale.
 HEARTBEAT_INTERVAL = 5
 GRACE_PERIOD = 30
@@ -118,6 +127,7 @@ def write_record(out: Path, record: dict[str, Any]) -> bool:
             json.dump(record, f)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, FILE_MODE)
         try:
             os.link(tmp, path)
         except FileExistsError:

@@ -18,6 +18,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
+from sb3_d3ql.experiments.grid import FILE_MODE
 from sb3_d3ql.experiments.presets import SWEEP_AXES
 from sb3_d3ql.experiments.runners import ALGORITHMS
 
@@ -57,6 +58,7 @@ def save(fig: plt.Figure, path: Path) -> Path:
     os.close(fd)
     try:
         fig.savefig(tmp, dpi=120, bbox_inches="tight")
+        os.chmod(tmp, FILE_MODE)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

@@ -34,7 +34,7 @@ from typing import Any
 import pandas as pd
 
 from sb3_d3ql.experiments import plots
-from sb3_d3ql.experiments.grid import run_grid
+from sb3_d3ql.experiments.grid import FILE_MODE, run_grid
 from sb3_d3ql.experiments.presets import PRESETS, SWEEP_AXES, Preset, get_preset
 from sb3_d3ql.experiments.runners import ALGORITHMS, FIXED_SPEEDS, LEARNERS, RunSpec
 
@@ -134,6 +134,7 @@ def write_text(path: Path, text: str) -> None:
     try:
         with os.fdopen(fd, "w") as f:
             f.write(text)
+        os.chmod(tmp, FILE_MODE)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
