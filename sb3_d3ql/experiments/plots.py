@@ -40,7 +40,7 @@ METRICS = {
     "throughput": "throughput (packets/slot)",
     "energy_per_slot": "energy consumption (units/slot)",
 }
-ZONE_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple")
+ZONE_COLOURS = ("0.55", "0.75", "0.4", "0.85")
 SPEED_COLOURS = {0: "tab:gray", 1: "tab:green", 3: "tab:orange", 5: "tab:red"}
 
 
@@ -134,14 +134,8 @@ def plot_policy(trace: pd.DataFrame, path: Path) -> Path:
         _shade_zones(ax, slots, zones)
         for i in range(len(slots) - 1):
             if energy[i] >= 0 and energy[i + 1] >= 0:
-                ax.plot(
-                    slots[i : i + 2],
-                    energy[i : i + 2],
-                    color=SPEED_COLOURS.get(int(speeds[i]), "k"),
-                    linewidth=1.5,
-                )
-        working = energy >= 0
-        ax.plot(slots[working], energy[working], "k.", markersize=3)
+                ax.plot(slots[i : i + 2], energy[i : i + 2], linewidth=2.5,
+                        color=SPEED_COLOURS.get(int(speeds[i]), "k"))  # fmt: skip
         vol, forced = t["voluntary_return"].to_numpy(bool), t["forced_return"].to_numpy(bool)
         ax.plot(slots[vol], energy[vol], "v", color="tab:red", markersize=8, label="return")
         ax.plot(
@@ -173,7 +167,7 @@ def _shade_zones(ax: plt.Axes, slots: np.ndarray, zones: np.ndarray) -> None:
             zone = int(zones[start])
             if zone >= 0:
                 ax.axvspan(slots[start], slots[i - 1] + 1, color=ZONE_COLOURS[zone % 4],
-                           alpha=0.25, linewidth=0)  # fmt: skip
+                           alpha=0.3, linewidth=0)  # fmt: skip
                 ax.text((slots[start] + slots[i - 1] + 1) / 2, 1.0, f"z{zone + 1}",
                         transform=ax.get_xaxis_transform(), ha="center", va="bottom",
                         fontsize=7)  # fmt: skip
