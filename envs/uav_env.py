@@ -48,6 +48,9 @@ class UAVDataCollectionEnv(gym.Env):
     :param config: a :class:`UAVConfig` or a scenario name (``"M_S"``, ``"M_T1"``, ``"M_T2"``);
         ``None`` is ``M_S``.
     :param render_mode: ``None`` or ``"rgb_array"``.
+    :param random_start: a training aid (exploring starts): ``reset()`` draws the working state
+        uniformly (``s`` in ``[0, L)``, ``e`` in ``[1, E]``) from the seeded generator instead
+        of ``(0, E)``. Evaluations (``envs.evaluate``) always start at ``(0, E)``.
     :param overrides: fields of the config to change, e.g. ``t_b=20``.
     """
 
@@ -57,6 +60,7 @@ class UAVDataCollectionEnv(gym.Env):
         self,
         config: UAVConfig | str | None = None,
         render_mode: str | None = None,
+        random_start: bool = False,
         **overrides: Any,
     ) -> None:
         if config is None:
@@ -74,6 +78,9 @@ class UAVDataCollectionEnv(gym.Env):
                 f"got {render_mode!r}"
             )
         self.render_mode = render_mode
+        if not isinstance(random_start, (bool, np.bool_)):
+            raise ValueError(f"random_start must be True or False, got {random_start!r}")
+        self.random_start = bool(random_start)
         model = self.config.model
         self.model = model
         self.observation_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
@@ -105,10 +112,19 @@ class UAVDataCollectionEnv(gym.Env):
         """Start at ``s = 0`` with ``e = E``; ``seed`` seeds the packet arrivals.
 
         ``options={"state": (s, e)}`` starts in another working state instead (``s`` in
-        ``[0, L)`` metres, ``e`` in ``[0, E]`` units): for tests, analysis and exploring starts.
+        ``[0, L)`` metres, ``e`` in ``[0, E]`` units), for tests and analysis; with
+        ``random_start`` the state is drawn at random.
         """
         super().reset(seed=seed)
-        s, e = (options or {}).get("state", (0, self.config.E))
+        if options and "state" in options:
+            s, e = options["state"]
+        elif self.random_start:
+            s, e = (
+                int(self.np_random.integers(self._L)),
+                int(self.np_random.integers(1, self.config.E + 1)),
+            )
+        else:
+            s, e = 0, self.config.E
         if not (0 <= s < self._L and 0 <= e <= self.config.E) or s != int(s) or e != int(e):
             raise ValueError(
                 f"options['state'] must be integers (s, e) with s in [0, {self._L - 1}] and "

@@ -10,10 +10,12 @@
   so the next observation is the resumed working state ``(x, y, 1)``, never the aliased
   ``(-1, -1, -1)`` whose true value depends on a countdown the agent cannot see.
 
-Each step's ``info["slots"]`` says how many slots it took; the reward is the sum of the slots'
-rewards discounted within the decision by ``gamma`` (``gamma=1``: plain sum). Learn with
-:class:`sb3_d3ql.semi_mdp.SemiMDPReplayBuffer`, which bootstraps with ``gamma ** slots``, so the
-learner optimises the per-slot discounted criterion over the policies that decide this way.
+Each step's ``info["slots"]`` says how many slots it took and ``info["slot_reward_sum"]`` the
+plain sum of their rewards; the reward returned is the sum of the slots' rewards (less
+``reward_offset`` each) discounted within the decision by ``gamma`` (``gamma=1``: plain sum).
+Learn with ``D3QL(..., semi_mdp=True)`` (:class:`sb3_d3ql.semi_mdp.SemiMDPReplayBuffer`), which
+bootstraps with ``gamma ** slots``, so the learner optimises the per-slot discounted criterion
+over the policies that decide this way.
 The policy is still scored in the per-slot MDP: :class:`HoldPolicy` replays each decision for
 its slots in the per-slot env (with ``hold=1`` and no segment, the Q-network acts per slot as
 it is).
@@ -85,13 +87,16 @@ class DecisionWrapper(gym.Wrapper):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Run one decision: a held speed, or a whole return and replenishment."""
         uav: UAVDataCollectionEnv = self.env.unwrapped
-        total, discount, slots, metres = 0.0, 1.0, 0, 0
+        total, discount, slots, metres, raw, energy_at_return = 0.0, 1.0, 0, 0, 0.0, -1
         sums = dict.fromkeys(SUMMED_KEYS, 0)
         flags = dict.fromkeys(ANY_KEYS, False)
         while True:
             s_before = uav.state[0]
             obs, reward, terminated, truncated, info = self.env.step(action)
             total += discount * (reward - self.reward_offset)
+            raw += reward
+            if info["energy_at_return"] >= 0:
+                energy_at_return = info["energy_at_return"]
             discount *= self.gamma
             slots += 1
             metres += (info["position"] - s_before) % uav.model.L if info["energy_used"] else 0
@@ -107,44 +112,15 @@ class DecisionWrapper(gym.Wrapper):
                 break
             if (metres >= self.segment) if self.segment else (slots >= self.hold):
                 break
-        info = {**info, **sums, **flags, "slots": slots}
+        info = {
+            **info,
+            **sums,
+            **flags,
+            "energy_at_return": energy_at_return,
+            "slots": slots,
+            "slot_reward_sum": raw,
+        }
         return obs, total, terminated, truncated, info
-
-
-class ExploringStarts(gym.Wrapper):
-    """Start each training episode in a uniformly random working state (exploring starts).
-
-    Positions ``s in [0, L)`` and energies ``e in [e_min, E]`` are drawn from the env's own
-    seeded generator, so the states an ``epsilon``-greedy learner would rarely reach (near the
-    station with little energy left) are visited from the start. A training-time device only:
-    evaluations start at ``s = 0``, ``e = E`` as the spec says.
-
-    :param env: a UAV env (possibly wrapped); :param e_min: lowest starting energy (units).
-    """
-
-    def __init__(self, env: gym.Env, e_min: int = 1) -> None:
-        super().__init__(env)
-        uav = env.unwrapped
-        if not isinstance(uav, UAVDataCollectionEnv):
-            raise ValueError(
-                f"ExploringStarts needs a UAVDataCollectionEnv, got {type(uav).__name__}"
-            )
-        if not isinstance(e_min, (int, np.integer)) or not 0 <= e_min <= uav.config.E:
-            raise ValueError(f"e_min must be an integer in [0, {uav.config.E}], got {e_min!r}")
-        self.e_min = int(e_min)
-
-    def reset(
-        self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Reset the wrapped env into a random working state (unless ``options`` gives one)."""
-        uav: UAVDataCollectionEnv = self.env.unwrapped
-        if seed is not None:
-            uav.reset(seed=seed)  # seed first, so the draw below is reproducible
-        if options is None or "state" not in options:
-            rng = uav.np_random
-            s, e = rng.integers(uav.model.L), rng.integers(self.e_min, uav.config.E + 1)
-            options = {**(options or {}), "state": (int(s), int(e))}
-        return self.env.reset(options=options)
 
 
 class HoldPolicy:

@@ -179,20 +179,23 @@ def test_d3ql_targets_use_the_semi_mdp_discounts():
     np.testing.assert_allclose(target.numpy(), expected, rtol=1e-5)
 
 
-def test_exploring_starts_draw_reproducible_working_states():
-    from envs.wrappers import ExploringStarts
-
-    env = ExploringStarts(UAVDataCollectionEnv(), e_min=10)
+def test_random_start_draws_reproducible_working_states():
+    env = UAVDataCollectionEnv(random_start=True)
     starts = []
     for seed in (0, 0, 1):
         env.reset(seed=seed)
-        starts.append(env.unwrapped.state)
+        starts.append(env.state)
     assert starts[0] == starts[1] != starts[2]
-    more = {env.reset()[1]["position"] for _ in range(50)}
-    assert len(more) > 30  # spread over the loop
-    assert all(10 <= env.reset()[1]["energy"] <= 300 for _ in range(50))
-    _obs, info = env.reset(options={"state": (5, 7)})
+    more = [env.reset()[1] for _ in range(60)]
+    assert len({info["position"] for info in more}) > 30  # spread over the loop
+    assert all(1 <= info["energy"] <= 300 for info in more)
+    _, info = env.reset(options={"state": (5, 7)})
     assert (info["position"], info["energy"]) == (5, 7)
+    # evaluate always starts at (0, E), whatever the env it is given
+    fixed = evaluate(fixed_speed_policies()["lowest"], env, n_slots=500, seed=3)
+    assert fixed == evaluate(fixed_speed_policies()["lowest"], "M_S", n_slots=500, seed=3)
+    with pytest.raises(ValueError, match="random_start must be True or False"):
+        UAVDataCollectionEnv(random_start="yes")
 
 
 def test_reset_into_a_given_state_is_validated():
@@ -211,3 +214,5 @@ def test_reward_offset_is_charged_on_every_slot_replenishment_included():
     assert reward == pytest.approx(2 * (1 - 0.3226 * 2 - 0.5))
     _, reward, _, _, info = env.step(RETURN)  # s = 2: 10 + 2 * 2 slots, floor reward
     assert reward == pytest.approx(-10 - 0.5 * info["slots"]) and info["slots"] == 14
+    assert info["slot_reward_sum"] == pytest.approx(-10)  # plain sum, no offset
+    assert info["energy_at_return"] == 300 - 4
