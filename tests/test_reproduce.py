@@ -170,3 +170,20 @@ def test_transfer_delegates_both_scenarios_to_the_transfer_runner(tmp_path, monk
     monkeypatch.setattr(transfer, "main", lambda argv: 1)
     with pytest.raises(RuntimeError, match="exited with 1"):
         run_experiment("transfer", TINY, tmp_path)
+
+
+def test_report_only_runs_nothing_and_lists_what_is_pending(tmp_path, monkeypatch):
+    def forbidden(spec):
+        raise AssertionError("report_only must not run anything")
+
+    kwargs = {"algorithms": ["lowest"], "progress": False}
+    monkeypatch.setattr(grid, "execute", forbidden)
+    empty = run_experiment("E", TINY, tmp_path, report_only=True, **kwargs)
+    assert len(empty["pending"]) == len(TINY.sweeps["E"]) and empty["records"] == {}
+    assert "without a result" in (tmp_path / "E.md").read_text()
+    monkeypatch.undo()
+    done = run_experiment("E", TINY, tmp_path, **kwargs)
+    monkeypatch.setattr(grid, "execute", forbidden)
+    again = run_experiment("E", TINY, tmp_path, report_only=True, **kwargs)
+    assert again["pending"] == [] and again["records"].keys() == done["records"].keys()
+    assert len(pd.read_csv(tmp_path / "E.csv")) == len(TINY.sweeps["E"])

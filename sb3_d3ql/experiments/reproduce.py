@@ -34,7 +34,7 @@ from typing import Any
 import pandas as pd
 
 from sb3_d3ql.experiments import plots
-from sb3_d3ql.experiments.grid import FILE_MODE, run_grid
+from sb3_d3ql.experiments.grid import FILE_MODE, collect, default_storage, run_grid
 from sb3_d3ql.experiments.presets import PRESETS, SWEEP_AXES, Preset, get_preset
 from sb3_d3ql.experiments.runners import ALGORITHMS, FIXED_SPEEDS, LEARNERS, RunSpec
 
@@ -230,20 +230,29 @@ def run_experiment(
     storage: str | None = None,
     n_jobs: int = 1,
     progress: bool = True,
+    report_only: bool = False,
 ) -> dict[str, Any]:
     """Run one experiment's grid and write its outputs.
+
+    :param report_only: run nothing: write the outputs from the results already in ``out``
+        and ``storage`` (e.g. on one machine while others still work on the grid).
 
     :return: ``{"records": {key: record}, "missing_algorithms": {...}, "pending": [keys],
         "files": [paths]}``.
     """
     out = Path(out)
     if experiment == "transfer":
+        if report_only:
+            return {"records": {}, "missing_algorithms": {}, "pending": [], "files": []}
         return _transfer(preset, out, n_jobs)
     specs = build_grid(experiment, preset, algorithms)
     names = list(dict.fromkeys(s.algorithm for s in specs))
     ok, missing = available(names)
     specs = [s for s in specs if s.algorithm in ok]
-    records = run_grid(specs, out, experiment, storage, n_jobs, progress)
+    if report_only:
+        records = collect(specs, out, storage or default_storage(out), experiment)
+    else:
+        records = run_grid(specs, out, experiment, storage, n_jobs, progress)
     ordered = [records[s.key] for s in specs if s.key in records]
     pending = [s.key for s in specs if s.key not in records]
     notes = [f"preset `{preset.name}`: train steps {preset.train_steps} "
@@ -295,6 +304,8 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--n-jobs", "--workers", dest="n_jobs", type=int, default=1,
                         help="worker processes on this machine")  # fmt: skip
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--report-only", action="store_true",
+                        help="run nothing; write the outputs from the results so far")  # fmt: skip
     args = parser.parse_args(argv)
     overrides: dict[str, Any] = {}
     if args.seeds:
@@ -311,7 +322,7 @@ def main(argv: list[str]) -> int:
     names = EXPERIMENTS if args.name == "all" else (args.name,)
     for name in names:
         result = run_experiment(name, preset, args.out, args.algorithms, args.storage,
-                                args.n_jobs, not args.no_progress)  # fmt: skip
+                                args.n_jobs, not args.no_progress, args.report_only)  # fmt: skip
         for algorithm, lacking in result["missing_algorithms"].items():
             print(f"[{name}] skipped {algorithm}: missing {', '.join(lacking)}", file=sys.stderr)
         if result["pending"]:
