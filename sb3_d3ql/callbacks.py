@@ -26,6 +26,9 @@ class UAVMetricsCallback(BaseCallback):
       (recorded only if there were some);
     - ``uav/slots``: number of slots in the window.
 
+    Under :class:`envs.wrappers.DecisionWrapper` one step is a decision of ``info["slots"]``
+    slots, and the per-slot figures use those slots and ``info["slot_reward_sum"]``.
+
     Envs whose ``info`` lacks the UAV keys (:data:`UAV_INFO_KEYS`) are skipped, so with a non-UAV
     env the callback records nothing. Works with any number of envs and with on- and off-policy
     algorithms (it reads the ``infos`` and ``rewards`` of the rollout loop).
@@ -64,8 +67,10 @@ class UAVMetricsCallback(BaseCallback):
         rewards = np.asarray(rewards, dtype=np.float64).reshape(-1)
         for i in uav:
             info = infos[i]
-            self.slots += 1
-            self.reward_sum += float(rewards[i])
+            # A decision of envs.wrappers.DecisionWrapper spans info["slots"] slots; its
+            # reward is offset and discounted, so take the plain sum of the slots' rewards.
+            self.slots += int(info.get("slots", 1))
+            self.reward_sum += float(info.get("slot_reward_sum", rewards[i]))
             self.packets += int(info["packets"])
             self.energy_used += float(info["energy_used"])
             if info["voluntary_return"]:

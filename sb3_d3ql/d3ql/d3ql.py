@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import numbers
+from collections.abc import Sequence
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
 from stable_baselines3 import DQN
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.policies import BasePolicy
@@ -21,6 +23,8 @@ from stable_baselines3.dqn.policies import DQNPolicy
 from torch.nn import functional as F
 
 from sb3_d3ql.d3ql.policies import CnnPolicy, MlpPolicy, MultiInputPolicy
+from sb3_d3ql.exploration import WeightedDiscrete
+from sb3_d3ql.semi_mdp import SemiMDPReplayBuffer
 
 SelfD3QL = TypeVar("SelfD3QL", bound="D3QL")
 
@@ -50,6 +54,12 @@ class D3QL(DQN):
         ``max_a Q_target(s', a)`` (dueling DQN, for ablations)
     :param al_alpha: advantage-learning coefficient in ``[0, 1)``; ``0`` (default) turns it off.
         It costs one more forward pass of the target network per gradient step.
+    :param semi_mdp: ``True`` bootstraps each transition with ``gamma ** info["slots"]``
+        (:class:`~sb3_d3ql.semi_mdp.SemiMDPReplayBuffer`), for temporally extended decisions
+        such as :class:`envs.wrappers.DecisionWrapper`'s; needs ``n_steps=1``.
+    :param exploration_weights: relative probabilities of the actions when exploring (the
+        ``learning_starts`` warm-up and epsilon-greedy draws); ``None`` is uniform, as in DQN.
+        E.g. ``(0.05, 1, 1, 1)`` rarely draws the UAV's costly return action.
     :param kwargs: every other parameter of :class:`~stable_baselines3.DQN`, same meaning and
         defaults (``learning_rate``, ``buffer_size``, ``learning_starts``, ``batch_size``, ``tau``,
         ``gamma``, ``train_freq``, ``gradient_steps``, ``replay_buffer_class``,
@@ -94,6 +104,8 @@ class D3QL(DQN):
         device: th.device | str = "auto",
         double_q: bool = True,
         al_alpha: float = 0.0,
+        semi_mdp: bool = False,
+        exploration_weights: Sequence[float] | None = None,
         _init_setup_model: bool = True,
     ) -> None:
         if not isinstance(double_q, (bool, np.bool_)):
@@ -106,6 +118,22 @@ class D3QL(DQN):
             raise ValueError(f"al_alpha must be a number in [0, 1), got {al_alpha!r}")
         self.double_q = bool(double_q)
         self.al_alpha = float(al_alpha)
+        if not isinstance(semi_mdp, (bool, np.bool_)):
+            raise ValueError(f"semi_mdp must be True or False, got {semi_mdp!r}")
+        self.semi_mdp = bool(semi_mdp)
+        if self.semi_mdp:
+            if replay_buffer_class not in (None, SemiMDPReplayBuffer):
+                raise ValueError(
+                    "semi_mdp=True uses SemiMDPReplayBuffer; got replay_buffer_class="
+                    f"{replay_buffer_class.__name__}"
+                )
+            if n_steps != 1:
+                raise ValueError(f"semi_mdp=True needs n_steps=1, got n_steps={n_steps}")
+            replay_buffer_class = SemiMDPReplayBuffer
+            replay_buffer_kwargs = {**(replay_buffer_kwargs or {}), "gamma": gamma}
+        self.exploration_weights = (
+            None if exploration_weights is None else tuple(float(w) for w in exploration_weights)
+        )
         super().__init__(
             policy,
             env,
@@ -134,6 +162,23 @@ class D3QL(DQN):
             device=device,
             _init_setup_model=_init_setup_model,
         )
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        if self.exploration_weights is not None:
+            self.exploration_weights = tuple(float(w) for w in self.exploration_weights)
+            if not isinstance(self.action_space, spaces.Discrete):
+                raise ValueError(
+                    f"exploration_weights needs a Discrete action space, got {self.action_space}"
+                )
+            # SB3 explores with action_space.sample() (warm-up and epsilon-greedy): weight it.
+            self.action_space = WeightedDiscrete(
+                int(self.action_space.n),
+                self.exploration_weights,
+                start=int(self.action_space.start),
+            )
+            if self.seed is not None:
+                self.action_space.seed(self.seed)
 
     def compute_target_q_values(
         self, replay_data: ReplayBufferSamples, online_next_q_values: th.Tensor | None = None
