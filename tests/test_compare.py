@@ -1,0 +1,40 @@
+"""``sb3-d3ql evaluate``'s pieces: per-slot policies of zoo runs, table rows."""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import numpy as np
+import yaml
+
+from envs import UAVConfig, evaluate, fixed_speed_policies
+from envs.wrappers import HoldPolicy
+from sb3_d3ql.compare import HEADER, per_slot_policy, table_row
+
+
+def write_config(folder, hyperparams):
+    folder.mkdir(parents=True)
+    with open(folder / "config.yml", "w") as f:
+        yaml.dump(OrderedDict(hyperparams), f)  # the way rl-zoo3 saves it
+
+
+def test_a_run_trained_through_the_decision_wrapper_is_replayed_per_slot(tmp_path):
+    model = fixed_speed_policies()["middle"]
+    wrappers = [
+        {"envs.wrappers.DecisionWrapper": {"segment": 15, "gamma": 0.99}},
+        "sb3_d3ql.zoo.PerSlotEpisodeStatistics",
+    ]
+    write_config(tmp_path / "run", {"env_wrapper": wrappers, "gamma": 0.99})
+    policy = per_slot_policy(model, tmp_path / "run", UAVConfig())
+    assert isinstance(policy, HoldPolicy) and policy.segment == 15 and policy.policy is model
+    write_config(tmp_path / "plain", {"env_wrapper": "sb3_d3ql.zoo.PerSlotEpisodeStatistics"})
+    assert per_slot_policy(model, tmp_path / "plain", UAVConfig()) is model
+    assert per_slot_policy(model, tmp_path / "missing", UAVConfig()) is model
+
+
+def test_table_row_reports_the_ratio_to_the_optimum():
+    result = evaluate(fixed_speed_policies()["lowest"], n_slots=2_000)
+    row = table_row("lowest", result, optimum=0.5)
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert len(cells) == HEADER.splitlines()[0].count("|") - 1
+    assert float(cells[2]) == np.round(result.average_reward / 0.5, 3)
