@@ -237,7 +237,8 @@ def test_end_to_end_train_then_load_and_evaluate(tmp_path):
     model = D3QL.load(run / "UAVDataCollection-v0.zip", device="cpu")
     entry = yaml.safe_load((zoo.config_dir() / "d3ql.yml").read_text())["UAVDataCollection-v0"]
     policy_kwargs = eval(entry["policy_kwargs"])
-    assert model.num_timesteps == 2000
+    # SB3 collects whole train_freq chunks: learn(2000) stops at the first multiple >= 2000
+    assert 2000 <= model.num_timesteps < 2000 + entry["train_freq"]
     assert model.learning_starts == 100  # -params overrides the YAML
     assert model.gamma == pytest.approx(entry["gamma"])
     assert model.double_q is entry["double_q"]
@@ -290,7 +291,8 @@ def test_transfer_callback_declared_in_yaml_makes_a_d3ql_tl_run(tmp_path, monkey
     source = tmp_path / "logs" / "d3ql" / "UAVDataCollection-v0_1"
 
     entries = yaml.safe_load((zoo.config_dir() / "d3ql.yml").read_text())
-    target = dict(entries["UAVDataCollectionTrajectory-v0"])
+    # Experience transfer needs 1-step transitions in the target buffer
+    target = {**entries["UAVDataCollectionTrajectory-v0"], "n_steps": 1}
     target["callback"] = [
         "sb3_d3ql.callbacks.UAVMetricsCallback",
         {
@@ -321,12 +323,19 @@ def test_transfer_callback_declared_in_yaml_makes_a_d3ql_tl_run(tmp_path, monkey
     run = tmp_path / "logs" / "d3ql" / "UAVDataCollectionTrajectory-v0_1"
     source_model = D3QL.load(source / "UAVDataCollection-v0.zip", device="cpu")
     target_model = D3QL.load(run / "UAVDataCollectionTrajectory-v0.zip", device="cpu")
-    for name, tensor in source_model.policy.state_dict().items():
-        np.testing.assert_array_equal(tensor.numpy(), target_model.policy.state_dict()[name])
+    # The online network is the source's; it also initialises the target network
+    source_state = source_model.policy.state_dict()
+    target_state = target_model.policy.state_dict()
+    online = [name for name in source_state if name.startswith("q_net.")]
+    assert online
+    for name in online:
+        np.testing.assert_array_equal(source_state[name].numpy(), target_state[name].numpy())
+        target_name = "q_net_target." + name.removeprefix("q_net.")
+        np.testing.assert_array_equal(source_state[name].numpy(), target_state[target_name].numpy())
     # 300 source experiences, then the target's own 200 slots
     source_buffer = load_from_pkl(source / "replay_buffer.pkl")
     target_buffer = load_from_pkl(run / "replay_buffer.pkl")
-    assert target_buffer.pos == 300 + 200
+    assert target_buffer.pos == 300 + target_model.num_timesteps
     transferred = target_buffer.observations[:300, 0]
     source_rows = {tuple(o) for o in source_buffer.observations[: source_buffer.pos, 0]}
     assert all(tuple(o) in source_rows for o in transferred)
