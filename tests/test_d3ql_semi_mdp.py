@@ -83,3 +83,22 @@ def test_uav_metrics_count_slots_not_decisions_under_the_decision_wrapper():
     # plain per-slot rewards (eq. 3; forced returns give 0): no offset, no discount
     expected = (1 - 0.3226 * 2) * flying + callback.packets
     assert callback.reward_sum == pytest.approx(expected)
+
+
+def test_experience_transfer_keeps_the_durations_of_semi_mdp_transitions(tmp_path):
+    from sb3_d3ql import TransferCallback, export_experiences, load_experiences
+
+    def make():
+        return DecisionWrapper(UAVDataCollectionEnv(), segment=15)
+
+    source = D3QL("MlpPolicy", make(), semi_mdp=True, learning_starts=1_000, buffer_size=1_000)
+    source.learn(200)
+    n = source.replay_buffer.size()
+    durations = source.replay_buffer.slots[:n, 0].copy()
+    path = export_experiences(source, tmp_path / "exp.npz")
+    loaded = load_experiences(path)
+    np.testing.assert_array_equal(loaded.slots, durations)
+    target = D3QL("MlpPolicy", make(), semi_mdp=True, learning_starts=1_000, buffer_size=1_000)
+    target.learn(1, callback=TransferCallback(experiences=path, mode="experience"))
+    np.testing.assert_array_equal(target.replay_buffer.slots[:n, 0], durations)
+    assert len(np.unique(durations)) > 1  # 3-, 5- and 15-slot segments (and replenishments)

@@ -121,8 +121,10 @@ def insert_experiences(buffer: ReplayBuffer, experiences: Experiences) -> None:
     def rows_of(array: np.ndarray) -> np.ndarray:
         return array.reshape(rows, k, *array.shape[1:])
 
+    slots = np.ones(len(experiences), np.int64) if experiences.slots is None else experiences.slots
     infos = [
-        [{"TimeLimit.truncated": bool(t)} for t in row] for row in rows_of(experiences.timeouts)
+        [{"TimeLimit.truncated": bool(t), "slots": int(k)} for t, k in zip(row, ks, strict=True)]
+        for row, ks in zip(rows_of(experiences.timeouts), rows_of(slots), strict=True)
     ]
     buffer.extend(
         rows_of(experiences.observations),

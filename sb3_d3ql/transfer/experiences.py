@@ -70,6 +70,9 @@ class Experiences:
     :param timeouts: ``(n,)`` bool, it ended by a time limit (``s'`` is not terminal).
     :param observation_space: the source's observation space, when known (else ``None``).
     :param action_space: the source's action space, when known (else ``None``).
+    :param slots: ``(n,)`` int, slots each transition lasted (semi-MDP decisions of
+        :class:`envs.wrappers.DecisionWrapper`, stored by
+        :class:`~sb3_d3ql.semi_mdp.SemiMDPReplayBuffer`); ``None``: one step each.
     """
 
     observations: np.ndarray
@@ -80,6 +83,7 @@ class Experiences:
     timeouts: np.ndarray
     observation_space: spaces.Space | None = field(default=None, compare=False)
     action_space: spaces.Space | None = field(default=None, compare=False)
+    slots: np.ndarray | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         n = len(self.observations)
@@ -114,6 +118,7 @@ class Experiences:
             *(getattr(self, name)[indices] for name in FIELDS),
             observation_space=self.observation_space,
             action_space=self.action_space,
+            slots=None if self.slots is None else self.slots[indices],
         )
 
     @classmethod
@@ -130,9 +135,15 @@ class Experiences:
             if any(v != values[0] for v in values[1:]):
                 raise ValueError(f"experiences: sources with different {side}s {values}")
             known[side] = values[0] if len(values) == len(parts) else None
+        slots = None
+        if any(p.slots is not None for p in parts):
+            slots = np.concatenate(
+                [np.ones(len(p), np.int64) if p.slots is None else p.slots for p in parts]
+            )
         return cls(
             *(np.concatenate([getattr(p, name) for p in parts]) for name in FIELDS),
             **known,
+            slots=slots,
         )
 
 
@@ -180,6 +191,7 @@ def experiences_from_buffer(buffer: ReplayBuffer) -> Experiences:
         ),
         observation_space=buffer.observation_space,
         action_space=buffer.action_space,
+        slots=flat(buffer.slots[rows]).astype(np.int64) if hasattr(buffer, "slots") else None,
     )
 
 
@@ -227,7 +239,11 @@ def _load_file(path: pathlib.Path) -> Experiences:
                     f"experiences: {str(path)!r} has format_version {version}; this version "
                     f"reads format_version <= {FORMAT_VERSION}"
                 )
-            return Experiences(*(data[name] for name in FIELDS), **_spaces_from_npz(data))
+            return Experiences(
+                *(data[name] for name in FIELDS),
+                **_spaces_from_npz(data),
+                slots=data.get("slots"),
+            )
     if path.suffix == ".pkl":
         return experiences_from_buffer(load_from_pkl(path))
     raise ValueError(
@@ -274,6 +290,7 @@ def save_experiences(experiences: Experiences, path: str | os.PathLike) -> pathl
         format_version=np.int64(FORMAT_VERSION),
         **{name: getattr(experiences, name) for name in FIELDS},
         **_spaces_to_npz(experiences),
+        **({} if experiences.slots is None else {"slots": experiences.slots}),
     )
     atomic_write_bytes(path, buffer.getvalue())
     return path
