@@ -28,10 +28,19 @@ UAV_TAGS = {
 
 def test_training_writes_sb3_and_uav_scalars(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
+    # A per-slot entry (the shipped one trains through the DecisionWrapper, whose steps are
+    # decisions of several slots): the zoo hooks of the shipped entry, DQN-style settings.
+    (tmp_path / "d3ql.yml").write_text(
+        "UAVDataCollection-v0:\n"
+        "  env_wrapper: sb3_d3ql.zoo.PerSlotEpisodeStatistics\n"
+        "  callback: sb3_d3ql.callbacks.UAVMetricsCallback\n"
+        "  n_timesteps: 2000\n  policy: MlpPolicy\n  gamma: 0.99\n  train_freq: 4\n"
+    )
     # One dump per 1000-slot episode (--log-interval 1): steps 1000 and 2000
     main(
         [
             "--algo", "d3ql", "--env", "UAVDataCollection-v0", "-n", "2000",
+            "--conf-file", "d3ql.yml",
             "--tensorboard-log", "tb", "--log-interval", "1", "--eval-freq", "-1",
             "--seed", "0", "-params", "learning_starts:200", "--verbose", "0",
         ]

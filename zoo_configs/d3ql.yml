@@ -1,38 +1,55 @@
 # D3QL (sb3_d3ql.D3QL) hyperparameters in rl-zoo3's format: `sb3-d3ql train --algo d3ql --env ID`.
 #
-# UAV entries: the best trial (#1, objective 0.3646 reward/slot) of a small real Optuna study,
+# UAV entries: the semi-MDP setting of the optimality-gap work (docs/RESULTS.md, "Closing the
+# optimality gap"), not a tuned optimum. Per-slot D3QL/DQN settle on "always the lowest speed"
+# (about 0.36 reward/slot, 63% of the exact optimum 0.5754): a small real Optuna study of the
+# per-slot setting (12 trials requested, 4 complete at 20 000 steps, best 0.3646:
 #   sb3-d3ql train --algo d3ql --env UAVDataCollection-v0 -optimize --n-trials 12 -n 20000 \
-#     --n-evaluations 2 --n-startup-trials 5 --num-threads 1 --seed 0 --no-optim-plots
-# (TPE sampler, median pruner, objective = reward per slot of one 10 000-slot evaluation
-# episode), stopped (wall-time limit, ~45 min) during trial #4, on a shared, overloaded 2-core
-# machine; 4 complete trials of 20 000 training slots: 0.3626, 0.3646, 0.3246, 0.3626.
-# At this budget no trial learned voluntary returns: every value is within noise of the
-# always-lowest-speed baseline (0.363 on M_S), far below the exact optimum.
-# Treat these as a starting point and rerun the study with a larger -n.
-# M_T1 and M_T2 reuse the M_S values (not tuned on their own). n_timesteps is the paper's
-# budget (1.5e5 slots), not the tuning budget.
+#     --n-evaluations 2 --n-startup-trials 5 --num-threads 1 --seed 0 --no-optim-plots)
+# found nothing above it. What moved the learner off that plateau, measured by hand runs:
+# - env_wrapper DecisionWrapper(segment=15): a speed is held for 15 m (3, 5 or 15 slots) and a
+#   return spans its whole replenishment (no aliased (-1, -1, -1) states); the exact optimum
+#   over such decisions is 0.5723 (99.5% of the per-slot optimum);
+# - semi_mdp: bootstrap with gamma**slots, so the criterion stays per-slot discounted;
+# - reward_offset 0.4 per slot (reward centering): Q-values near 0 instead of ~55, which the
+#   target network reaches in far fewer updates (without it values stayed ~20% low);
+# - env_kwargs random_start (exploring starts) for training only; rl-zoo's evaluation episodes
+#   (sb3-d3ql train's default eval kwargs) start at s = 0, e = E.
+# Best single run 0.567 reward/slot (98.6% of the optimum) after 16 000 decisions; other seeds
+# stayed between 0.37 and 0.52 at 20 000 decisions: not yet robust (see docs/RESULTS.md).
+# n_timesteps counts decisions (about 15-20 slots each early in training, 8 later).
+# M_T1 and M_T2 reuse the M_S values (not tuned on their own).
 #
 # The UAV entries also declare the zoo hooks (docs/zoo.md):
-# - env_wrapper: the episode statistic in reward per slot (the objective is eq. 5);
-# - callback: the uav/ TensorBoard scalars.
+# - env_wrapper: ..., PerSlotEpisodeStatistics: the episode statistic in reward per slot (the
+#   objective is eq. 5; SB3's Monitor sits inside the wrappers and sees every slot);
+# - callback: the uav/ TensorBoard scalars (counted in slots under the DecisionWrapper).
 UAVDataCollection-v0: &uav
-  env_wrapper: sb3_d3ql.zoo.PerSlotEpisodeStatistics
+  env_kwargs:
+    random_start: true
+    max_episode_steps: 300
+  env_wrapper:
+    - envs.wrappers.DecisionWrapper:
+        segment: 15
+        gamma: 0.99
+        reward_offset: 0.4
+    - sb3_d3ql.zoo.PerSlotEpisodeStatistics
   callback: sb3_d3ql.callbacks.UAVMetricsCallback
-  n_timesteps: !!float 1.5e5
+  n_timesteps: !!float 2e4
   policy: MlpPolicy
-  learning_rate: !!float 3.85e-4
-  gamma: 0.99977
-  batch_size: 16
-  buffer_size: 10000
-  learning_starts: 0
-  exploration_fraction: 0.313
-  exploration_final_eps: 0.122
-  target_update_interval: 345
-  train_freq: 14
-  gradient_steps: 3
-  n_steps: 2
+  semi_mdp: true
+  learning_rate: !!float 5e-4
+  gamma: 0.99
+  batch_size: 128
+  buffer_size: 100000
+  learning_starts: 1000
+  exploration_fraction: 0.3
+  exploration_final_eps: 0.02
+  target_update_interval: 250
+  train_freq: 1
+  gradient_steps: 2
   double_q: true
-  policy_kwargs: "dict(net_arch=[256, 256], dueling_aggregation='max')"
+  policy_kwargs: "dict(net_arch=[128, 128], dueling_aggregation='mean')"
 
 UAVDataCollectionTrajectory-v0: *uav
 
