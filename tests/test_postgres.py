@@ -14,6 +14,7 @@ import uuid
 
 import optuna
 import pytest
+import yaml
 from optuna.trial import TrialState
 
 URL = os.environ.get("SB3_D3QL_POSTGRES_URL")
@@ -22,11 +23,23 @@ pytestmark = pytest.mark.skipif(not URL, reason="SB3_D3QL_POSTGRES_URL is not se
 N_TRIALS = 3  # per worker
 
 
-def test_two_workers_share_one_study():
+def test_two_workers_share_one_study(tmp_path):
+    conf = tmp_path / "tiny_d3ql.yml"  # independent of zoo_configs/d3ql.yml
+    conf.write_text(
+        yaml.safe_dump(
+            {
+                "UAVDataCollection-v0": {
+                    "env_wrapper": "sb3_d3ql.zoo.PerSlotEpisodeStatistics",
+                    "n_timesteps": 200,
+                    "policy": "MlpPolicy",
+                }
+            }
+        )
+    )
     name = f"test_two_workers_{uuid.uuid4().hex[:12]}"
     command = [
         sys.executable, "-m", "sb3_d3ql.train",
-        "--algo", "d3ql", "--env", "UAVDataCollection-v0", "-optimize",
+        "--algo", "d3ql", "--env", "UAVDataCollection-v0", "-optimize", "--conf-file", str(conf),
         "--storage", URL, "--study-name", name, "--n-trials", str(N_TRIALS),
         "-n", "200", "--n-evaluations", "1", "--eval-episodes", "1",
         "--eval-env-kwargs", "max_episode_steps:200",
@@ -39,6 +52,7 @@ def test_two_workers_share_one_study():
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
             text=True,
+            cwd=tmp_path,
         )
         for seed in (1, 2)
     ]

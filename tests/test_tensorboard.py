@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import yaml
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from sb3_d3ql.train import main
@@ -28,6 +29,22 @@ UAV_TAGS = {
 
 def test_training_writes_sb3_and_uav_scalars(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
+    # A per-slot entry of its own, independent of the values in zoo_configs/d3ql.yml
+    conf = tmp_path / "d3ql.yml"
+    conf.write_text(
+        yaml.safe_dump(
+            {
+                "UAVDataCollection-v0": {
+                    "env_wrapper": "sb3_d3ql.zoo.PerSlotEpisodeStatistics",
+                    "callback": "sb3_d3ql.callbacks.UAVMetricsCallback",
+                    "n_timesteps": 2000,
+                    "policy": "MlpPolicy",
+                    "learning_starts": 200,
+                    "train_freq": 4,
+                }
+            }
+        )
+    )
     # A per-slot entry (the shipped one trains through the DecisionWrapper, whose steps are
     # decisions of several slots): the zoo hooks of the shipped entry, DQN-style settings.
     (tmp_path / "d3ql.yml").write_text(
@@ -42,7 +59,7 @@ def test_training_writes_sb3_and_uav_scalars(tmp_path, monkeypatch):
             "--algo", "d3ql", "--env", "UAVDataCollection-v0", "-n", "2000",
             "--conf-file", "d3ql.yml",
             "--tensorboard-log", "tb", "--log-interval", "1", "--eval-freq", "-1",
-            "--seed", "0", "-params", "learning_starts:200", "--verbose", "0",
+            "--seed", "0", "--conf-file", str(conf), "--verbose", "0",
         ]
     )  # fmt: skip
     runs = sorted((tmp_path / "tb" / "UAVDataCollection-v0").iterdir())

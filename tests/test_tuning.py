@@ -8,9 +8,11 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import optuna
 import pytest
+import yaml
 from optuna.trial import TrialState
 
 from sb3_d3ql import tuning
@@ -24,9 +26,21 @@ TINY_TRIAL = (
 )  # fmt: skip
 
 
+#: The per-slot D3QL entry the tuning tests start from (independent of zoo_configs/d3ql.yml).
+CONF = {
+    "UAVDataCollection-v0": {
+        "env_wrapper": "sb3_d3ql.zoo.PerSlotEpisodeStatistics",
+        "n_timesteps": 200,
+        "policy": "MlpPolicy",
+    }
+}
+
+
 def train(*args: str, cwd, **kwargs) -> subprocess.Popen:
+    conf = Path(cwd) / "tiny_d3ql.yml"
+    conf.write_text(yaml.safe_dump(CONF))
     return subprocess.Popen(
-        [sys.executable, "-m", "sb3_d3ql.train", *args],
+        [sys.executable, "-m", "sb3_d3ql.train", "--conf-file", str(conf), *args],
         cwd=cwd,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
