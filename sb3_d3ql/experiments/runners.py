@@ -13,7 +13,6 @@ so an experiment runs what exists and reports the rest.
 from __future__ import annotations
 
 import importlib
-import inspect
 import math
 import time
 from collections.abc import Callable
@@ -31,6 +30,25 @@ from sb3_d3ql.experiments.presets import sweep_config
 SOLVE = "envs:solve|envs.solver:solve"
 #: Seeds of the evaluation episodes are offset from the training seeds.
 EVAL_SEED_OFFSET = 10_000
+#: Per-slot D3QL hyperparameters of the committed results (docs/results): the paper's learning
+#: rate 1e-4 and epsilon 1 -> 0.01, with the per-slot ``zoo_configs/d3ql.yml`` entry of the
+#: time (gamma 0.99, target update 1 000, ...). Pinned here because that zoo entry has since
+#: become the semi-MDP setting, which needs its own env wrapper.
+PER_SLOT_D3QL_HYPERPARAMETERS: dict[str, Any] = {
+    "learning_rate": 1e-4,
+    "gamma": 0.99,
+    "batch_size": 64,
+    "buffer_size": 100_000,
+    "learning_starts": 1_000,
+    "exploration_fraction": 0.3,
+    "exploration_initial_eps": 1.0,
+    "exploration_final_eps": 0.01,
+    "target_update_interval": 1_000,
+    "train_freq": 4,
+    "gradient_steps": 1,
+    "double_q": True,
+    "policy_kwargs": {"net_arch": [64, 64], "dueling_aggregation": "mean"},
+}
 #: Paper Section V-A: Q-learning with learning rate 0.1 and gamma 0.9.
 PAPER_Q_LEARNING_HYPERPARAMETERS: dict[str, Any] = {"gamma": 0.9, "learning_rate": 0.1}
 
@@ -106,7 +124,7 @@ class Algorithm:
 
     name: str
     label: str
-    run: Callable[[RunSpec], tuple[Any, UAVConfig, dict[str, float], list[list[float]]]]
+    run: Callable[[RunSpec], tuple[Any, UAVConfig, dict[str, Any], list[list[float]]]]
     learner: bool = False
     requires: tuple[str, ...] = field(default=())
 
@@ -135,7 +153,7 @@ def _need(name: str) -> Any:
 
 # ---------------------------------------------------------------------- non-learners
 def _fixed(level: str) -> Callable[[RunSpec], Any]:
-    def run(spec: RunSpec) -> tuple[Any, UAVConfig, dict[str, float], list[list[float]]]:
+    def run(spec: RunSpec) -> tuple[Any, UAVConfig, dict[str, Any], list[list[float]]]:
         config = spec.config()
         policy = fixed_speed_policies(config)[level]
         extra = {}
@@ -150,7 +168,7 @@ def _fixed(level: str) -> Callable[[RunSpec], Any]:
 
 
 def _optimum(criterion: str, allow_return: bool = True) -> Callable[[RunSpec], Any]:
-    def run(spec: RunSpec) -> tuple[Any, UAVConfig, dict[str, float], list[list[float]]]:
+    def run(spec: RunSpec) -> tuple[Any, UAVConfig, dict[str, Any], list[list[float]]]:
         solve = _need(SOLVE)
         config = spec.config().replace(allow_return=allow_return)
         gamma = None
@@ -202,35 +220,30 @@ def _learn(model: Any, spec: RunSpec, config: UAVConfig, *callbacks: Any) -> lis
 
 
 def d3ql_kwargs(spec: RunSpec) -> dict[str, Any]:
-    """D3QL hyperparameters: ``zoo_configs/d3ql.yml`` (else the paper's), then the spec's."""
-    d3ql_hyperparameters = _need("sb3_d3ql.experiments.transfer:d3ql_hyperparameters")
-    kwargs = d3ql_hyperparameters(dict(spec.hyperparameters))
-    # rl-zoo3-only keys (e.g. ``callback``) are not constructor arguments.
-    accepted = inspect.signature(_need("sb3_d3ql:D3QL").__init__).parameters
-    return {k: v for k, v in kwargs.items() if k in accepted}
+    """D3QL hyperparameters: :data:`PER_SLOT_D3QL_HYPERPARAMETERS`, then the spec's."""
+    return {**PER_SLOT_D3QL_HYPERPARAMETERS, **dict(spec.hyperparameters)}
 
 
 def _d3ql(allow_return: bool) -> Callable[[RunSpec], Any]:
-    def run(spec: RunSpec) -> tuple[Any, UAVConfig, dict[str, float], list[list[float]]]:
+    def run(spec: RunSpec) -> tuple[Any, UAVConfig, dict[str, Any], list[list[float]]]:
         D3QL = _need("sb3_d3ql:D3QL")
         config = spec.config().replace(allow_return=allow_return)
-        model = D3QL(
-            "MlpPolicy", _train_env(config, spec.seed), seed=spec.seed, **d3ql_kwargs(spec)
-        )
-        return model, config, {}, _learn(model, spec, config)
+        kwargs = d3ql_kwargs(spec)
+        model = D3QL("MlpPolicy", _train_env(config, spec.seed), seed=spec.seed, **kwargs)
+        return model, config, {"hyperparameters": repr(kwargs)}, _learn(model, spec, config)
 
     return run
 
 
-def _q_learning(spec: RunSpec) -> tuple[Any, UAVConfig, dict[str, float], list[list[float]]]:
+def _q_learning(spec: RunSpec) -> tuple[Any, UAVConfig, dict[str, Any], list[list[float]]]:
     QLearning = _need("sb3_d3ql:QLearning")
     config = spec.config()
     kwargs = {**PAPER_Q_LEARNING_HYPERPARAMETERS, **dict(spec.hyperparameters)}
     model = QLearning("TabularPolicy", _train_env(config, spec.seed), seed=spec.seed, **kwargs)
-    return model, config, {}, _learn(model, spec, config)
+    return model, config, {"hyperparameters": repr(kwargs)}, _learn(model, spec, config)
 
 
-def _d3ql_tl(spec: RunSpec) -> tuple[Any, UAVConfig, dict[str, float], list[list[float]]]:
+def _d3ql_tl(spec: RunSpec) -> tuple[Any, UAVConfig, dict[str, Any], list[list[float]]]:
     """D3QL-TL as in the paper's Section V-B: experience transfer of the experiences that a
     D3QL gathered near the station while learning the same MDP (``budget`` steps) into a new
     D3QL, which then learns for ``budget`` steps (the curve is the new learner's)."""
@@ -243,7 +256,8 @@ def _d3ql_tl(spec: RunSpec) -> tuple[Any, UAVConfig, dict[str, float], list[list
     target_seed = spec.seed + 1
     model = D3QL("MlpPolicy", _train_env(config, target_seed), seed=target_seed, **kwargs)
     transfer = d3ql_tl_callback([source], config, seed=target_seed)
-    return model, config, {"source_steps": spec.budget}, _learn(model, spec, config, transfer)
+    extra = {"source_steps": spec.budget, "hyperparameters": repr(kwargs)}
+    return model, config, extra, _learn(model, spec, config, transfer)
 
 
 #: The algorithm table (CSV ``algorithm`` names). Add an entry to plug in a new algorithm.
@@ -276,14 +290,14 @@ ALGORITHMS: dict[str, Algorithm] = {
             "D3QL",
             _d3ql(True),
             learner=True,
-            requires=("sb3_d3ql:D3QL", "sb3_d3ql.experiments.transfer:d3ql_hyperparameters"),
+            requires=("sb3_d3ql:D3QL",),
         ),
         Algorithm(
             "d3ql_nora",
             "D3QL-NoRA",
             _d3ql(False),
             learner=True,
-            requires=("sb3_d3ql:D3QL", "sb3_d3ql.experiments.transfer:d3ql_hyperparameters"),
+            requires=("sb3_d3ql:D3QL",),
         ),
         Algorithm(
             "d3ql_tl",
