@@ -128,6 +128,10 @@ def d3ql_hyperparameters(overrides: dict[str, Any] | None = None) -> dict[str, A
         import yaml
 
         entry = (yaml.safe_load(path.read_text()) or {}).get(ZOO_ENV_ID) or {}
+        if entry.get("semi_mdp"):
+            # The shipped entry trains through envs.wrappers.DecisionWrapper (semi-MDP
+            # decisions); these scenarios train per-slot D3QL, so its values do not apply.
+            entry = {}
         import inspect
 
         from sb3_d3ql import D3QL
