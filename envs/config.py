@@ -255,6 +255,19 @@ def _check_int(value: Any, name: str) -> int:
     return int(value)
 
 
+def as_config(config: UAVConfig | str | None) -> UAVConfig:
+    """A :class:`UAVConfig` from a config, a scenario name (``"M_S"``...) or ``None`` (M_S)."""
+    if config is None:
+        return UAVConfig.source()
+    if isinstance(config, UAVConfig):
+        return config
+    if isinstance(config, str):
+        return UAVConfig.scenario(config)
+    raise ValueError(
+        f"config must be a UAVConfig, a scenario name or None, got {type(config).__name__}"
+    )
+
+
 SCENARIOS = {
     "M_S": UAVConfig.source,
     "M_T1": UAVConfig.trajectory,

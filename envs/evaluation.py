@@ -9,7 +9,7 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 
-from envs.config import UAVConfig
+from envs.config import UAVConfig, as_config
 from envs.uav_env import UAVDataCollectionEnv
 
 
@@ -131,12 +131,8 @@ def _result(totals: np.ndarray, n_slots: int, seed: int | None) -> EvaluationRes
 
 
 def _config_of(config_or_env: UAVConfig | str | gym.Env | None) -> UAVConfig:
-    if config_or_env is None:
-        return UAVConfig.source()
-    if isinstance(config_or_env, UAVConfig):
-        return config_or_env
-    if isinstance(config_or_env, str):
-        return UAVConfig.scenario(config_or_env)
+    if config_or_env is None or isinstance(config_or_env, (UAVConfig, str)):
+        return as_config(config_or_env)
     env = getattr(config_or_env, "unwrapped", None)
     if isinstance(env, UAVDataCollectionEnv):
         return env.config

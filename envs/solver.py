@@ -28,7 +28,7 @@ from typing import Literal
 
 import numpy as np
 
-from envs.config import UAVConfig
+from envs.config import UAVConfig, as_config
 from envs.solver_policy import OptimalPolicy
 
 Criterion = Literal["average", "discounted"]
@@ -207,7 +207,7 @@ def solve(
     :param allow_return: if given, overrides ``config.allow_return`` (``False`` = NoRA).
     :return: a :class:`SolverResult`.
     """
-    config = _config_of(config)
+    config = as_config(config)
     if allow_return is not None:
         if not isinstance(allow_return, bool):
             raise ValueError(f"allow_return must be True, False or None, got {allow_return!r}")
@@ -384,18 +384,6 @@ def _value_iteration(
             values = backup
     policy = q.argmax(axis=0)
     return values, q.T, policy, None, iterations, converged, residual, None
-
-
-def _config_of(config: UAVConfig | str | None) -> UAVConfig:
-    if config is None:
-        return UAVConfig.source()
-    if isinstance(config, UAVConfig):
-        return config
-    if isinstance(config, str):
-        return UAVConfig.scenario(config)
-    raise ValueError(
-        f"config must be a UAVConfig, a scenario name or None, got {type(config).__name__}"
-    )
 
 
 def main(argv: list[str] | None = None) -> int:

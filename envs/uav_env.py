@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from envs.config import UAVConfig
+from envs.config import UAVConfig, as_config
 
 #: Action index of the voluntary return for battery replacement (when ``allow_return``).
 RETURN = 0
@@ -63,15 +63,7 @@ class UAVDataCollectionEnv(gym.Env):
         random_start: bool = False,
         **overrides: Any,
     ) -> None:
-        if config is None:
-            config = UAVConfig.source()
-        elif isinstance(config, str):
-            config = UAVConfig.scenario(config)
-        elif not isinstance(config, UAVConfig):
-            raise ValueError(
-                f"config must be a UAVConfig, a scenario name or None, got {type(config).__name__}"
-            )
-        self.config = config.replace(**overrides)
+        self.config = as_config(config).replace(**overrides)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "
