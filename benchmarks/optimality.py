@@ -121,6 +121,15 @@ def measure(algo: str, seed: int, run: Path, optimum: float, args: argparse.Name
     config = UAVConfig.source()
     policy = per_slot_policy(model, run / ENV_ID, config)
     result = evaluate(policy, config, n_slots=args.eval_slots, seed=1000 + seed)
+    # The zoo's best checkpoint (chosen on its own evaluation episodes), scored afresh here.
+    best_ratio = ""
+    if (run / "best_model.zip").is_file():
+        best = type(model).load(run / "best_model.zip", device="cpu")
+        best_policy = per_slot_policy(best, run / ENV_ID, config)
+        best_ratio = (
+            evaluate(best_policy, config, n_slots=args.eval_slots, seed=2000 + seed).average_reward
+            / optimum
+        )
     slots = 0
     for monitor in run.glob("*.monitor.csv"):
         with open(monitor) as f:
@@ -138,6 +147,7 @@ def measure(algo: str, seed: int, run: Path, optimum: float, args: argparse.Name
         "algo": algo,
         "seed": seed,
         "ratio": result.average_reward / optimum,
+        "best_checkpoint_ratio": best_ratio,
         "average_reward": result.average_reward,
         "model_steps": model.num_timesteps,
         "training_slots": slots,
@@ -194,8 +204,11 @@ def main() -> None:
         f"M_S exact optimum {optimum:.4f} reward/slot; {len(args.seeds)} seeds; "
         f"evaluation {args.eval_slots} slots; {time.perf_counter() - started:.0f} s\n"
     )
-    print("| algorithm | median ratio | min..max | median training slots | model steps to 90% |")
-    print("|---|---|---|---|---|")
+    print(
+        "| algorithm | median ratio (final model) | min..max | median ratio (best checkpoint) "
+        "| median training slots | model steps to 90% |"
+    )
+    print("|---|---|---|---|---|---|")
     for algo in order:
         mine = [r for r in rows if r["algo"] == algo]
         ratios = [r["ratio"] for r in mine]
