@@ -213,8 +213,10 @@ def main() -> None:
         mine = [r for r in rows if r["algo"] == algo]
         ratios = [r["ratio"] for r in mine]
         hits = [r["steps_to_90"] for r in mine if r["steps_to_90"] != ""]
+        best = [r["best_checkpoint_ratio"] for r in mine if r["best_checkpoint_ratio"] != ""]
         print(
             f"| {algo} | {statistics.median(ratios):.3f} | {min(ratios):.3f}..{max(ratios):.3f}"
+            f" | {f'{statistics.median(best):.3f}' if best else '-'}"
             f" | {statistics.median(r['training_slots'] for r in mine):,.0f} | "
             f"{len(hits)}/{len(mine)} runs; median {statistics.median(hits) if hits else '-'} |"
         )
