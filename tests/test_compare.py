@@ -38,3 +38,26 @@ def test_table_row_reports_the_ratio_to_the_optimum():
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert len(cells) == HEADER.splitlines()[0].count("|") - 1
     assert float(cells[2]) == np.round(result.average_reward / 0.5, 3)
+
+
+def test_evaluate_prints_every_policy_against_the_exact_optimum(tmp_path, capsys):
+    from envs import UAVDataCollectionEnv
+    from sb3_d3ql import D3QL
+    from sb3_d3ql.compare import evaluate_main
+
+    D3QL("MlpPolicy", UAVDataCollectionEnv(), learning_starts=0).learn(50).save(tmp_path / "m")
+    assert (
+        evaluate_main(
+            ["--d3ql-model", str(tmp_path / "m.zip"), "--budget", "300", "--n-slots", "3000"]
+        )
+        == 0
+    )
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| ")]
+    rows = {line.split("|")[1].strip(): line.split("|")[2:-1] for line in lines[1:]}
+    assert len(rows) == 8 and any(name.startswith("D3QL (") for name in rows)
+    assert any(name.startswith("Q-learning (300 steps)") for name in rows)
+    optimum = float(rows["exact optimum (average reward)"][1])
+    assert abs(optimum - 1.0) < 0.03  # the optimal policy scores its own gain
+    for name, cells in rows.items():  # nothing beats the optimum beyond sampling noise
+        assert float(cells[1]) < 1.03, name
+    assert float(rows["always lowest speed"][0]) > float(rows["always highest speed"][0])
