@@ -32,12 +32,7 @@ from stable_baselines3.common.buffers import DictReplayBuffer, NStepReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_d3ql.transfer.experiences import Experiences, ExperienceSource, load_experiences
-from sb3_d3ql.transfer.policy import (
-    SourcePolicy,
-    check_spaces,
-    load_source_policy,
-    transferred_state_dict,
-)
+from sb3_d3ql.transfer.policy import check_spaces, policy_transfer_state
 from sb3_d3ql.transfer.selection import ExperienceSelector, Predicate, select_experiences
 
 #: Accepted transfer modes: experience transfer, policy transfer, or both.
@@ -208,15 +203,7 @@ class TransferCallback(BaseCallback):
         # Check everything first: a refused transfer leaves the model untouched.
         policy_state = None
         if self.mode in ("policy", "hybrid"):
-            loaded: SourcePolicy = load_source_policy(self.source)
-            check_spaces(
-                "policy transfer",
-                loaded.observation_space,
-                loaded.action_space,
-                model.observation_space,
-                model.action_space,
-            )
-            policy_state = transferred_state_dict(loaded, model.policy)
+            _, policy_state = policy_transfer_state(self.source, model)
         selected = None
         if self.mode in ("experience", "hybrid"):
             experiences = load_experiences(self.experiences)

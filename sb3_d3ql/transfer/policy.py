@@ -111,10 +111,10 @@ def transferred_state_dict(source: SourcePolicy, target_policy: th.nn.Module) ->
     return state
 
 
-def transfer_policy(source: Any, model: Any) -> SourcePolicy:
-    """Copy the source's network into ``model.policy`` (online and target networks).
+def policy_transfer_state(source: Any, model: Any) -> tuple[SourcePolicy, dict[str, Any]]:
+    """Load and check the source (spaces, network shapes) without touching ``model``.
 
-    The optimizer state is left as it is (fresh for a new model), as in the paper.
+    :return: the loaded source and the state dict that :func:`transfer_policy` would load.
     """
     loaded = source if isinstance(source, SourcePolicy) else load_source_policy(source)
     check_spaces(
@@ -124,7 +124,15 @@ def transfer_policy(source: Any, model: Any) -> SourcePolicy:
         model.observation_space,
         model.action_space,
     )
-    state = transferred_state_dict(loaded, model.policy)
+    return loaded, transferred_state_dict(loaded, model.policy)
+
+
+def transfer_policy(source: Any, model: Any) -> SourcePolicy:
+    """Copy the source's network into ``model.policy`` (online and target networks).
+
+    The optimizer state is left as it is (fresh for a new model), as in the paper.
+    """
+    loaded, state = policy_transfer_state(source, model)
     with th.no_grad():
         model.policy.load_state_dict(state)
     return loaded
