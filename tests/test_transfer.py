@@ -423,3 +423,16 @@ def test_uniform_selection_is_seeded_sorted_and_without_repeats():
     np.testing.assert_array_equal(even, np.arange(0, 1000, 2))
     with pytest.raises(ValueError, match="bool array"):
         select_experiences(exp, None, lambda e: np.arange(len(e)))
+
+
+def test_an_empty_source_buffer_is_refused_with_the_way_out(tmp_path):
+    from envs import UAVDataCollectionEnv
+    from sb3_d3ql import D3QL, TransferCallback
+
+    D3QL("MlpPolicy", UAVDataCollectionEnv(), learning_starts=0).learn(20).save(tmp_path / "s")
+    source = D3QL.load(tmp_path / "s")  # a loaded model: its buffer is empty
+    target = D3QL("MlpPolicy", UAVDataCollectionEnv(), learning_starts=0)
+    before = [p.detach().clone() for p in target.policy.parameters()]
+    with pytest.raises(ValueError, match=r"holds no transitions.*save_replay_buffer"):
+        target.learn(1, callback=TransferCallback(source, mode="hybrid"))
+    assert all((a == b).all() for a, b in zip(before, target.policy.parameters(), strict=True))

@@ -161,6 +161,12 @@ def experiences_from_buffer(buffer: ReplayBuffer) -> Experiences:
         )
     if not isinstance(buffer, ReplayBuffer):
         raise ValueError(f"experiences: expected an SB3 ReplayBuffer, got {type(buffer).__name__}")
+    if not buffer.full and buffer.pos == 0:
+        raise ValueError(
+            "experiences: the replay buffer holds no transitions (a model loaded from a .zip "
+            "has an empty buffer: save it with model.save_replay_buffer(path) and pass that "
+            "file as experiences)"
+        )
     size = buffer.buffer_size
     if buffer.full:
         start = buffer.pos + 1 if buffer.optimize_memory_usage else buffer.pos
