@@ -15,8 +15,10 @@
 #   target network reaches in far fewer updates (without it values stayed ~20% low);
 # - env_kwargs random_start (exploring starts) for training only; rl-zoo's evaluation episodes
 #   (sb3-d3ql train's default eval kwargs) start at s = 0, e = E.
-# Best single run 0.567 reward/slot (98.6% of the optimum) after 16 000 decisions; other seeds
-# stayed between 0.37 and 0.52 at 20 000 decisions: not yet robust (see docs/RESULTS.md).
+# Best single hand run 0.567 reward/slot (98.6% of the optimum) after 16 000 decisions.
+# benchmarks/optimality.py, 5 seeds, this entry, 20 000 decisions (0.31-0.42 million slots):
+# ratio to the optimum of the final model median 0.688 (0.623-0.970), best checkpoint 0.904;
+# with near-station experience transfer (D3QL-TL) 0.933 and 0.964. Not yet robust across seeds.
 # n_timesteps counts decisions (about 15-20 slots each early in training, 8 later).
 # M_T1 and M_T2 reuse the M_S values (not tuned on their own).
 #
