@@ -62,9 +62,11 @@ def tl_config(out: Path, seed: int, n_experiences: int, radius: float) -> Path:
     path = out / f"d3ql-tl_seed{seed}.py"
     path.write_text(
         "import yaml\nfrom envs import UAVConfig\n"
-        "from sb3_d3ql import NearStationSelector, TransferCallback, UAVMetricsCallback\n"
+        "from sb3_d3ql import NearStationSelector, TransferCallback\n"
         f"entry = yaml.safe_load(open({str(config_dir() / 'd3ql.yml')!r}))[{ENV_ID!r}]\n"
-        "entry['callback'] = [UAVMetricsCallback(), TransferCallback(\n"
+        "callbacks = entry.get('callback') or []\n"
+        "callbacks = callbacks if isinstance(callbacks, list) else [callbacks]\n"
+        "entry['callback'] = callbacks + [TransferCallback(\n"
         f"    experiences={str(source)!r}, mode='experience', n_experiences={n_experiences},\n"
         f"    selector=NearStationSelector.from_config(UAVConfig.source(), radius={radius}))]\n"
         f"hyperparams = {{{ENV_ID!r}: entry}}\n"
@@ -104,6 +106,8 @@ def train(algo: str, seed: int, args: argparse.Namespace) -> Path:
         cmd += ["-n", str(args.budget_d3ql)]
     if algo == "d3ql":
         cmd += ["--save-replay-buffer"]
+    if args.params and algo in ("d3ql", "d3ql-tl"):
+        cmd += ["-params", *args.params]
     if algo == "d3ql-tl":
         cmd += ["--conf-file", str(tl_config(args.out, seed, args.n_experiences, args.radius))]
     log = folder.with_suffix(".log")
@@ -180,6 +184,14 @@ def main() -> None:
     parser.add_argument("--eval-freq-dqn", type=int, default=30_000, help="DQN, QR-DQN: slots")
     parser.add_argument("--n-experiences", type=int, default=1_000)
     parser.add_argument("--radius", type=float, default=20.0)
+    parser.add_argument(
+        "--params",
+        nargs="+",
+        default=[],
+        metavar="KEY:VALUE",
+        help="rl-zoo -params overrides of the D3QL and D3QL-TL entry (e.g. al_alpha:0.5), "
+        "to measure a lever; use another --out for each setting",
+    )
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("runs/optimality"))
     args = parser.parse_args()

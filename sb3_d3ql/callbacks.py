@@ -90,3 +90,45 @@ class UAVMetricsCallback(BaseCallback):
         if self.voluntary_returns:
             record("uav/energy_at_return", self.energy_at_return_sum / self.voluntary_returns)
         record("uav/slots", self.slots)
+
+
+class StopTrainingOnSlotBudget(BaseCallback):
+    """Stop training once the envs have run ``max_slots`` time slots in total.
+
+    A model step is one slot of :class:`envs.UAVDataCollectionEnv`, but one *decision* of
+    ``info["slots"]`` slots under :class:`envs.wrappers.DecisionWrapper`: this callback counts
+    slots (``info.get("slots", 1)`` per env and step, summed over all envs), so that runs with
+    and without decision wrappers can be given the same budget in the paper's unit, the time
+    slot. Training stops at the first step that reaches the budget (the decision in progress
+    is completed, so the count may pass ``max_slots`` by less than one decision per env).
+
+    With rl-zoo3: ``callback: [{sb3_d3ql.callbacks.StopTrainingOnSlotBudget: {max_slots: 300000}}]``
+    in the hyperparameter entry, and ``n_timesteps`` at least as many model steps as needed.
+
+    :param max_slots: Budget in time slots, an integer >= 1.
+    :param verbose: Verbosity level: 0 for no output, 1 to print when the budget stops training.
+    """
+
+    def __init__(self, max_slots: int, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if isinstance(max_slots, bool) or not isinstance(max_slots, int) or max_slots < 1:
+            raise ValueError(f"max_slots must be an integer >= 1, got {max_slots!r}")
+        self.max_slots = max_slots
+        self.slots = 0
+
+    def _on_training_start(self) -> None:
+        # learn(reset_num_timesteps=False) continues the count of the previous call.
+        if self.model.num_timesteps == 0:
+            self.slots = 0
+
+    def _on_step(self) -> bool:
+        self.slots += sum(int(info.get("slots", 1)) for info in self.locals.get("infos", ()))
+        self.logger.record("time/slots", self.slots)
+        if self.slots >= self.max_slots:
+            if self.verbose >= 1:
+                print(
+                    f"Stopping training: {self.slots} slots reached the budget of "
+                    f"{self.max_slots} after {self.model.num_timesteps} model steps"
+                )
+            return False
+        return True

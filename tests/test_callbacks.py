@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from stable_baselines3 import PPO
@@ -10,7 +11,8 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import KVWriter, Logger
 
 import envs  # noqa: F401  (registers the env ids)
-from sb3_d3ql import D3QL, UAVMetricsCallback
+from envs.wrappers import DecisionWrapper
+from sb3_d3ql import D3QL, StopTrainingOnSlotBudget, UAVMetricsCallback
 
 UAV_TAGS = {
     "uav/average_reward",
@@ -125,3 +127,37 @@ def test_tensorboard_gets_the_uav_scalars(tmp_path):
     tags = set(events.Tags()["scalars"])
     assert tags >= UAV_TAGS
     assert [e.value for e in events.Scalars("uav/slots")] == [100, 100, 100]
+
+
+def test_slot_budget_counts_slots_not_decisions():
+    env = DecisionWrapper(gym.make("UAVDataCollection-v0"), segment=15, gamma=0.99)
+    seen = []
+
+    class Slots(BaseCallback):
+        def _on_step(self) -> bool:
+            seen.extend(int(info["slots"]) for info in self.locals["infos"])
+            return True
+
+    budget = StopTrainingOnSlotBudget(max_slots=400)
+    model = D3QL("MlpPolicy", env, learning_starts=10_000, seed=0)
+    model.learn(10_000, callback=CallbackList([Slots(), budget]))
+    # Stopped at the first decision that reached 400 slots, long before 10 000 decisions.
+    assert budget.slots == sum(seen)
+    assert 400 <= sum(seen) < 400 + max(seen)
+    assert sum(seen[:-1]) < 400
+    assert model.num_timesteps == len(seen) < 400
+
+
+def test_slot_budget_per_slot_env_is_a_step_budget():
+    budget = StopTrainingOnSlotBudget(max_slots=120)
+    model = D3QL("MlpPolicy", make_vec_env("UAVDataCollection-v0", n_envs=2), learning_starts=10_000)
+    model.learn(1_000, callback=budget)
+    # Two envs: 2 slots per step, so the budget is reached after 60 steps.
+    assert budget.slots == 120
+    assert model.num_timesteps == 120
+
+
+@pytest.mark.parametrize("max_slots", [0, -5, 2.5, True, "300"])
+def test_slot_budget_rejects_bad_budgets(max_slots):
+    with pytest.raises(ValueError, match="max_slots must be an integer >= 1"):
+        StopTrainingOnSlotBudget(max_slots=max_slots)

@@ -36,7 +36,10 @@ UAVDataCollection-v0: &uav
         gamma: 0.99
         reward_offset: 0.4
     - sb3_d3ql.zoo.PerSlotEpisodeStatistics
-  callback: sb3_d3ql.callbacks.UAVMetricsCallback
+  callback:
+    - sb3_d3ql.callbacks.UAVMetricsCallback
+    - sb3_d3ql.callbacks.StopTrainingOnSlotBudget:
+        max_slots: 300000
   n_timesteps: !!float 2e4
   policy: MlpPolicy
   semi_mdp: true
