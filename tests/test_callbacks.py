@@ -150,7 +150,9 @@ def test_slot_budget_counts_slots_not_decisions():
 
 def test_slot_budget_per_slot_env_is_a_step_budget():
     budget = StopTrainingOnSlotBudget(max_slots=120)
-    model = D3QL("MlpPolicy", make_vec_env("UAVDataCollection-v0", n_envs=2), learning_starts=10_000)
+    model = D3QL(
+        "MlpPolicy", make_vec_env("UAVDataCollection-v0", n_envs=2), learning_starts=10_000
+    )
     model.learn(1_000, callback=budget)
     # Two envs: 2 slots per step, so the budget is reached after 60 steps.
     assert budget.slots == 120
