@@ -12,8 +12,14 @@ Prints, per algorithm, the median and spread (min..max) of the ratio over seeds,
 slots used, and the steps (model steps, from the zoo's periodic evaluations) to first reach
 90% of the optimum. Every run's row goes to ``<out>/optimality.csv``.
 
+Targets M_T1 and M_T2 after transfer from M_S: ``--env UAVDataCollectionTrajectory-v0
+--transfer-from runs/optimality --transfer-mode hybrid --out runs/optimality_t1`` (D3QL-TL
+takes the final network (PT) and/or the near-station experiences (ET) of the M_S D3QL run of
+the same seed; D3QL learns the target from scratch for comparison).
+
 Run: ``python benchmarks/optimality.py --seeds 0 1 2 3 4 [--algos d3ql d3ql-tl dqn qrdqn]
-[--budget-dqn 300000] [--jobs 2] [--out runs/optimality]``. Reruns reuse finished runs.
+[--budget-dqn 300000] [--jobs 2] [--out runs/optimality] [--params KEY:VALUE ...]``.
+Reruns reuse finished runs.
 """
 
 from __future__ import annotations
@@ -29,11 +35,12 @@ from pathlib import Path
 
 import numpy as np
 
-from envs import UAVConfig, evaluate, solve
+from envs import ENV_IDS, UAVConfig, evaluate, solve
 from sb3_d3ql.compare import per_slot_policy
 from sb3_d3ql.zoo import config_dir
 
-ENV_ID = "UAVDataCollection-v0"
+#: The source scenario M_S: the default env, and the env of every ``--transfer-from`` source.
+SOURCE_ENV_ID = "UAVDataCollection-v0"
 CLASSES = {
     "d3ql": "sb3_d3ql:D3QL",
     "d3ql-tl": "sb3_d3ql:D3QL",
@@ -46,30 +53,47 @@ def run_dir(out: Path, algo: str, seed: int) -> Path:
     return out / f"{algo}_seed{seed}"
 
 
-def finished_run(folder: Path, zoo_algo: str) -> Path | None:
+def finished_run(folder: Path, zoo_algo: str, env_id: str) -> Path | None:
     """The newest zoo run folder below ``folder`` that holds a saved model (a failed try leaves
     a folder without one), or ``None``."""
     runs = sorted(
-        (folder / zoo_algo).glob(f"{ENV_ID}_*"), key=lambda p: int(p.name.rsplit("_", 1)[1])
+        (folder / zoo_algo).glob(f"{env_id}_*"), key=lambda p: int(p.name.rsplit("_", 1)[1])
     )
-    done = [run for run in runs if (run / f"{ENV_ID}.zip").is_file()]
+    done = [run for run in runs if (run / f"{env_id}.zip").is_file()]
     return done[-1] if done else None
 
 
-def tl_config(out: Path, seed: int, n_experiences: int, radius: float) -> Path:
-    """A Python conf file: the shipped D3QL entry plus the near-station experience transfer."""
-    source = finished_run(run_dir(out, "d3ql", seed), "d3ql") / "replay_buffer.pkl"
-    path = out / f"d3ql-tl_seed{seed}.py"
+def tl_config(args: argparse.Namespace, seed: int) -> Path:
+    """A Python conf file: the shipped D3QL entry of ``args.env`` plus the transfer from the
+    D3QL run of the same seed (``args.out``, or the M_S runs in ``args.transfer_from``):
+    ``args.n_experiences`` of its experiences within ``args.radius`` metres of the station
+    (ET), its final network (PT), or both (hybrid)."""
+    source_out, source_env = (
+        (args.transfer_from, SOURCE_ENV_ID) if args.transfer_from else (args.out, args.env)
+    )
+    run = finished_run(run_dir(source_out, "d3ql", seed), "d3ql", source_env)
+    if run is None:
+        raise FileNotFoundError(f"no finished D3QL run of seed {seed} in {source_out}")
+    buffer, model = run / "replay_buffer.pkl", run / f"{source_env}.zip"
+    mode = args.transfer_mode
+    source = f"source={str(model)!r}, " if mode != "experience" else ""
+    experiences = (
+        f"experiences={str(buffer)!r}, n_experiences={args.n_experiences},\n"
+        f"    selector=NearStationSelector.from_config(UAVConfig.scenario("
+        f"{ENV_IDS[source_env]!r}), radius={args.radius}), "
+        if mode != "policy"
+        else ""
+    )
+    path = args.out / f"d3ql-tl_seed{seed}.py"
     path.write_text(
         "import yaml\nfrom envs import UAVConfig\n"
         "from sb3_d3ql import NearStationSelector, TransferCallback\n"
-        f"entry = yaml.safe_load(open({str(config_dir() / 'd3ql.yml')!r}))[{ENV_ID!r}]\n"
+        f"entry = yaml.safe_load(open({str(config_dir() / 'd3ql.yml')!r}))[{args.env!r}]\n"
         "callbacks = entry.get('callback') or []\n"
         "callbacks = callbacks if isinstance(callbacks, list) else [callbacks]\n"
         "entry['callback'] = callbacks + [TransferCallback(\n"
-        f"    experiences={str(source)!r}, mode='experience', n_experiences={n_experiences},\n"
-        f"    selector=NearStationSelector.from_config(UAVConfig.source(), radius={radius}))]\n"
-        f"hyperparams = {{{ENV_ID!r}: entry}}\n"
+        f"    {source}{experiences}mode={mode!r})]\n"
+        f"hyperparams = {{{args.env!r}: entry}}\n"
     )
     return path
 
@@ -78,7 +102,7 @@ def train(algo: str, seed: int, args: argparse.Namespace) -> Path:
     """Train one run (skipped when its model exists); return the zoo's run folder."""
     folder = run_dir(args.out, algo, seed)
     zoo_algo = "d3ql" if algo == "d3ql-tl" else algo
-    run = finished_run(folder, zoo_algo)
+    run = finished_run(folder, zoo_algo, args.env)
     if run is not None:
         return run
     cmd = [
@@ -88,7 +112,7 @@ def train(algo: str, seed: int, args: argparse.Namespace) -> Path:
         "--algo",
         zoo_algo,
         "--env",
-        ENV_ID,
+        args.env,
         "--seed",
         str(seed),
         "-f",
@@ -109,27 +133,29 @@ def train(algo: str, seed: int, args: argparse.Namespace) -> Path:
     if args.params and algo in ("d3ql", "d3ql-tl"):
         cmd += ["-params", *args.params]
     if algo == "d3ql-tl":
-        cmd += ["--conf-file", str(tl_config(args.out, seed, args.n_experiences, args.radius))]
+        cmd += ["--conf-file", str(tl_config(args, seed))]
     log = folder.with_suffix(".log")
     folder.mkdir(parents=True, exist_ok=True)
     with open(log, "w") as f:
         subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, check=True)
-    return finished_run(folder, zoo_algo)
+    return finished_run(folder, zoo_algo, args.env)
 
 
 def measure(algo: str, seed: int, run: Path, optimum: float, args: argparse.Namespace) -> dict:
     import importlib
 
     module, name = CLASSES[algo].split(":")
-    model = getattr(importlib.import_module(module), name).load(run / f"{ENV_ID}.zip", device="cpu")
-    config = UAVConfig.source()
-    policy = per_slot_policy(model, run / ENV_ID, config)
+    model = getattr(importlib.import_module(module), name).load(
+        run / f"{args.env}.zip", device="cpu"
+    )
+    config = UAVConfig.scenario(ENV_IDS[args.env])
+    policy = per_slot_policy(model, run / args.env, config)
     result = evaluate(policy, config, n_slots=args.eval_slots, seed=1000 + seed)
     # The zoo's best checkpoint (chosen on its own evaluation episodes), scored afresh here.
     best_ratio = ""
     if (run / "best_model.zip").is_file():
         best = type(model).load(run / "best_model.zip", device="cpu")
-        best_policy = per_slot_policy(best, run / ENV_ID, config)
+        best_policy = per_slot_policy(best, run / args.env, config)
         best_ratio = (
             evaluate(best_policy, config, n_slots=args.eval_slots, seed=2000 + seed).average_reward
             / optimum
@@ -167,6 +193,18 @@ def main() -> None:
         "--algos", nargs="+", default=["d3ql", "d3ql-tl", "dqn", "qrdqn"], choices=list(CLASSES)
     )
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
+    parser.add_argument("--env", default=SOURCE_ENV_ID, choices=list(ENV_IDS))
+    parser.add_argument(
+        "--transfer-from",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="D3QL-TL takes its source from the M_S D3QL runs of this benchmark output folder "
+        "(same seeds) instead of --out (for --env M_T1/M_T2 targets)",
+    )
+    parser.add_argument(
+        "--transfer-mode", default="experience", choices=["experience", "policy", "hybrid"]
+    )
     parser.add_argument(
         "--budget-dqn",
         type=int,
@@ -196,11 +234,11 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/optimality"))
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    optimum = solve(UAVConfig.source()).gain
+    optimum = solve(UAVConfig.scenario(ENV_IDS[args.env])).gain
     started = time.perf_counter()
     # D3QL-TL needs the D3QL run of its seed: train D3QL first.
     order = [a for a in args.algos if a != "d3ql-tl"] + [a for a in args.algos if a == "d3ql-tl"]
-    if "d3ql-tl" in order and "d3ql" not in order:
+    if "d3ql-tl" in order and "d3ql" not in order and args.transfer_from is None:
         order.insert(0, "d3ql")
     rows = []
     for stage in (["d3ql", "dqn", "qrdqn"], ["d3ql-tl"]):
@@ -213,7 +251,7 @@ def main() -> None:
         writer.writeheader()
         writer.writerows(rows)
     print(
-        f"M_S exact optimum {optimum:.4f} reward/slot; {len(args.seeds)} seeds; "
+        f"{ENV_IDS[args.env]} exact optimum {optimum:.4f} reward/slot; {len(args.seeds)} seeds; "
         f"evaluation {args.eval_slots} slots; {time.perf_counter() - started:.0f} s\n"
     )
     print(

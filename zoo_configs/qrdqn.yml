@@ -1,30 +1,31 @@
 # sb3-contrib QR-DQN on the UAV envs, for comparisons: `sb3-d3ql train --algo qrdqn --env ID`.
 #
-# From a real but interrupted Optuna study with the zoo's own QR-DQN sampler,
-#   sb3-d3ql train --algo qrdqn --env UAVDataCollection-v0 -optimize --n-trials 5 -n 10000 \
-#     --n-evaluations 2 --n-startup-trials 3 --num-threads 1 --seed 0 --no-optim-plots
-# stopped (wall-time limit, ~30 min on a shared, overloaded 2-core machine) before any trial
-# completed: these are the params of trial #0, whose one intermediate evaluation (after 5000
-# training slots) scored 0.3667 reward/slot over a 10 000-slot episode, i.e. the
-# always-lowest-speed baseline (0.363). NOT a tuned optimum: rerun the study with a real budget.
-# buffer_size and learning_starts are not in the zoo's search space: fixed values below.
+# The values of the tuned SB3 DQN entry (zoo_configs/dqn.yml, the best trial of a small real
+# Optuna study) with QR-DQN's quantile head of 25 quantiles, so that the comparison in
+# benchmarks/optimality.py differs from DQN only by the distributional loss.
+# History: an earlier entry held trial #0 of an interrupted QR-DQN study (never completed:
+# batch 512, 108 quantiles); its quantile loss (512 x 108 x 108 pairs) cost 271 ms per
+# gradient step on this 2-core machine against 3.9 ms for the DQN entry, i.e. about 7.5 hours
+# for 3e5 slots, so it could not be benchmarked; its one evaluation was the always-lowest-speed
+# level (0.367 reward/slot), so nothing tuned was lost. Rerun the zoo's QR-DQN sampler with a
+# real budget to tune it.
 # M_T1 and M_T2 reuse the M_S values. n_timesteps is the paper's budget (1.5e5 slots).
 UAVDataCollection-v0: &uav
   env_wrapper: sb3_d3ql.zoo.PerSlotEpisodeStatistics
   callback: sb3_d3ql.callbacks.UAVMetricsCallback
   n_timesteps: !!float 1.5e5
   policy: MlpPolicy
-  learning_rate: !!float 2.44e-4
-  gamma: 0.99771
-  batch_size: 512
+  learning_rate: !!float 6.25e-4
+  gamma: 0.99046
+  batch_size: 64
   buffer_size: 100000
   learning_starts: 1000
-  exploration_fraction: 0.219
-  exploration_final_eps: 0.129
-  target_update_interval: 6353
-  train_freq: 6
-  gradient_steps: 2
-  policy_kwargs: "dict(net_arch=[64, 64], n_quantiles=108)"
+  exploration_fraction: 0.472
+  exploration_final_eps: 0.0287
+  target_update_interval: 126
+  train_freq: 2
+  gradient_steps: 1
+  policy_kwargs: "dict(net_arch=[400, 300], n_quantiles=25)"
 
 UAVDataCollectionTrajectory-v0: *uav
 
