@@ -128,8 +128,8 @@ def train(algo: str, seed: int, args: argparse.Namespace) -> Path:
         cmd += ["-n", str(args.budget_dqn)]
     elif args.budget_d3ql is not None:
         cmd += ["-n", str(args.budget_d3ql)]
-    if algo == "d3ql":
-        cmd += ["--save-replay-buffer"]
+    if algo in ("d3ql", "d3ql-tl"):
+        cmd += ["--save-replay-buffer"]  # the transfer source; and the slots of each decision
     if args.params and algo in ("d3ql", "d3ql-tl"):
         cmd += ["-params", *args.params]
     if algo == "d3ql-tl":
@@ -167,12 +167,30 @@ def measure(algo: str, seed: int, run: Path, optimum: float, args: argparse.Name
                 int(row["l"])
                 for row in csv.DictReader(line for line in f if not line.startswith("#"))
             )
-    to_90 = ""
+    # Slots taken by each model step, in order: 1 per step for a per-slot run; from the saved
+    # semi-MDP replay buffer (its `slots` column) for a run under DecisionWrapper, after the
+    # rows that experience transfer put there before the first step. (The step at which a
+    # callback stops training is not stored: the buffer holds one step less.)
+    slots_per_step = np.ones(model.num_timesteps, dtype=np.int64)
+    buffer_file = run / "replay_buffer.pkl"
+    if buffer_file.is_file():
+        from stable_baselines3.common.save_util import load_from_pkl
+
+        buffer = load_from_pkl(buffer_file)
+        transferred = (
+            args.n_experiences if algo == "d3ql-tl" and args.transfer_mode != "policy" else 0
+        )
+        if hasattr(buffer, "slots") and not buffer.full:
+            slots_per_step = buffer.slots[transferred : buffer.pos, 0].astype(np.int64)
+            slots = max(slots, int(slots_per_step.sum()))
+    to_90 = slots_to_90 = ""
     evaluations = run / "evaluations.npz"
     if evaluations.is_file():
         data = np.load(evaluations)
         hit = np.flatnonzero(data["results"].mean(axis=1) >= 0.9 * optimum)
-        to_90 = int(data["timesteps"][hit[0]]) if hit.size else ""
+        if hit.size:
+            to_90 = int(data["timesteps"][hit[0]])
+            slots_to_90 = int(slots_per_step[:to_90].sum())
     return {
         "algo": algo,
         "seed": seed,
@@ -182,6 +200,7 @@ def measure(algo: str, seed: int, run: Path, optimum: float, args: argparse.Name
         "model_steps": model.num_timesteps,
         "training_slots": slots,
         "steps_to_90": to_90,
+        "slots_to_90": slots_to_90,
         "voluntary_returns": result.voluntary_returns,
         "forced_returns": result.forced_returns,
     }
@@ -256,19 +275,21 @@ def main() -> None:
     )
     print(
         "| algorithm | median ratio (final model) | min..max | median ratio (best checkpoint) "
-        "| median training slots | model steps to 90% |"
+        "| median training slots | runs reaching 90% (zoo evaluations): model steps; slots |"
     )
     print("|---|---|---|---|---|---|")
     for algo in order:
         mine = [r for r in rows if r["algo"] == algo]
         ratios = [r["ratio"] for r in mine]
         hits = [r["steps_to_90"] for r in mine if r["steps_to_90"] != ""]
+        hit_slots = [r["slots_to_90"] for r in mine if r["slots_to_90"] != ""]
         best = [r["best_checkpoint_ratio"] for r in mine if r["best_checkpoint_ratio"] != ""]
         print(
             f"| {algo} | {statistics.median(ratios):.3f} | {min(ratios):.3f}..{max(ratios):.3f}"
             f" | {f'{statistics.median(best):.3f}' if best else '-'}"
             f" | {statistics.median(r['training_slots'] for r in mine):,.0f} | "
-            f"{len(hits)}/{len(mine)} runs; median {statistics.median(hits) if hits else '-'} |"
+            f"{len(hits)}/{len(mine)} runs; median {statistics.median(hits) if hits else '-'}; "
+            f"{f'{statistics.median(hit_slots):,.0f}' if hit_slots else '-'} |"
         )
 
 

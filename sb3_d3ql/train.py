@@ -22,9 +22,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Any
-
-import yaml
 
 from sb3_d3ql import tuning, zoo
 
@@ -83,16 +80,6 @@ def zoo_argv(argv: list[str]) -> list[str]:
     return [*argv, *extra]
 
 
-def _fixed_params(argv: list[str]) -> dict[str, Any]:
-    """What the sampler must not vary for the entry ``argv`` trains (see tuning.FIXED_PARAMS)."""
-    args, _ = _peek_parser().parse_known_args(argv)
-    if args.conf_file is None or not str(args.conf_file).endswith((".yml", ".yaml")):
-        return {}
-    with open(args.conf_file) as f:
-        entry = (yaml.safe_load(f) or {}).get(args.env) or {}
-    return {"n_steps": 1} if entry.get("semi_mdp") else {}
-
-
 def main(argv: list[str] | None = None) -> int:
     """Run rl-zoo3's ``train()`` on ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -104,8 +91,6 @@ def main(argv: list[str] | None = None) -> int:
 
     saved_argv = sys.argv
     sys.argv = ["sb3-d3ql train", *zoo_argv(rest)]
-    tuning.FIXED_PARAMS.clear()
-    tuning.FIXED_PARAMS.update(_fixed_params(sys.argv[1:]))
     try:
         with tuning.heartbeat_storages(own.heartbeat_interval, own.grace_period, own.max_retry):
             rl_zoo3.train.train()

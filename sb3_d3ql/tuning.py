@@ -46,12 +46,6 @@ NET_ARCHS = ("small", "medium", "big")  # rl-zoo3's names: [64, 64], [256, 256],
 DUELING_AGGREGATIONS = ("mean", "max")
 
 
-#: Hyperparameters the D3QL sampler must leave to the config entry being tuned. ``sb3-d3ql
-#: train`` fills it from that entry: ``{"n_steps": 1}`` for a ``semi_mdp`` entry, whose
-#: semi-MDP buffer has no n-step form (rl-zoo3 gives the sampler no view of the entry).
-FIXED_PARAMS: dict[str, Any] = {}
-
-
 def worker_name() -> str:
     """``host:pid`` of this process, stored on each trial as the ``worker`` user attribute."""
     return f"{socket.gethostname()}:{os.getpid()}"
@@ -71,7 +65,7 @@ def sample_d3ql_params(
     - ``exploration_fraction`` in ``[0.01, 0.5]``, ``exploration_final_eps`` in ``[0, 0.2]``;
     - ``target_update_interval`` log-uniform integer in ``[1, 20000]`` steps;
     - ``train_freq`` log-uniform integer in ``[1, 16]`` steps, ``gradient_steps`` in 1..4;
-    - ``n_steps`` (n-step return) in 1..5, unless :data:`FIXED_PARAMS` fixes it;
+    - ``n_steps`` (n-step return, over decisions for a ``semi_mdp`` entry) in 1..5;
     - ``net_arch`` in :data:`NET_ARCHS`, ``dueling_aggregation`` in ``("mean", "max")``,
       ``double_q`` in ``(True, False)``.
 
@@ -89,7 +83,7 @@ def sample_d3ql_params(
         "target_update_interval": trial.suggest_int("target_update_interval", 1, 20_000, log=True),
         "train_freq": trial.suggest_int("train_freq", 1, 16, log=True),
         "gradient_steps": trial.suggest_int("gradient_steps", 1, 4),
-        "n_steps": FIXED_PARAMS.get("n_steps") or trial.suggest_int("n_steps", 1, 5),
+        "n_steps": trial.suggest_int("n_steps", 1, 5),
         "net_arch": trial.suggest_categorical("net_arch", list(NET_ARCHS)),
         "dueling_aggregation": trial.suggest_categorical(
             "dueling_aggregation", list(DUELING_AGGREGATIONS)

@@ -29,7 +29,7 @@ def test_semi_mdp_uses_the_duration_buffer_with_the_algorithms_gamma():
     ("kwargs", "message"),
     [
         ({"semi_mdp": 1}, "semi_mdp must be True or False"),
-        ({"semi_mdp": True, "n_steps": 3}, "semi_mdp=True needs n_steps=1"),
+        ({"semi_mdp": True, "n_steps": 0}, "n_steps must be an integer >= 1"),
         ({"exploration_weights": (1, 1)}, "exploration weights must be 4 finite non-negative"),
         ({"exploration_weights": (0, 0, 0, 0)}, "not all 0"),
     ],
@@ -102,3 +102,86 @@ def test_experience_transfer_keeps_the_durations_of_semi_mdp_transitions(tmp_pat
     target.learn(1, callback=TransferCallback(experiences=path, mode="experience"))
     np.testing.assert_array_equal(target.replay_buffer.slots[:n, 0], durations)
     assert len(np.unique(durations)) > 1  # 3-, 5- and 15-slot segments (and replenishments)
+
+
+def _buffer(gamma=0.9, n_steps=3, size=10):
+    space = gym.spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+    return SemiMDPReplayBuffer(size, space, gym.spaces.Discrete(4), gamma=gamma, n_steps=n_steps)
+
+
+def _add(buffer, reward, slots, done=False, truncated=False):
+    i = buffer.pos
+    obs = np.full((1, 3), i / 10, np.float32)
+    buffer.add(
+        obs,
+        obs + 0.05,
+        np.array([[i % 4]]),
+        np.array([reward]),
+        np.array([done]),
+        [{"slots": slots, "TimeLimit.truncated": truncated}],
+    )
+
+
+def test_n_step_returns_run_over_decisions_with_their_slots():
+    g = 0.9
+    buffer = _buffer(g)
+    for reward, slots, done, truncated in [
+        (1.0, 2, False, False),
+        (2.0, 1, False, False),
+        (3.0, 3, False, False),
+        (4.0, 1, True, True),  # a time limit: the chain ends, but bootstraps
+        (5.0, 2, False, False),  # the newest row: ends every chain that reaches it
+    ]:
+        _add(buffer, reward, slots, done, truncated)
+    data = buffer._get_samples(np.arange(5))
+    expected_rewards = [
+        1 + g**2 * 2 + g**3 * 3,
+        2 + g * 3 + g**4 * 4,
+        3 + g**3 * 4,
+        4,
+        5,
+    ]
+    expected_discounts = [g**6, g**5, g**4, g**1, g**2]
+    last_rows = [2, 3, 3, 3, 4]
+    np.testing.assert_allclose(data.rewards.numpy().ravel(), expected_rewards, rtol=1e-6)
+    np.testing.assert_allclose(data.discounts.numpy().ravel(), expected_discounts, rtol=1e-6)
+    np.testing.assert_allclose(
+        data.next_observations.numpy(), buffer.next_observations[last_rows, 0], rtol=1e-6
+    )
+    np.testing.assert_array_equal(data.observations.numpy(), buffer.observations[:5, 0])
+    assert not data.dones.numpy().any()  # truncation is not termination
+    assert not buffer.timeouts[4, 0]  # the temporary mark of the newest row is undone
+
+
+def test_n_step_chain_stops_at_a_termination():
+    buffer = _buffer(0.5)
+    _add(buffer, 1.0, 1)
+    _add(buffer, 2.0, 2, done=True)
+    _add(buffer, 7.0, 1)
+    _add(buffer, 9.0, 1)
+    data = buffer._get_samples(np.array([0, 1]))
+    np.testing.assert_allclose(data.rewards.numpy().ravel(), [1 + 0.5 * 2, 2])
+    np.testing.assert_allclose(data.dones.numpy().ravel(), [1, 1])
+
+
+def test_one_step_buffer_is_unchanged_by_the_n_step_option():
+    one, three = _buffer(n_steps=1), _buffer(n_steps=3)
+    for buffer in (one, three):
+        for reward, slots in [(1.0, 2), (2.0, 3)]:
+            _add(buffer, reward, slots)
+    data = one._get_samples(np.array([0]))
+    assert data.rewards.item() == 1.0
+    np.testing.assert_allclose(data.discounts.item(), 0.9**2, rtol=1e-6)
+    assert three._get_samples(np.array([0])).rewards.item() > 1.0
+
+
+def test_semi_mdp_n_steps_reach_the_buffer_and_survive_save_load(tmp_path, recwarn):
+    env = DecisionWrapper(UAVDataCollectionEnv(), segment=15)
+    model = D3QL("MlpPolicy", env, semi_mdp=True, n_steps=3, learning_starts=10, buffer_size=500)
+    assert isinstance(model.replay_buffer, SemiMDPReplayBuffer)
+    assert model.replay_buffer.n_steps == 3 and model.n_steps == 3
+    model.learn(40)
+    model.save(tmp_path / "m")
+    loaded = D3QL.load(tmp_path / "m", env=env)
+    assert loaded.n_steps == 3 and loaded.replay_buffer.n_steps == 3
+    assert not [w for w in recwarn if "n_steps" in str(w.message)]  # SB3's "ignored" warning

@@ -436,3 +436,39 @@ def test_an_empty_source_buffer_is_refused_with_the_way_out(tmp_path):
     with pytest.raises(ValueError, match=r"holds no transitions.*save_replay_buffer"):
         target.learn(1, callback=TransferCallback(source, mode="hybrid"))
     assert all((a == b).all() for a, b in zip(before, target.policy.parameters(), strict=True))
+
+
+def test_experience_transfer_into_a_semi_mdp_n_step_buffer_keeps_each_transition_whole(source):
+    from envs.wrappers import DecisionWrapper
+    from sb3_d3ql.semi_mdp import SemiMDPReplayBuffer
+
+    experiences = load_experiences(source)
+    env = DecisionWrapper(_env(), segment=15)
+    target = D3QL(
+        "MlpPolicy",
+        env,
+        semi_mdp=True,
+        n_steps=3,
+        learning_starts=100,
+        buffer_size=2_000,
+        train_freq=1,
+        policy_kwargs=SMALL,
+        seed=0,
+    )
+    callback = TransferCallback(mode="experience", experiences=experiences, n_experiences=50)
+    target.learn(1, callback=callback)
+    buffer = target.replay_buffer
+    assert isinstance(buffer, SemiMDPReplayBuffer) and buffer.pos == 51
+    # Transferred rows are not consecutive in time: an n-step sample of one is that row alone.
+    data = buffer._get_samples(np.arange(50))
+    np.testing.assert_allclose(data.rewards.numpy().ravel(), buffer.rewards[:50, 0], rtol=1e-6)
+    np.testing.assert_allclose(
+        data.next_observations.numpy(), buffer.next_observations[:50, 0], rtol=1e-6
+    )
+    np.testing.assert_allclose(
+        data.discounts.numpy().ravel(), target.gamma ** buffer.slots[:50, 0], rtol=1e-5
+    )
+    # Only the chains are cut: the done flags are the source's.
+    np.testing.assert_array_equal(
+        buffer.dones[:50, 0], experiences.dones[callback.selected_indices].astype(np.float32)
+    )

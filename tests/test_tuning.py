@@ -137,25 +137,3 @@ def test_heartbeat_storages_swaps_only_rdb_urls(tmp_path):
     # Outside the block, the same URL opens without heartbeat
     plain = optuna.create_study(storage=url, study_name="b")
     assert plain._storage.get_heartbeat_interval() is None
-
-
-def test_a_semi_mdp_entry_fixes_n_steps_for_the_sampler(tmp_path):
-    import optuna
-
-    from sb3_d3ql import train, tuning
-
-    conf = tmp_path / "d3ql.yml"
-    conf.write_text("UAVDataCollection-v0:\n  semi_mdp: true\nCartPole-v1:\n  gamma: 0.99\n")
-    assert train._fixed_params(["--env", "UAVDataCollection-v0", "--conf-file", str(conf)]) == {
-        "n_steps": 1
-    }
-    assert train._fixed_params(["--env", "CartPole-v1", "--conf-file", str(conf)]) == {}
-    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
-    try:
-        tuning.FIXED_PARAMS.update({"n_steps": 1})
-        drawn = {tuning.sample_d3ql_params(study.ask(), 4, 1, {})["n_steps"] for _ in range(20)}
-    finally:
-        tuning.FIXED_PARAMS.clear()
-    assert drawn == {1}
-    free = {tuning.sample_d3ql_params(study.ask(), 4, 1, {})["n_steps"] for _ in range(30)}
-    assert len(free) > 1

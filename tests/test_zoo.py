@@ -197,7 +197,13 @@ def test_configs_have_every_uav_entry_and_build_their_model(algo):
         if env_id in UAV_IDS:
             assert wrapper is not None
             assert isinstance(wrapper(gym.make(env_id)), zoo.PerSlotEpisodeStatistics)
-            assert [type(c).__name__ for c in callbacks] == ["UAVMetricsCallback"]
+            names = [type(c).__name__ for c in callbacks]
+            assert names[0] == "UAVMetricsCallback"
+            if algo == "d3ql":  # the budget of the goal, in slots (not decisions)
+                assert names[1:] == ["StopTrainingOnSlotBudget"]
+                assert callbacks[1].max_slots == 300_000
+            else:
+                assert names == ["UAVMetricsCallback"]
         if "buffer_size" in hyperparams:
             hyperparams["buffer_size"] = 100
         model = ALGOS[algo](env=gym.make(env_id), device="cpu", **hyperparams)

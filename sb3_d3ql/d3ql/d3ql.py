@@ -56,7 +56,8 @@ class D3QL(DQN):
         It costs one more forward pass of the target network per gradient step.
     :param semi_mdp: ``True`` bootstraps each transition with ``gamma ** info["slots"]``
         (:class:`~sb3_d3ql.semi_mdp.SemiMDPReplayBuffer`), for temporally extended decisions
-        such as :class:`envs.wrappers.DecisionWrapper`'s; needs ``n_steps=1``.
+        such as :class:`envs.wrappers.DecisionWrapper`'s; with ``n_steps > 1`` the n-step
+        returns run over decisions, discounted by ``gamma ** slots`` of each.
     :param exploration_weights: relative probabilities of the actions when exploring (the
         ``learning_starts`` warm-up and epsilon-greedy draws); ``None`` is uniform, as in DQN.
         E.g. ``(0.05, 1, 1, 1)`` rarely draws the UAV's costly return action.
@@ -127,10 +128,19 @@ class D3QL(DQN):
                     "semi_mdp=True uses SemiMDPReplayBuffer; got replay_buffer_class="
                     f"{replay_buffer_class.__name__}"
                 )
-            if n_steps != 1:
-                raise ValueError(f"semi_mdp=True needs n_steps=1, got n_steps={n_steps}")
+            if (
+                isinstance(n_steps, bool)
+                or not isinstance(n_steps, (int, np.integer))
+                or n_steps < 1
+            ):
+                raise ValueError(f"n_steps must be an integer >= 1, got {n_steps!r}")
+            # The semi-MDP buffer computes the n-step returns itself (over decisions).
             replay_buffer_class = SemiMDPReplayBuffer
-            replay_buffer_kwargs = {**(replay_buffer_kwargs or {}), "gamma": gamma}
+            replay_buffer_kwargs = {
+                **(replay_buffer_kwargs or {}),
+                "gamma": gamma,
+                "n_steps": int(n_steps),
+            }
         self.exploration_weights = (
             None if exploration_weights is None else tuple(float(w) for w in exploration_weights)
         )
@@ -164,7 +174,15 @@ class D3QL(DQN):
         )
 
     def _setup_model(self) -> None:
-        super()._setup_model()
+        n_steps = self.n_steps
+        if self.semi_mdp:
+            # SemiMDPReplayBuffer does the n-step returns (replay_buffer_kwargs): SB3 must not
+            # swap in its NStepReplayBuffer nor warn that n_steps is ignored.
+            self.n_steps = 1
+        try:
+            super()._setup_model()
+        finally:
+            self.n_steps = n_steps
         if self.exploration_weights is not None:
             self.exploration_weights = tuple(float(w) for w in self.exploration_weights)
             if not isinstance(self.action_space, spaces.Discrete):

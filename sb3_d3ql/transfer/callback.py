@@ -129,6 +129,13 @@ def insert_experiences(buffer: ReplayBuffer, experiences: Experiences) -> None:
         rows_of(experiences.dones),
         infos,
     )
+    if getattr(buffer, "n_steps", 1) > 1:
+        # An n-step buffer that chains stored rows (SemiMDPReplayBuffer; SB3's NStepReplayBuffer
+        # is refused): transferred rows are not consecutive in time, so every one ends a chain.
+        # Marking a not-done row truncated changes nothing for one-step samples.
+        inserted = (buffer.pos - rows + np.arange(rows)) % buffer.buffer_size
+        cut = np.logical_or(buffer.timeouts[inserted], np.logical_not(buffer.dones[inserted]))
+        buffer.timeouts[inserted] = cut
 
 
 class TransferCallback(BaseCallback):
