@@ -39,6 +39,8 @@ from envs import ENV_IDS, UAVConfig, evaluate, solve
 from sb3_d3ql.compare import per_slot_policy
 from sb3_d3ql.zoo import config_dir
 
+#: The paper's training budget (slots): also reported, from the zoo's periodic evaluations.
+PAPER_BUDGET = 150_000
 #: The source scenario M_S: the default env, and the env of every ``--transfer-from`` source.
 SOURCE_ENV_ID = "UAVDataCollection-v0"
 CLASSES = {
@@ -183,14 +185,20 @@ def measure(algo: str, seed: int, run: Path, optimum: float, args: argparse.Name
         if hasattr(buffer, "slots") and not buffer.full:
             slots_per_step = buffer.slots[transferred : buffer.pos, 0].astype(np.int64)
             slots = max(slots, int(slots_per_step.sum()))
-    to_90 = slots_to_90 = ""
+    to_90 = slots_to_90 = at_paper_budget = ""
     evaluations = run / "evaluations.npz"
     if evaluations.is_file():
         data = np.load(evaluations)
-        hit = np.flatnonzero(data["results"].mean(axis=1) >= 0.9 * optimum)
+        ratios = data["results"].mean(axis=1) / optimum
+        hit = np.flatnonzero(ratios >= 0.9)
         if hit.size:
             to_90 = int(data["timesteps"][hit[0]])
             slots_to_90 = int(slots_per_step[:to_90].sum())
+        # The paper's budget: the last zoo evaluation within PAPER_BUDGET training slots.
+        eval_slots = np.array([slots_per_step[:t].sum() for t in data["timesteps"]])
+        within = np.flatnonzero(eval_slots <= PAPER_BUDGET)
+        if within.size:
+            at_paper_budget = float(ratios[within[-1]])
     return {
         "algo": algo,
         "seed": seed,
@@ -201,6 +209,7 @@ def measure(algo: str, seed: int, run: Path, optimum: float, args: argparse.Name
         "training_slots": slots,
         "steps_to_90": to_90,
         "slots_to_90": slots_to_90,
+        "ratio_at_paper_budget": at_paper_budget,
         "voluntary_returns": result.voluntary_returns,
         "forced_returns": result.forced_returns,
     }
@@ -275,21 +284,24 @@ def main() -> None:
     )
     print(
         "| algorithm | median ratio (final model) | min..max | median ratio (best checkpoint) "
-        "| median training slots | runs reaching 90% (zoo evaluations): model steps; slots |"
+        "| median training slots | runs reaching 90% (zoo evaluations): model steps; slots "
+        "| median ratio at 1.5e5 slots (zoo evaluation) |"
     )
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|")
     for algo in order:
         mine = [r for r in rows if r["algo"] == algo]
         ratios = [r["ratio"] for r in mine]
         hits = [r["steps_to_90"] for r in mine if r["steps_to_90"] != ""]
         hit_slots = [r["slots_to_90"] for r in mine if r["slots_to_90"] != ""]
+        early = [r["ratio_at_paper_budget"] for r in mine if r["ratio_at_paper_budget"] != ""]
         best = [r["best_checkpoint_ratio"] for r in mine if r["best_checkpoint_ratio"] != ""]
         print(
             f"| {algo} | {statistics.median(ratios):.3f} | {min(ratios):.3f}..{max(ratios):.3f}"
             f" | {f'{statistics.median(best):.3f}' if best else '-'}"
             f" | {statistics.median(r['training_slots'] for r in mine):,.0f} | "
             f"{len(hits)}/{len(mine)} runs; median {statistics.median(hits) if hits else '-'}; "
-            f"{f'{statistics.median(hit_slots):,.0f}' if hit_slots else '-'} |"
+            f"{f'{statistics.median(hit_slots):,.0f}' if hit_slots else '-'} | "
+            f"{f'{statistics.median(early):.3f}' if early else '-'} |"
         )
 
 
