@@ -52,7 +52,7 @@ UAVDataCollection-v0: &uav
   exploration_final_eps: 0.02
   target_update_interval: 250
   train_freq: 1
-  gradient_steps: 2
+  gradient_steps: 8
   double_q: true
   policy_kwargs: "dict(net_arch=[128, 128], dueling_aggregation='mean')"
 
