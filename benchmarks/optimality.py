@@ -65,11 +65,35 @@ def finished_run(folder: Path, zoo_algo: str, env_id: str) -> Path | None:
     return done[-1] if done else None
 
 
-def tl_config(args: argparse.Namespace, seed: int) -> Path:
-    """A Python conf file: the shipped D3QL entry of ``args.env`` plus the transfer from the
-    D3QL run of the same seed (``args.out``, or the M_S runs in ``args.transfer_from``):
+def conf_file(args: argparse.Namespace, seed: int, algo: str) -> Path:
+    """A Python conf file: the shipped D3QL entry of ``args.env``, with the slot budget
+    ``args.max_slots`` if given, and for ``"d3ql-tl"`` the transfer from the D3QL run of the
+    same seed (``args.out``, or the M_S runs in ``args.transfer_from``):
     ``args.n_experiences`` of its experiences within ``args.radius`` metres of the station
     (ET), its final network (PT), or both (hybrid)."""
+    path = args.out / f"{algo}_seed{seed}.py"
+    budget = "sb3_d3ql.callbacks.StopTrainingOnSlotBudget"
+    code = (
+        "import yaml\nfrom envs import UAVConfig\n"
+        "from sb3_d3ql import NearStationSelector, TransferCallback\n"
+        f"entry = yaml.safe_load(open({str(config_dir() / 'd3ql.yml')!r}))[{args.env!r}]\n"
+        "callbacks = entry.get('callback') or []\n"
+        "callbacks = callbacks if isinstance(callbacks, list) else [callbacks]\n"
+    )
+    if args.max_slots is not None:
+        code += (
+            f"callbacks = [{{{budget!r}: {{'max_slots': {args.max_slots}}}}}\n"
+            f"             if isinstance(c, dict) and {budget!r} in c else c for c in callbacks]\n"
+        )
+    if algo == "d3ql-tl":
+        code += f"callbacks.append({transfer_callback(args, seed)})\n"
+    code += f"entry['callback'] = callbacks\nhyperparams = {{{args.env!r}: entry}}\n"
+    path.write_text(code)
+    return path
+
+
+def transfer_callback(args: argparse.Namespace, seed: int) -> str:
+    """Source code of the TransferCallback of D3QL-TL (see :func:`conf_file`)."""
     source_out, source_env = (
         (args.transfer_from, SOURCE_ENV_ID) if args.transfer_from else (args.out, args.env)
     )
@@ -86,18 +110,7 @@ def tl_config(args: argparse.Namespace, seed: int) -> Path:
         if mode != "policy"
         else ""
     )
-    path = args.out / f"d3ql-tl_seed{seed}.py"
-    path.write_text(
-        "import yaml\nfrom envs import UAVConfig\n"
-        "from sb3_d3ql import NearStationSelector, TransferCallback\n"
-        f"entry = yaml.safe_load(open({str(config_dir() / 'd3ql.yml')!r}))[{args.env!r}]\n"
-        "callbacks = entry.get('callback') or []\n"
-        "callbacks = callbacks if isinstance(callbacks, list) else [callbacks]\n"
-        "entry['callback'] = callbacks + [TransferCallback(\n"
-        f"    {source}{experiences}mode={mode!r})]\n"
-        f"hyperparams = {{{args.env!r}: entry}}\n"
-    )
-    return path
+    return f"TransferCallback(\n    {source}{experiences}mode={mode!r})"
 
 
 def train(algo: str, seed: int, args: argparse.Namespace) -> Path:
@@ -134,8 +147,8 @@ def train(algo: str, seed: int, args: argparse.Namespace) -> Path:
         cmd += ["--save-replay-buffer"]  # the transfer source; and the slots of each decision
     if args.params and algo in ("d3ql", "d3ql-tl"):
         cmd += ["-params", *args.params]
-    if algo == "d3ql-tl":
-        cmd += ["--conf-file", str(tl_config(args, seed))]
+    if algo == "d3ql-tl" or (algo == "d3ql" and args.max_slots is not None):
+        cmd += ["--conf-file", str(conf_file(args, seed, algo))]
     log = folder.with_suffix(".log")
     folder.mkdir(parents=True, exist_ok=True)
     with open(log, "w") as f:
@@ -250,6 +263,13 @@ def main() -> None:
     parser.add_argument("--eval-freq-dqn", type=int, default=30_000, help="DQN, QR-DQN: slots")
     parser.add_argument("--n-experiences", type=int, default=1_000)
     parser.add_argument("--radius", type=float, default=20.0)
+    parser.add_argument(
+        "--max-slots",
+        type=int,
+        default=None,
+        help="training budget (slots) of D3QL and D3QL-TL instead of the zoo entry's "
+        "StopTrainingOnSlotBudget (3e5)",
+    )
     parser.add_argument(
         "--params",
         nargs="+",
