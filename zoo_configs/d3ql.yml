@@ -15,11 +15,16 @@
 #   target network reaches in far fewer updates (without it values stayed ~20% low);
 # - env_kwargs random_start (exploring starts) for training only; rl-zoo's evaluation episodes
 #   (sb3-d3ql train's default eval kwargs) start at s = 0, e = E.
-# Best single hand run 0.567 reward/slot (98.6% of the optimum) after 16 000 decisions.
-# benchmarks/optimality.py, 5 seeds, this entry, 20 000 decisions (0.31-0.42 million slots):
-# ratio to the optimum of the final model median 0.688 (0.623-0.970), best checkpoint 0.904;
-# with near-station experience transfer (D3QL-TL) 0.933 and 0.964. Not yet robust across seeds.
-# n_timesteps counts decisions (about 15-20 slots each early in training, 8 later).
+# Session 2 screened single levers over 5 seeds at a 3e5-slot budget (docs/RESULTS.md):
+# gradient_steps 2 -> 8 took the final-model ratio to the optimum from median 0.762 (2 of 5
+# seeds >= 0.9) to 0.954 (0.938-0.979, 5 of 5; 90% after a median 167 000 slots); a longer
+# exploration, a decaying learning rate, target updates every 1000 steps and al_alpha 0.5 each
+# left all 5 seeds on the plateau. Runs are deterministic per seed:
+#   sb3-d3ql train --algo d3ql --env UAVDataCollection-v0 --seed 0   -> ratio 0.979
+# The budget is StopTrainingOnSlotBudget(300 000 slots), issue 8's; n_timesteps (2e4 decisions)
+# is an upper bound (runs stop at 18 500-19 900 decisions) that also sets the exploration
+# schedule (30% of it).
+# n_timesteps counts decisions (about 15-20 slots each early in training, 8-15 later).
 # M_T1 and M_T2 reuse the M_S values (not tuned on their own).
 #
 # The UAV entries also declare the zoo hooks (docs/zoo.md):
