@@ -203,12 +203,14 @@ def measure(algo: str, seed: int, run: Path, optimum: float, args: argparse.Name
     if evaluations.is_file():
         data = np.load(evaluations)
         ratios = data["results"].mean(axis=1) / optimum
+        # Training slots after each zoo evaluation's model steps.
+        slots_after = np.concatenate(([0], np.cumsum(slots_per_step)))
+        eval_slots = slots_after[np.minimum(data["timesteps"], len(slots_per_step))]
         hit = np.flatnonzero(ratios >= 0.9)
         if hit.size:
             to_90 = int(data["timesteps"][hit[0]])
-            slots_to_90 = int(slots_per_step[:to_90].sum())
+            slots_to_90 = int(eval_slots[hit[0]])
         # The paper's budget: the last zoo evaluation within PAPER_BUDGET training slots.
-        eval_slots = np.array([slots_per_step[:t].sum() for t in data["timesteps"]])
         within = np.flatnonzero(eval_slots <= PAPER_BUDGET)
         if within.size:
             at_paper_budget = float(ratios[within[-1]])

@@ -69,13 +69,35 @@ class SemiMDPReplayBuffer(ReplayBuffer):
             return self._get_n_step_samples(batch_inds, env_indices, env)
         dones = self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])
         discounts = self.gamma ** self.slots[batch_inds, env_indices].astype(np.float32)
+        return self._samples(
+            batch_inds,
+            env_indices,
+            self.next_observations[batch_inds, env_indices, :],
+            dones,
+            self._normalize_reward(self.rewards[batch_inds, env_indices], env),
+            discounts,
+            env,
+        )
+
+    def _samples(
+        self,
+        batch_inds: np.ndarray,
+        env_indices: np.ndarray,
+        next_obs: np.ndarray,
+        dones: np.ndarray,
+        rewards: np.ndarray,
+        discounts: np.ndarray,
+        env: VecNormalize | None,
+    ) -> ReplayBufferSamples:
+        """Samples of rows ``batch_inds``: observations and actions from the buffer, the rest
+        (``(batch,)`` arrays, rewards already normalised) as computed by the caller."""
         data = (
             self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
             self.actions[batch_inds, env_indices, :],
-            self._normalize_obs(self.next_observations[batch_inds, env_indices, :], env),
+            self._normalize_obs(next_obs, env),
             dones.reshape(-1, 1),
-            self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
-            discounts.reshape(-1, 1),
+            rewards.astype(np.float32, copy=False).reshape(-1, 1),
+            discounts.astype(np.float32, copy=False).reshape(-1, 1),
         )
         return ReplayBufferSamples(*tuple(map(self.to_torch, data)))
 
@@ -107,12 +129,4 @@ class SemiMDPReplayBuffer(ReplayBuffer):
             next_obs = self.next_observations[last_rows, env_indices, :]
         finally:
             self.timeouts[last] = saved_timeouts
-        data = (
-            self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
-            self.actions[batch_inds, env_indices, :],
-            self._normalize_obs(next_obs, env),
-            dones.reshape(-1, 1),
-            returns.astype(np.float32).reshape(-1, 1),
-            discounts.astype(np.float32).reshape(-1, 1),
-        )
-        return ReplayBufferSamples(*tuple(map(self.to_torch, data)))
+        return self._samples(batch_inds, env_indices, next_obs, dones, returns, discounts, env)

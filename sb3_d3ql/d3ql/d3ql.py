@@ -128,18 +128,12 @@ class D3QL(DQN):
                     "semi_mdp=True uses SemiMDPReplayBuffer; got replay_buffer_class="
                     f"{replay_buffer_class.__name__}"
                 )
-            if (
-                isinstance(n_steps, bool)
-                or not isinstance(n_steps, (int, np.integer))
-                or n_steps < 1
-            ):
-                raise ValueError(f"n_steps must be an integer >= 1, got {n_steps!r}")
-            # The semi-MDP buffer computes the n-step returns itself (over decisions).
+            # The semi-MDP buffer computes (and validates) the n-step returns over decisions.
             replay_buffer_class = SemiMDPReplayBuffer
             replay_buffer_kwargs = {
                 **(replay_buffer_kwargs or {}),
                 "gamma": gamma,
-                "n_steps": int(n_steps),
+                "n_steps": n_steps,
             }
         self.exploration_weights = (
             None if exploration_weights is None else tuple(float(w) for w in exploration_weights)
