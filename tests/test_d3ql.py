@@ -376,14 +376,17 @@ def test_learns_cartpole_better_than_random():
         policy_kwargs=dict(net_arch=[64, 64]),
         seed=0,
     )
+    # Seeded evaluation episodes and random policy: the test gives the same verdict every run.
+    eval_env = make_vec_env("CartPole-v1", n_envs=1, seed=0)
     random_return, _ = evaluate_policy(
-        DQN("MlpPolicy", env, exploration_initial_eps=1.0, exploration_final_eps=1.0),
-        env,
+        DQN("MlpPolicy", env, exploration_initial_eps=1.0, exploration_final_eps=1.0, seed=0),
+        eval_env,
         n_eval_episodes=20,
         deterministic=False,
     )
     model.learn(12_000)
-    mean_return, _ = evaluate_policy(model, env, n_eval_episodes=10)
+    eval_env.seed(1)
+    mean_return, _ = evaluate_policy(model, eval_env, n_eval_episodes=10)
     assert mean_return > 3 * random_return, (mean_return, random_return)
 
 
