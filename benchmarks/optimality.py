@@ -10,7 +10,8 @@ from the replay buffer of the D3QL run of the same seed (its learning phase on M
 
 Prints, per algorithm, the median and spread (min..max) of the ratio over seeds, the training
 slots used, and the steps (model steps, from the zoo's periodic evaluations) to first reach
-90% of the optimum. Every run's row goes to ``<out>/optimality.csv``.
+90% of the optimum. Every run's row goes to ``<out>/optimality.csv`` (merged with the rows of
+earlier invocations: one row per algorithm and seed).
 
 Targets M_T1 and M_T2 after transfer from M_S: ``--env UAVDataCollectionTrajectory-v0
 --transfer-from runs/optimality --transfer-mode hybrid --out runs/optimality_t1`` (D3QL-TL
@@ -230,6 +231,24 @@ def measure(algo: str, seed: int, run: Path, optimum: float, args: argparse.Name
     }
 
 
+def write_rows(path: Path, rows: list[dict]) -> None:
+    """Merge ``rows`` into the CSV at ``path``: a row replaces the earlier row of its
+    (algorithm, seed), rows of other runs stay (an invocation for one seed keeps the others').
+    Written to a temporary file first, then renamed: a crash never leaves half a file."""
+    merged: dict[tuple[str, str], dict] = {}
+    if path.is_file():
+        with open(path, newline="") as f:
+            merged = {(r["algo"], r["seed"]): r for r in csv.DictReader(f)}
+    merged.update({(r["algo"], str(r["seed"])): r for r in rows})
+    fields = list(rows[0]) + [k for r in merged.values() for k in r if k not in rows[0]]
+    tmp = path.with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(dict.fromkeys(fields)), restval="")
+        writer.writeheader()
+        writer.writerows(merged.values())
+    tmp.replace(path)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -296,10 +315,7 @@ def main() -> None:
         with ThreadPoolExecutor(max(1, args.jobs)) as pool:
             runs = list(pool.map(lambda job: (*job, train(*job, args)), jobs))
         rows += [measure(a, s, run, optimum, args) for a, s, run in runs]
-    with open(args.out / "optimality.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_rows(args.out / "optimality.csv", rows)
     print(
         f"{ENV_IDS[args.env]} exact optimum {optimum:.4f} reward/slot; {len(args.seeds)} seeds; "
         f"evaluation {args.eval_slots} slots; {time.perf_counter() - started:.0f} s\n"
