@@ -1,8 +1,9 @@
 """The UAV data-collection model's parameters: one validated, frozen configuration object.
 
-Every number of ``shared/spec/uav-mdp.md`` (the paper's Table I and Section V) is a default
-here; the environment, the exact solver, the baselines and every experiment read it from a
-:class:`UAVConfig`, never from a literal of their own.
+Every number of the model described in ``docs/model.md`` (Table I and Section V of Chu et al.,
+IEEE Internet of Things Journal 10(7), 2023) is a default here; the environment, the exact
+solver, the baselines and every experiment read it from a :class:`UAVConfig`, never from a
+literal of their own.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ def _as_tuple(value: Any, name: str) -> tuple:
 
 @dataclass(frozen=True)
 class UAVConfig:
-    """Parameters of the UAV MDP (spec ``uav-mdp.md``); ``UAVConfig()`` is the source ``M_S``.
+    """Parameters of the UAV MDP (``docs/model.md``); ``UAVConfig()`` is the source ``M_S``.
 
     Units: one time slot is 1 s; distances in metres; speeds in m/slot; energy in integer
     units. Sequences may be given as lists (e.g. from YAML); they are stored as tuples.

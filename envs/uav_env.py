@@ -1,4 +1,4 @@
-"""The UAV data-collection environment of ``shared/spec/uav-mdp.md`` as a Gymnasium env."""
+"""The UAV data-collection environment of ``docs/model.md`` as a Gymnasium env."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The UAV environment against every rule of ``shared/spec/uav-mdp.md``."""
+"""The UAV environment against every rule of ``docs/model.md``."""
 
 from __future__ import annotations
 
@@ -69,7 +69,7 @@ def test_voluntary_return_reward_is_eq4():
     _, reward, _, _, info = env.step(RETURN)
     cfg = env.config
     assert reward == pytest.approx(eq4(cfg, 38, 1.0))
-    assert reward > 0  # the spec's example: low energy near the station is rewarded
+    assert reward > 0  # docs/model.md: low energy near the station is rewarded
     assert info["voluntary_return"] and not info["forced_return"]
     assert info["energy_at_return"] == 38
 
