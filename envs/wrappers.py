@@ -8,33 +8,39 @@
   station and the zone boundaries;
 - a return decision, and a forced return at an empty battery, span the whole replenishment,
   so the next observation is the resumed working state ``(x, y, 1)``, never the aliased
-  ``(-1, -1, -1)`` whose true value depends on a countdown the agent cannot see.
+  ``(-1, -1, -1)`` whose true value depends on a countdown the agent cannot see. A time
+  limit that falls inside a replacement still truncates the step, after the replacement
+  (those idle slots run on the unwrapped env, past the limit, and count in ``info["slots"]``).
 
 Each step's ``info["slots"]`` says how many slots it took and ``info["slot_reward_sum"]`` the
 plain sum of their rewards; the reward returned is the sum of the slots' rewards (less
 ``reward_offset`` each) discounted within the decision by ``gamma`` (``gamma=1``: plain sum).
-Learn with ``D3QL(..., semi_mdp=True)`` (:class:`sb3_d3ql.semi_mdp.SemiMDPReplayBuffer`), which
-bootstraps with ``gamma ** slots``, so the learner optimises the per-slot discounted criterion
-over the policies that decide this way.
+Learn with ``D3QL``: it reads the wrapper's ``decision_format``, learns a semi-MDP with
+:class:`sb3_d3ql.common.buffers.SemiMDPReplayBuffer` (bootstrap with ``gamma ** slots``, so the
+learner optimises the per-slot discounted criterion over the policies that decide this way)
+and saves the format with the model.
 The policy is still scored in the per-slot MDP: :class:`HoldPolicy` replays each decision for
-its slots in the per-slot env (with ``hold=1`` and no segment, the Q-network acts per slot as
-it is).
+its slots in the per-slot env (``D3QL.predict`` does so for a model trained on decisions).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 from envs.config import UAVConfig
-from envs.uav_env import UAVDataCollectionEnv
+from envs.uav_env import RETURN, UAVDataCollectionEnv
 
 #: ``info`` keys summed over the slots of a decision.
 SUMMED_KEYS = ("packets", "energy_used")
 #: ``info`` keys that are true if they were true in any slot of a decision.
 ANY_KEYS = ("voluntary_return", "forced_return")
+#: ``info`` keys that describe the state after the step (taken from the last slot).
+RESUMED_KEYS = ("position", "zone", "energy", "replenishing", "slots_left")
 
 
 def _check_duration(hold: Any, segment: Any) -> tuple[int, int | None]:
@@ -49,6 +55,11 @@ def _check_duration(hold: Any, segment: Any) -> tuple[int, int | None]:
     return int(hold), segment
 
 
+def _plain(data: dict[str, Any]) -> dict[str, Any]:
+    """``data`` as JSON would give it back (tuples as lists): equal before and after saving."""
+    return json.loads(json.dumps(data))
+
+
 class DecisionWrapper(gym.Wrapper):
     """Hold speeds for ``hold`` slots (or ``segment`` metres); one decision per replenishment.
 
@@ -56,7 +67,8 @@ class DecisionWrapper(gym.Wrapper):
         inside a decision ends it).
     :param hold: slots a speed decision lasts (>= 1).
     :param segment: metres a speed decision lasts (>= 1), instead of ``hold``.
-    :param gamma: per-slot discount applied to rewards inside a decision, in (0, 1].
+    :param gamma: per-slot discount applied to rewards inside a decision, in (0, 1]; the
+        learner's ``gamma`` must be the same (``D3QL`` refuses a mismatch).
     :param reward_offset: a constant subtracted from every slot's reward, replenishing slots
         included (reward centering). In the continuing task every policy loses the same
         ``offset / (1 - gamma)``, so the optimal policy is unchanged, while the Q-values the
@@ -68,7 +80,7 @@ class DecisionWrapper(gym.Wrapper):
         env: gym.Env,
         hold: int = 1,
         segment: int | None = None,
-        gamma: float = 1.0,
+        gamma: float = 0.99,
         reward_offset: float = 0.0,
     ) -> None:
         super().__init__(env)
@@ -83,6 +95,29 @@ class DecisionWrapper(gym.Wrapper):
         if not np.isfinite(reward_offset):
             raise ValueError(f"reward_offset must be a finite number, got {reward_offset!r}")
         self.reward_offset = float(reward_offset)
+
+    @property
+    def decision_format(self) -> dict[str, Any]:
+        """How this wrapper turns decisions into slots, as plain data (JSON-serialisable).
+
+        ``gamma`` and ``reward_offset`` as given; ``replay`` names the per-slot replay class
+        (``"module:Class"``) and ``replay_kwargs`` its keyword arguments, so that a learner
+        that saves this dict can act in the per-slot env without this wrapper (``D3QL`` does:
+        its ``predict`` replays decisions per slot).
+        """
+        uav: UAVDataCollectionEnv = self.env.unwrapped
+        return _plain(
+            {
+                "gamma": self.gamma,
+                "reward_offset": self.reward_offset,
+                "replay": f"{HoldPolicy.__module__}:{HoldPolicy.__qualname__}",
+                "replay_kwargs": {
+                    "hold": self.hold,
+                    "segment": self.segment,
+                    "config": dataclasses.asdict(uav.config),
+                },
+            }
+        )
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Run one decision: a held speed, or a whole return and replenishment."""
@@ -112,6 +147,17 @@ class DecisionWrapper(gym.Wrapper):
                 break
             if (metres >= self.segment) if self.segment else (slots >= self.hold):
                 break
+        if truncated and not terminated and uav.replenishing:
+            # A time limit fell inside a replacement: finish it on the unwrapped env (idle
+            # slots: no packets, no randomness), so that the cut ends on the working state
+            # the UAV resumes in, a state the learner sees, and stays a truncation.
+            while uav.replenishing:
+                obs, reward, _, _, last = uav.step(action)
+                total += discount * (reward - self.reward_offset)
+                raw += reward
+                discount *= self.gamma
+                slots += 1
+            info = {**info, **{k: last[k] for k in RESUMED_KEYS}}
         info = {
             **info,
             **sums,
@@ -127,11 +173,15 @@ class HoldPolicy:
     """Run a policy trained with :class:`DecisionWrapper` in the per-slot env.
 
     A new decision is asked of ``policy`` when the previous one has run ``hold`` slots (or
-    flown ``segment`` metres), or when the UAV is back from a replenishment; the progress of
-    the current decision is carried in ``predict``'s ``state``.
+    flown ``segment`` metres), after a return (voluntary, or forced by an empty battery) and
+    when the UAV is back from a replenishment, exactly where :class:`DecisionWrapper` ends a
+    decision; the current decision and its progress are carried in ``predict``'s ``state``
+    (SB3's recurrent-policy protocol, so ``evaluate_policy`` threads it).
 
     :param policy: anything with SB3's ``predict``; :param hold, segment: as in the wrapper.
-    :param config: the scenario (its speeds measure a segment); needed with ``segment``.
+    :param config: the scenario (a :class:`UAVConfig`, or a dict of its fields); its speeds
+        (metres per slot) measure a segment and its ``allow_return`` says whether action 0 is
+        the return. Required with ``segment``.
     """
 
     def __init__(
@@ -139,11 +189,20 @@ class HoldPolicy:
         policy: Any,
         hold: int = 1,
         segment: int | None = None,
-        config: UAVConfig | None = None,
+        config: UAVConfig | dict[str, Any] | None = None,
     ) -> None:
         self.policy = policy
         self.hold, self.segment = _check_duration(hold, segment)
-        config = config or UAVConfig()
+        if isinstance(config, dict):
+            config = UAVConfig(**config)
+        if config is None:
+            if segment is not None:
+                raise ValueError(
+                    "HoldPolicy with segment needs config (its speeds measure the segment)"
+                )
+            config = UAVConfig()
+        self.config = config
+        self._return_action = RETURN if config.allow_return else -1
         # Metres flown per slot by each action (the return action flies none).
         self._metres = np.array([0] * int(config.allow_return) + list(config.speeds))
 
@@ -154,16 +213,17 @@ class HoldPolicy:
         episode_start: np.ndarray | None = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
-        """Actions for a batch ``(n, 3)``; ``state`` = (current actions, their progress)."""
+        """Actions ``(n,)`` for observations ``(n, 3)``; ``state`` = (current actions ``(n,)``,
+        their progress ``(n,)`` in slots or metres)."""
         observation = np.asarray(observation).reshape(-1, 3)
         n = len(observation)
         limit = self.segment or self.hold
         if state is None:
             last, progress = np.zeros(n, dtype=np.int64), np.full(n, limit)
         else:
-            last, progress = (x.copy() for x in state)
+            last, progress = (np.array(x, copy=True) for x in state)
         if episode_start is not None:
-            progress[np.asarray(episode_start, dtype=bool)] = limit
+            progress[np.asarray(episode_start, dtype=bool).reshape(-1)] = limit
         working = ~(observation == -1).all(axis=1)
         progress[~working] = limit  # a new decision once back on the loop
         new = working & (progress >= limit)
@@ -172,4 +232,7 @@ class HoldPolicy:
             last[new] = np.asarray(actions).reshape(-1)
             progress[new] = 0
         progress[working] += self._metres[last[working]] if self.segment else 1
+        # A return (chosen, or forced at an empty battery) ends the decision after its slot.
+        returning = working & ((last == self._return_action) | (observation[:, 2] <= 0))
+        progress[returning] = limit
         return last.copy(), (last, progress)

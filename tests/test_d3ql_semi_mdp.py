@@ -10,12 +10,13 @@ from envs import UAVDataCollectionEnv
 from envs.wrappers import DecisionWrapper
 from sb3_d3ql import D3QL
 from sb3_d3ql.exploration import WeightedDiscrete
-from sb3_d3ql.semi_mdp import SemiMDPReplayBuffer
+from sb3_d3ql.common.buffers import SemiMDPReplayBuffer
 
 
 def test_semi_mdp_uses_the_duration_buffer_with_the_algorithms_gamma():
-    env = DecisionWrapper(UAVDataCollectionEnv(), segment=15)
-    model = D3QL("MlpPolicy", env, gamma=0.97, semi_mdp=True, learning_starts=10, buffer_size=500)
+    env = DecisionWrapper(UAVDataCollectionEnv(), segment=15, gamma=0.97)
+    model = D3QL("MlpPolicy", env, gamma=0.97, learning_starts=10, buffer_size=500)
+    assert model.semi_mdp  # detected from the env's decision format
     assert isinstance(model.replay_buffer, SemiMDPReplayBuffer)
     assert model.replay_buffer.gamma == 0.97
     model.learn(60)
@@ -28,7 +29,7 @@ def test_semi_mdp_uses_the_duration_buffer_with_the_algorithms_gamma():
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"semi_mdp": 1}, "semi_mdp must be True or False"),
+        ({"semi_mdp": 1}, "semi_mdp must be None, True or False"),
         ({"semi_mdp": True, "n_steps": 0}, "n_steps must be an integer >= 1"),
         ({"exploration_weights": (1, 1)}, "exploration weights must be 4 finite non-negative"),
         ({"exploration_weights": (0, 0, 0, 0)}, "not all 0"),

@@ -440,7 +440,7 @@ def test_an_empty_source_buffer_is_refused_with_the_way_out(tmp_path):
 
 def test_experience_transfer_into_a_semi_mdp_n_step_buffer_keeps_each_transition_whole(source):
     from envs.wrappers import DecisionWrapper
-    from sb3_d3ql.semi_mdp import SemiMDPReplayBuffer
+    from sb3_d3ql.common.buffers import SemiMDPReplayBuffer
 
     experiences = load_experiences(source)
     env = DecisionWrapper(_env(), segment=15)

@@ -6,9 +6,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from envs import RETURN, UAVDataCollectionEnv, evaluate, fixed_speed_policies
+from envs import RETURN, UAVConfig, UAVDataCollectionEnv, evaluate, fixed_speed_policies
 from envs.wrappers import DecisionWrapper, HoldPolicy
-from sb3_d3ql.semi_mdp import SemiMDPReplayBuffer
+from sb3_d3ql.common.buffers import SemiMDPReplayBuffer
 
 
 def wrapped(hold=1, gamma=1.0, segment=None, reward_offset=0.0, **overrides):
@@ -113,7 +113,9 @@ def test_a_segment_decision_lasts_until_the_segment_is_flown(level, slots):
 
 def test_hold_policy_replays_segment_decisions():
     inner = Alternating()
-    per_slot = evaluate(HoldPolicy(inner, segment=15), "M_S", n_slots=3_000, seed=2)
+    per_slot = evaluate(
+        HoldPolicy(inner, segment=15, config=UAVConfig()), "M_S", n_slots=3_000, seed=2
+    )
     env = wrapped(segment=15)
     env.reset(seed=2)
     policy, total, used = Alternating(), 0.0, 0
@@ -129,11 +131,100 @@ def test_hold_and_segment_are_exclusive():
         DecisionWrapper(UAVDataCollectionEnv(), hold=2, segment=15)
     with pytest.raises(ValueError, match="segment must be None or an integer >= 1"):
         HoldPolicy(Alternating(), segment=0)
+    with pytest.raises(ValueError, match="segment needs config"):
+        HoldPolicy(Alternating(), segment=15)
+
+
+class ByPosition:
+    """A speed that depends on the observed position: wrong decision timing changes it."""
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        obs = np.asarray(obs).reshape(-1, 3)
+        metres = np.rint((obs[:, 0] + obs[:, 1]) * 100).astype(int)
+        return 1 + metres % 3, None
 
 
 def test_hold_of_one_is_the_policy_itself():
-    lowest = fixed_speed_policies()["lowest"]
-    assert evaluate(HoldPolicy(lowest, hold=1), n_slots=3_000) == evaluate(lowest, n_slots=3_000)
+    policy = ByPosition()
+    direct = evaluate(policy, n_slots=3_000)
+    assert evaluate(HoldPolicy(policy, hold=1), n_slots=3_000) == direct
+    # The comparison can fail: holding each decision two slots is another policy.
+    assert evaluate(HoldPolicy(policy, hold=2), n_slots=3_000) != direct
+
+
+@pytest.mark.parametrize("t_b", [0, 1])
+def test_hold_policy_asks_a_new_decision_after_a_one_slot_replacement(t_b):
+    # At the station with t_b <= 1 the whole return takes one slot: no (-1, -1, -1) follows.
+    config = UAVConfig(t_b=t_b)
+    assert config.model.t_e[0] == 1
+
+    class ReturnAtTheStationWithLowBattery:
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            obs = np.asarray(obs).reshape(-1, 3)
+            at_station = (obs[:, 0] == 0) & (obs[:, 1] == 0) & (obs[:, 2] < 0.5)
+            return np.where(at_station, RETURN, 3), None
+
+    result = evaluate(
+        HoldPolicy(ReturnAtTheStationWithLowBattery(), segment=15, config=config),
+        config,
+        n_slots=3_000,
+    )
+    assert result.voluntary_returns > 0
+    assert result.throughput > 0.05  # it flies again after each return
+
+
+def test_hold_policy_ends_a_decision_at_a_forced_return():
+    # 16 decisions of 3 slots at level 3 (5 m, 4 units a slot) fly one lap of 240 m and use
+    # 192 units: the 17th decision starts at the station with an empty battery and is a
+    # forced return of one slot (t_b = 0); the 18th must start right after it.
+    config = UAVConfig(E=192, t_b=0)
+
+    class SlowOn17th:
+        def __init__(self):
+            self.calls = 0
+
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            self.calls += 1
+            return np.full(len(np.asarray(obs).reshape(-1, 3)), 1 if self.calls == 17 else 3), None
+
+    wrapper = DecisionWrapper(UAVDataCollectionEnv(config), hold=3)
+    wrapper.reset(seed=0)
+    policy, decisions = SlowOn17th(), []
+    while len(decisions) < 60:
+        action = int(policy.predict(np.zeros((1, 3)))[0][0])
+        _, _, _, _, info = wrapper.step(action)
+        decisions += [action] * info["slots"]
+    assert decisions[48] == 1 and decisions[49:52] == [3, 3, 3]
+    replay = HoldPolicy(SlowOn17th(), hold=3, config=config)
+    env = UAVDataCollectionEnv(config)
+    obs, _ = env.reset(seed=0)
+    state, per_slot_actions = None, []
+    for _ in range(60):
+        action, state = replay.predict(obs[None], state)
+        per_slot_actions.append(int(action[0]))
+        obs, *_ = env.step(int(action[0]))
+    assert per_slot_actions == decisions[:60]
+
+
+def test_a_time_limit_inside_a_replacement_ends_on_the_resumed_working_state():
+    from stable_baselines3.common.monitor import Monitor
+
+    # Fly 2 slots to s = 2, return: 2 + 10 + 2 = 14 replenishing slots; the limit is at 8.
+    limited = Monitor(gym.make("UAVDataCollection-v0", max_episode_steps=8))
+    env = DecisionWrapper(limited, hold=2, reward_offset=0.4)
+    env.reset(seed=0)
+    env.step(1)
+    obs, reward, terminated, truncated, info = env.step(RETURN)
+    assert truncated and not terminated
+    assert not (obs == -1).all() and obs[2] == 1.0  # the working state it resumes in
+    np.testing.assert_allclose(obs, [0.02, 0.0, 1.0], rtol=1e-6)
+    assert info["slots"] == 14 and not info["replenishing"] and info["energy"] == 300
+    assert info["voluntary_return"]
+    assert "episode" in info  # the Monitor saw the cut
+    # The idle slots past the limit are charged the offset too (discounted by gamma).
+    return_reward = env.unwrapped.model.return_reward(300 - 4, 2)
+    expected = sum(0.99**i * ((return_reward if i == 0 else 0.0) - 0.4) for i in range(14))
+    assert reward == pytest.approx(expected)
 
 
 def test_semi_mdp_buffer_discounts_by_duration():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import numbers
 from collections.abc import Sequence
 from typing import Any, ClassVar, TypeVar
@@ -22,9 +23,10 @@ from stable_baselines3.common.type_aliases import (
 from stable_baselines3.dqn.policies import DQNPolicy
 from torch.nn import functional as F
 
+from sb3_d3ql.common.buffers import SemiMDPReplayBuffer
+from sb3_d3ql.common.prioritized import PrioritizedReplayBuffer
 from sb3_d3ql.d3ql.policies import CnnPolicy, MlpPolicy, MultiInputPolicy
 from sb3_d3ql.exploration import WeightedDiscrete
-from sb3_d3ql.semi_mdp import SemiMDPReplayBuffer
 
 SelfD3QL = TypeVar("SelfD3QL", bound="D3QL")
 
@@ -43,6 +45,15 @@ class D3QL(DQN):
     - optionally, the advantage-learning target of Bellemare et al. (2016):
       ``G_AL = G - al_alpha * (max_b Q_target(s, b) - Q_target(s, a))``.
 
+    Decision-level envs: an env (or wrapper) with a ``decision_format`` attribute, such as
+    :class:`envs.wrappers.DecisionWrapper`, makes one step a decision of ``info["slots"]``
+    slots. D3QL then learns it as a semi-MDP (``semi_mdp``), refuses a ``gamma`` other than the
+    env's, and saves the format with the model: ``predict`` acts at the env's own level (one
+    step, one slot) by replaying each decision for its slots through SB3's recurrent-policy
+    protocol (``state`` carries the current decision and its progress; ``evaluate_policy``
+    threads it), so a loaded ``.zip`` alone scores right on the plain per-slot env. The
+    learner's own rollouts decide once per decision-level step.
+
     Everything else is SB3's DQN, unchanged (n-step returns, Polyak ``tau``,
     ``target_update_interval``, exploration schedule, ``max_grad_norm``, learning-rate schedules,
     ``optimize_memory_usage``, Dict observations, several envs, ``train_freq`` in steps or
@@ -55,9 +66,25 @@ class D3QL(DQN):
     :param al_alpha: advantage-learning coefficient in ``[0, 1)``; ``0`` (default) turns it off.
         It costs one more forward pass of the target network per gradient step.
     :param semi_mdp: ``True`` bootstraps each transition with ``gamma ** info["slots"]``
-        (:class:`~sb3_d3ql.semi_mdp.SemiMDPReplayBuffer`), for temporally extended decisions
-        such as :class:`envs.wrappers.DecisionWrapper`'s; with ``n_steps > 1`` the n-step
-        returns run over decisions, discounted by ``gamma ** slots`` of each.
+        (:class:`~sb3_d3ql.common.buffers.SemiMDPReplayBuffer`), for temporally extended
+        decisions such as :class:`envs.wrappers.DecisionWrapper`'s; with ``n_steps > 1`` the
+        n-step returns run over decisions, discounted by ``gamma ** slots`` of each. ``None``
+        (default): ``True`` exactly when the env is decision-level (it has a
+        ``decision_format`` attribute, see below).
+    :param prioritized_replay: ``True`` samples by TD error
+        (:class:`~sb3_d3ql.common.prioritized.PrioritizedReplayBuffer`; its ``alpha``, ``beta``,
+        ``final_beta``, ``epsilon`` through ``replay_buffer_kwargs``) and weights the loss by
+        the importance-sampling weights; ``beta`` anneals with the training progress.
+    :param reward_centering: ``True`` learns the average reward per step ``r_bar``
+        (Naik, Wan, Tomar and Sutton, 2024, TD-error-based estimator) and subtracts it from
+        every step's reward in the targets: ``G = R - r_bar D + gamma^k Q_target(s', a*)``,
+        ``D = (1 - gamma^k) / (1 - gamma)`` the discounted number of steps (slots) of the
+        sample; after each gradient step ``r_bar += centering_step_size * sum(w delta) /
+        sum(w D)`` (``delta = G - Q(s, a)``, ``w`` the importance weights or 1). Needs
+        ``gamma < 1``. The estimate is ``average_reward`` (saved with the model, logged as
+        ``train/average_reward``).
+    :param centering_step_size: step size of ``r_bar``, in ``(0, 1]``.
+    :param initial_average_reward: the first ``r_bar``.
     :param exploration_weights: relative probabilities of the actions when exploring (the
         ``learning_starts`` warm-up and epsilon-greedy draws); ``None`` is uniform, as in DQN.
         E.g. ``(0.05, 1, 1, 1)`` rarely draws the UAV's costly return action.
@@ -105,8 +132,12 @@ class D3QL(DQN):
         device: th.device | str = "auto",
         double_q: bool = True,
         al_alpha: float = 0.0,
-        semi_mdp: bool = False,
+        semi_mdp: bool | None = None,
         exploration_weights: Sequence[float] | None = None,
+        prioritized_replay: bool = False,
+        reward_centering: bool = False,
+        centering_step_size: float = 0.01,
+        initial_average_reward: float = 0.0,
         _init_setup_model: bool = True,
     ) -> None:
         if not isinstance(double_q, (bool, np.bool_)):
@@ -119,22 +150,40 @@ class D3QL(DQN):
             raise ValueError(f"al_alpha must be a number in [0, 1), got {al_alpha!r}")
         self.double_q = bool(double_q)
         self.al_alpha = float(al_alpha)
-        if not isinstance(semi_mdp, (bool, np.bool_)):
-            raise ValueError(f"semi_mdp must be True or False, got {semi_mdp!r}")
-        self.semi_mdp = bool(semi_mdp)
-        if self.semi_mdp:
-            if replay_buffer_class not in (None, SemiMDPReplayBuffer):
-                raise ValueError(
-                    "semi_mdp=True uses SemiMDPReplayBuffer; got replay_buffer_class="
-                    f"{replay_buffer_class.__name__}"
-                )
-            # The semi-MDP buffer computes (and validates) the n-step returns over decisions.
-            replay_buffer_class = SemiMDPReplayBuffer
-            replay_buffer_kwargs = {
-                **(replay_buffer_kwargs or {}),
-                "gamma": gamma,
-                "n_steps": n_steps,
-            }
+        if semi_mdp is not None and not isinstance(semi_mdp, (bool, np.bool_)):
+            raise ValueError(f"semi_mdp must be None, True or False, got {semi_mdp!r}")
+        self.semi_mdp = None if semi_mdp is None else bool(semi_mdp)
+        for name, value in (
+            ("prioritized_replay", prioritized_replay),
+            ("reward_centering", reward_centering),
+        ):
+            if not isinstance(value, (bool, np.bool_)):
+                raise ValueError(f"{name} must be True or False, got {value!r}")
+        self.prioritized_replay = bool(prioritized_replay)
+        self.reward_centering = bool(reward_centering)
+        if not (
+            isinstance(centering_step_size, numbers.Real)
+            and not isinstance(centering_step_size, bool)
+            and 0.0 < centering_step_size <= 1.0
+        ):
+            raise ValueError(
+                f"centering_step_size must be a number in (0, 1], got {centering_step_size!r}"
+            )
+        if self.reward_centering and not gamma < 1.0:
+            raise ValueError(f"reward_centering needs gamma < 1, got gamma={gamma!r}")
+        if not (
+            isinstance(initial_average_reward, numbers.Real) and np.isfinite(initial_average_reward)
+        ):
+            raise ValueError(
+                f"initial_average_reward must be a finite number, got {initial_average_reward!r}"
+            )
+        self.centering_step_size = float(centering_step_size)
+        #: The learned average reward per step (slot), ``r_bar`` (with ``reward_centering``).
+        self.average_reward = float(initial_average_reward)
+        #: How the env's steps are decisions (``None``: one step, one decision), see above.
+        self.decision_format: dict[str, Any] | None = None
+        self._deciding = False
+        self._replay: Any = None
         self.exploration_weights = (
             None if exploration_weights is None else tuple(float(w) for w in exploration_weights)
         )
@@ -167,9 +216,60 @@ class D3QL(DQN):
             _init_setup_model=_init_setup_model,
         )
 
+    def _env_decision_format(self) -> dict[str, Any] | None:
+        """The ``decision_format`` of the attached env (``None``: no env, or a per-step env)."""
+        if self.env is None or not self.env.has_attr("decision_format"):
+            return None
+        formats = self.env.get_attr("decision_format")
+        if any(f != formats[0] for f in formats[1:]):
+            raise ValueError(f"the envs have different decision formats: {formats}")
+        return dict(formats[0])
+
+    def _resolve_replay_buffer(self) -> None:
+        """Choose the replay buffer from ``semi_mdp``, ``prioritized_replay`` and the env."""
+        env_format = self._env_decision_format()
+        if env_format is not None:
+            self.decision_format = env_format
+        if self.semi_mdp is None:
+            self.semi_mdp = self.decision_format is not None
+        if self.decision_format is not None:
+            if not self.semi_mdp:
+                raise ValueError(
+                    "semi_mdp=False with a decision-level env (it has a decision_format): each "
+                    "decision would bootstrap with gamma instead of gamma ** slots; use "
+                    "semi_mdp=True (or None)"
+                )
+            env_gamma = float(self.decision_format["gamma"])
+            if abs(env_gamma - self.gamma) > 1e-12:
+                raise ValueError(
+                    f"gamma={self.gamma!r} of the learner differs from the env's decision "
+                    f"gamma={env_gamma!r} (the discount inside its decisions, e.g. "
+                    "DecisionWrapper(gamma=...)): set both to the same value"
+                )
+        needed = PrioritizedReplayBuffer if self.prioritized_replay else SemiMDPReplayBuffer
+        if self.prioritized_replay or self.semi_mdp:
+            cls = self.replay_buffer_class
+            if cls is not None and not (isinstance(cls, type) and issubclass(cls, needed)):
+                option = "prioritized_replay" if self.prioritized_replay else "semi_mdp"
+                raise ValueError(
+                    f"{option}=True uses {needed.__name__} (or a subclass); got "
+                    f"replay_buffer_class={getattr(cls, '__name__', cls)}"
+                )
+            self.replay_buffer_class = cls or needed
+        cls = self.replay_buffer_class
+        if isinstance(cls, type) and issubclass(cls, SemiMDPReplayBuffer):
+            # The semi-MDP buffer computes (and validates) the n-step returns over decisions.
+            self.replay_buffer_kwargs = {
+                **(self.replay_buffer_kwargs or {}),
+                "gamma": self.gamma,
+                "n_steps": self.n_steps,
+            }
+
     def _setup_model(self) -> None:
+        self._resolve_replay_buffer()
         n_steps = self.n_steps
-        if self.semi_mdp:
+        cls = self.replay_buffer_class
+        if isinstance(cls, type) and issubclass(cls, SemiMDPReplayBuffer):
             # SemiMDPReplayBuffer does the n-step returns (replay_buffer_kwargs): SB3 must not
             # swap in its NStepReplayBuffer nor warn that n_steps is ignored.
             self.n_steps = 1
@@ -218,9 +318,10 @@ class D3QL(DQN):
                 next_q_values = th.gather(next_q_values, dim=1, index=next_actions)
             else:
                 next_q_values = next_q_values.max(dim=1, keepdim=True).values
-            target_q_values = (
-                replay_data.rewards + (1 - replay_data.dones) * discounts * next_q_values
-            )
+            rewards = replay_data.rewards
+            if self.reward_centering:
+                rewards = rewards - self.average_reward * self._durations(discounts)
+            target_q_values = rewards + (1 - replay_data.dones) * discounts * next_q_values
             if self.al_alpha > 0.0:
                 q_values = self.q_net_target(replay_data.observations)
                 action_gap = q_values.max(dim=1, keepdim=True).values - th.gather(
@@ -230,9 +331,12 @@ class D3QL(DQN):
         return target_q_values
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
-        # Same structure as DQN.train; only the target differs (compute_target_q_values)
+        # Same structure as DQN.train; the target differs (compute_target_q_values), and
+        # prioritized replay weights the loss and updates the priorities
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
+        if hasattr(self.replay_buffer, "set_progress"):
+            self.replay_buffer.set_progress(1.0 - self._current_progress_remaining)
 
         losses = []
         for _ in range(gradient_steps):
@@ -253,8 +357,14 @@ class D3QL(DQN):
             # Q-values of the actions taken, from the online network
             current_q_values = th.gather(current_q_values, dim=1, index=replay_data.actions.long())
 
-            # Huber loss (less sensitive to outliers), as SB3's DQN
-            loss = F.smooth_l1_loss(current_q_values, target_q_values)
+            # Huber loss (less sensitive to outliers), as SB3's DQN; importance-weighted
+            # under prioritized replay
+            weights = getattr(replay_data, "weights", None)
+            if weights is None:
+                loss = F.smooth_l1_loss(current_q_values, target_q_values)
+            else:
+                elementwise = F.smooth_l1_loss(current_q_values, target_q_values, reduction="none")
+                loss = (weights * elementwise).mean()
             losses.append(loss.item())
 
             self.policy.optimizer.zero_grad()
@@ -263,10 +373,75 @@ class D3QL(DQN):
             th.nn.utils.clip_grad_norm_(self.q_net.parameters(), self.max_grad_norm)
             self.policy.optimizer.step()
 
+            td_errors = (target_q_values - current_q_values).detach()
+            if weights is not None:
+                self.replay_buffer.update_priorities(  # type: ignore[union-attr]
+                    replay_data.indices, td_errors.cpu().numpy().reshape(-1)
+                )
+            if self.reward_centering:
+                w = th.ones_like(td_errors) if weights is None else weights
+                durations = self._durations(
+                    replay_data.discounts if replay_data.discounts is not None else self.gamma
+                )
+                durations = th.broadcast_to(th.as_tensor(durations), td_errors.shape)
+                self.average_reward += self.centering_step_size * float(
+                    (w * td_errors).sum() / (w * durations).sum()
+                )
+
         self._n_updates += gradient_steps
 
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/loss", np.mean(losses))
+        if self.reward_centering:
+            self.logger.record("train/average_reward", self.average_reward)
+
+    def _durations(self, discounts: th.Tensor | float) -> th.Tensor | float:
+        """Discounted steps ``(1 - gamma^k) / (1 - gamma)`` of samples with ``discounts``
+        ``gamma^k``: what a per-step reward offset costs them."""
+        return (1.0 - discounts) / (1.0 - self.gamma)
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """Actions for ``observation`` (epsilon-greedy unless ``deterministic``).
+
+        With a ``decision_format`` (trained on a decision-level env) the observations are
+        the plain env's, one per slot: each decision is replayed for its slots, ``state``
+        carries it (pass back what was returned, and ``episode_start`` at resets). Else as
+        DQN, ``state`` unused (``None``).
+        """
+        if self.decision_format is None or self._deciding:
+            return super().predict(observation, state, episode_start, deterministic)
+        single = np.asarray(observation).ndim == len(self.observation_space.shape)
+        actions, state = self._decision_replay().predict(
+            observation, state, episode_start, deterministic
+        )
+        return (actions[0] if single else actions), state
+
+    def _decision_replay(self) -> Any:
+        """The per-slot replay of :attr:`decision_format` (its ``replay`` class), built once."""
+        if self._replay is None:
+            module, name = self.decision_format["replay"].split(":")
+            replay_class = getattr(importlib.import_module(module), name)
+            self._replay = replay_class(
+                _DecisionPolicy(self), **self.decision_format.get("replay_kwargs", {})
+            )
+        return self._replay
+
+    def _sample_action(self, *args: Any, **kwargs: Any) -> tuple[np.ndarray, np.ndarray]:
+        # The learner's own rollouts run on the decision-level env: one call, one decision.
+        self._deciding = True
+        try:
+            return super()._sample_action(*args, **kwargs)
+        finally:
+            self._deciding = False
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_replay", "_deciding"]
 
     def learn(
         self: SelfD3QL,
@@ -285,6 +460,22 @@ class D3QL(DQN):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
+
+
+class _DecisionPolicy:
+    """A model's decision-level ``predict`` (what the per-slot replay asks at each decision)."""
+
+    def __init__(self, model: D3QL) -> None:
+        self.model = model
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, None]:
+        return DQN.predict(self.model, observation, None, None, deterministic)
 
 
 def _concat_observations(first: PyTorchObs, second: PyTorchObs) -> PyTorchObs:

@@ -72,7 +72,7 @@ class Experiences:
     :param action_space: the source's action space, when known (else ``None``).
     :param slots: ``(n,)`` int, slots each transition lasted (semi-MDP decisions of
         :class:`envs.wrappers.DecisionWrapper`, stored by
-        :class:`~sb3_d3ql.semi_mdp.SemiMDPReplayBuffer`); ``None``: one step each.
+        :class:`~sb3_d3ql.common.buffers.SemiMDPReplayBuffer`); ``None``: one step each.
     """
 
     observations: np.ndarray

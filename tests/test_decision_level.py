@@ -1,0 +1,179 @@
+"""D3QL on decision-level envs: the semi-MDP setting is detected and checked, and the saved
+model acts per slot on the plain env (the artifact knows how it acts)."""
+
+from __future__ import annotations
+
+import shutil
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+import envs
+from envs import UAVDataCollectionEnv, evaluate
+from envs.wrappers import DecisionWrapper, HoldPolicy
+from sb3_d3ql import D3QL
+from sb3_d3ql.common.buffers import SemiMDPReplayBuffer
+
+
+def decision_env(gamma=0.99, **kwargs):
+    return DecisionWrapper(UAVDataCollectionEnv(**kwargs), segment=15, gamma=gamma)
+
+
+def test_a_gamma_other_than_the_envs_is_refused_naming_both():
+    with pytest.raises(ValueError, match=r"gamma=0\.9 of the learner .* decision gamma=1\.0"):
+        D3QL("MlpPolicy", decision_env(gamma=1.0), gamma=0.9)
+
+
+def test_semi_mdp_false_on_a_decision_level_env_is_refused():
+    with pytest.raises(ValueError, match="semi_mdp=False with a decision-level env"):
+        D3QL("MlpPolicy", decision_env(), semi_mdp=False)
+
+
+def test_a_per_slot_env_keeps_the_plain_buffer():
+    model = D3QL("MlpPolicy", UAVDataCollectionEnv())
+    assert not model.semi_mdp and model.decision_format is None
+    assert type(model.replay_buffer).__name__ == "ReplayBuffer"
+
+
+def _buffer(n_envs=1):
+    env = UAVDataCollectionEnv()
+    return SemiMDPReplayBuffer(
+        8, env.observation_space, env.action_space, device="cpu", n_envs=n_envs, gamma=0.9
+    )
+
+
+@pytest.mark.parametrize("n_steps", [1, 3])
+def test_a_time_limit_cut_bootstraps_and_a_termination_does_not(n_steps):
+    buffer = _buffer()
+    buffer.n_steps = n_steps
+    obs = np.zeros((1, 3), np.float32)
+    # Row 0: cut by a time limit (done + TimeLimit.truncated); row 1: a true termination.
+    buffer.add(
+        obs,
+        obs + 0.1,
+        np.array([[1]]),
+        np.array([1.0]),
+        np.array([True]),
+        [{"slots": 4, "TimeLimit.truncated": True}],
+    )
+    buffer.add(
+        obs,
+        obs + 0.2,
+        np.array([[1]]),
+        np.array([2.0]),
+        np.array([True]),
+        [{"slots": 2, "TimeLimit.truncated": False}],
+    )
+    cut = buffer._get_samples(np.array([0]))
+    ended = buffer._get_samples(np.array([1]))
+    assert float(cut.dones) == 0.0 and float(cut.discounts) == pytest.approx(0.9**4)
+    np.testing.assert_allclose(cut.next_observations.numpy(), obs + 0.1)
+    assert float(cut.rewards) == 1.0  # the chain stops at the cut
+    assert float(ended.dones) == 1.0
+
+
+def test_the_shipped_time_limit_never_bootstraps_from_the_replenishing_observation():
+    # Random decisions under a 300-slot limit: many cuts fall in a replacement.
+    env = DecisionWrapper(
+        Monitor(gym.make("UAVDataCollection-v0", max_episode_steps=300, random_start=True)),
+        segment=15,
+        gamma=0.99,
+        reward_offset=0.4,
+    )
+    model = D3QL("MlpPolicy", env, learning_starts=5_000, buffer_size=5_000, seed=0)
+    model.learn(3_000)
+    buffer = model.replay_buffer
+    n = buffer.size()
+    cuts = buffer.timeouts[:n, 0].astype(bool)
+    returns = buffer.actions[:n, 0, 0] == envs.RETURN
+    assert cuts.sum() >= 5 and (cuts & returns).sum() >= 1
+    assert not (buffer.next_observations[:n, 0] == -1).all(axis=1).any()
+    assert not (buffer.observations[:n, 0] == -1).all(axis=1).any()
+
+
+def _trained(tmp_path):
+    env = DecisionWrapper(
+        gym.make("UAVDataCollection-v0", max_episode_steps=300, random_start=True),
+        segment=15,
+        gamma=0.99,
+        reward_offset=0.4,
+    )
+    model = D3QL(
+        "MlpPolicy",
+        env,
+        learning_starts=200,
+        buffer_size=5_000,
+        batch_size=32,
+        seed=1,
+        exploration_fraction=0.5,
+        target_update_interval=100,
+    )
+    model.learn(1_500)
+    folder = tmp_path / "trained"
+    folder.mkdir()
+    model.save(folder / "model.zip")
+    return model, folder / "model.zip"
+
+
+def test_a_copied_zip_alone_replays_its_decisions_per_slot(tmp_path):
+    model, path = _trained(tmp_path)
+    empty = tmp_path / "elsewhere"
+    empty.mkdir()
+    shutil.copy(path, empty / "copy.zip")
+    loaded = D3QL.load(empty / "copy.zip", device="cpu")
+    assert loaded.decision_format == model.decision_format
+    assert loaded.decision_format["replay_kwargs"]["segment"] == 15
+    # Per slot on the plain env, through predict's state, vs the explicit decision replay.
+    by_hand = HoldPolicy(_Greedy(loaded), segment=15, config=envs.UAVConfig())
+    env_a, env_b = UAVDataCollectionEnv(), UAVDataCollectionEnv()
+    obs_a, _ = env_a.reset(seed=5)
+    obs_b, _ = env_b.reset(seed=5)
+    state_a = state_b = None
+    actions = []
+    for _ in range(2_000):
+        a, state_a = loaded.predict(obs_a[None], state=state_a, deterministic=True)
+        b, state_b = by_hand.predict(obs_b[None], state=state_b)
+        assert int(a[0]) == int(b[0])
+        actions.append(int(a[0]))
+        obs_a, ra, *_ = env_a.step(int(a[0]))
+        obs_b, rb, *_ = env_b.step(int(b[0]))
+        assert ra == rb
+    # The replay holds decisions: per slot, the action changes far less often than it would
+    # if the network were asked every slot.
+    changes = np.count_nonzero(np.diff(actions))
+    assert changes < 2_000 / 3
+    # envs.evaluate and SB3's evaluate_policy score it per slot, the same way.
+    assert evaluate(loaded, "M_S", n_slots=3_000, seed=7) == evaluate(
+        by_hand, "M_S", n_slots=3_000, seed=7
+    )
+    vec_env = DummyVecEnv(
+        [lambda: Monitor(gym.make("UAVDataCollection-v0", max_episode_steps=3_000))]
+    )
+    vec_env.seed(7)
+    mean, _ = evaluate_policy(loaded, vec_env, n_eval_episodes=1, deterministic=True)
+    assert mean == pytest.approx(_episode_return(by_hand, seed=7, slots=3_000))
+
+
+class _Greedy:
+    def __init__(self, model):
+        self.model = model
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        from stable_baselines3 import DQN
+
+        return DQN.predict(self.model, obs, None, None, True)
+
+
+def _episode_return(policy, seed, slots):
+    env = UAVDataCollectionEnv()
+    obs, _ = env.reset(seed=seed)
+    total, state = 0.0, None
+    for _ in range(slots):
+        a, state = policy.predict(obs[None], state)
+        obs, r, *_ = env.step(int(a[0]))
+        total += r
+    return total
