@@ -15,6 +15,7 @@ metric: see its docstring and ``docs/zoo.md``.
 from __future__ import annotations
 
 import os
+from importlib import resources
 from pathlib import Path
 from typing import Any, SupportsFloat
 
@@ -28,13 +29,26 @@ CONFIG_DIR_ENV = "SB3_D3QL_ZOO_CONFIGS"
 def config_dir() -> Path:
     """The folder of this project's rl-zoo3 hyperparameter files (``zoo_configs/``).
 
-    ``$SB3_D3QL_ZOO_CONFIGS`` if set, else ``zoo_configs/`` next to the ``sb3_d3ql`` package
-    (the repository root of a source checkout or an editable install).
+    ``$SB3_D3QL_ZOO_CONFIGS`` if set. Else the installed package data ``sb3_d3ql/zoo_configs/``
+    (the top-level ``zoo_configs/`` of the repository, which ``pyproject.toml`` installs as the
+    package ``sb3_d3ql.zoo_configs``), found with :mod:`importlib.resources`. Else, when the
+    package is imported from a checkout (an editable install or the repository on
+    ``sys.path``: ``sb3_d3ql/`` then has no ``zoo_configs/``), the repository's ``zoo_configs/``
+    next to the ``sb3_d3ql`` package.
     """
     override = os.environ.get(CONFIG_DIR_ENV)
     if override:
         return Path(override)
-    return Path(__file__).resolve().parent.parent / "zoo_configs"
+    # The files of the regular package sb3_d3ql (a real folder when imported from the file
+    # system), not files("sb3_d3ql.zoo_configs"): that folder has no __init__.py, and
+    # setuptools' editable finder does not import such a subpackage mapped out of its parent.
+    installed = resources.files("sb3_d3ql").joinpath("zoo_configs")
+    if isinstance(installed, Path) and installed.is_dir():
+        return installed
+    checkout = Path(__file__).resolve().parent.parent / "zoo_configs"
+    if checkout.is_dir():
+        return checkout
+    return Path(str(installed))
 
 
 def default_config(algo: str, env_id: str) -> Path | None:
