@@ -438,16 +438,35 @@ def test_an_empty_source_buffer_is_refused_with_the_way_out(tmp_path):
     assert all((a == b).all() for a, b in zip(before, target.policy.parameters(), strict=True))
 
 
-def test_experience_transfer_into_a_semi_mdp_n_step_buffer_keeps_each_transition_whole(source):
+def _decision_env(scenario="M_S", **kwargs):
     from envs.wrappers import DecisionWrapper
+
+    return DecisionWrapper(_env(scenario), segment=15, **kwargs)
+
+
+@pytest.fixture(scope="module")
+def decision_source():
+    """A D3QL source trained briefly on M_S's 15-m decisions (offset 0.4)."""
+    model = D3QL(
+        "MlpPolicy",
+        _decision_env(reward_offset=0.4),
+        learning_starts=500,
+        buffer_size=2_000,
+        policy_kwargs=SMALL,
+        seed=0,
+    )
+    return model.learn(300)
+
+
+def test_experience_transfer_into_a_semi_mdp_n_step_buffer_keeps_each_transition_whole(
+    decision_source,
+):
     from sb3_d3ql.common.buffers import SemiMDPReplayBuffer
 
-    experiences = load_experiences(source)
-    env = DecisionWrapper(_env(), segment=15)
+    experiences = load_experiences(decision_source)
     target = D3QL(
         "MlpPolicy",
-        env,
-        semi_mdp=True,
+        _decision_env("M_T1", reward_offset=0.4),
         n_steps=3,
         learning_starts=100,
         buffer_size=2_000,
@@ -472,3 +491,41 @@ def test_experience_transfer_into_a_semi_mdp_n_step_buffer_keeps_each_transition
     np.testing.assert_array_equal(
         buffer.dones[:50, 0], experiences.dones[callback.selected_indices].astype(np.float32)
     )
+
+
+def test_experiences_of_another_decision_format_are_refused(source, decision_source, tmp_path):
+    # Per-slot experiences (raw rewards, one slot each) into a decision-level learner.
+    decisions = D3QL("MlpPolicy", _decision_env(reward_offset=0.4), policy_kwargs=SMALL)
+    with pytest.raises(ValueError, match=r"per-step \(no decision format\), the target learns"):
+        decisions.learn(1, callback=TransferCallback(mode="experience", experiences=source))
+    # Decisions into a per-slot learner: their durations would be dropped.
+    per_slot = _model(D3QL)
+    with pytest.raises(ValueError, match=r"are gamma=0.99, reward_offset=0.4.*per-step"):
+        per_slot.learn(1, callback=TransferCallback(mode="experience", experiences=decision_source))
+    # Another offset; and the format survives an experience file.
+    path = export_experiences(decision_source, tmp_path / "d.npz", n_experiences=20)
+    assert load_experiences(path).decision_format == decision_source.decision_format
+    other = D3QL("MlpPolicy", _decision_env(reward_offset=0.0), policy_kwargs=SMALL)
+    with pytest.raises(ValueError, match=r"reward_offset=0\.4.*reward_offset=0\.0"):
+        other.learn(1, callback=TransferCallback(mode="experience", experiences=path))
+    # The same format, another scenario: accepted.
+    same = D3QL(
+        "MlpPolicy", _decision_env("M_T1", reward_offset=0.4), policy_kwargs=SMALL, buffer_size=500
+    )
+    callback = TransferCallback(mode="experience", experiences=path)
+    same.learn(1, callback=callback)
+    assert callback.n_transferred == 20
+
+
+def test_n_experiences_is_compared_with_transitions_not_rows(source):
+    vec = make_vec_env(lambda: _env("M_T1"), n_envs=2)
+    # buffer_size=500 with 2 envs: 250 rows of 2 transitions; 400 experiences fit.
+    target = D3QL("MlpPolicy", vec, policy_kwargs=SMALL, buffer_size=500, learning_starts=10)
+    callback = TransferCallback(mode="experience", experiences=source, n_experiences=400)
+    target.learn(2, callback=callback)
+    assert callback.n_transferred == 400
+    small = D3QL("MlpPolicy", vec, policy_kwargs=SMALL, buffer_size=300, learning_starts=10)
+    with pytest.raises(ValueError, match=r"150 rows of n_envs=2: 300 transitions"):
+        small.learn(
+            2, callback=TransferCallback(mode="experience", experiences=source, n_experiences=400)
+        )

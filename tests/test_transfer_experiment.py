@@ -33,6 +33,8 @@ def test_quick_scenario_2_writes_its_files(tmp_path):
 
 
 def test_hyperparameters_default_to_the_paper_and_accept_overrides():
+    defaults = d3ql_hyperparameters()
     params = d3ql_hyperparameters({"gamma": 0.5, "batch_size": None})
-    assert (params["gamma"] == 0.5 and "batch_size" not in params) or params["batch_size"]
+    assert defaults["gamma"] != 0.5 and params["gamma"] == 0.5  # an override applies
+    assert params["batch_size"] == defaults["batch_size"]  # None keeps the default
     assert set(SCENARIOS) == {1, 2}

@@ -277,6 +277,8 @@ class D3QL(DQN):
             super()._setup_model()
         finally:
             self.n_steps = n_steps
+        # The buffer records what its transitions are (for experience transfer).
+        self.replay_buffer.decision_format = self.decision_format  # type: ignore[union-attr]
         if self.exploration_weights is not None:
             self.exploration_weights = tuple(float(w) for w in self.exploration_weights)
             if not isinstance(self.action_space, spaces.Discrete):

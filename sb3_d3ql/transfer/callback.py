@@ -77,6 +77,56 @@ def check_experiences(experiences: Experiences, model: Any) -> None:
             )
 
 
+#: The parts of a decision format that change what a stored transition means (the scenario's
+#: own parameters may differ: transfer between scenarios is the point).
+FORMAT_KEYS = ("gamma", "reward_offset")
+REPLAY_KEYS = ("hold", "segment")
+
+
+def _format_key(decision_format: dict[str, Any] | None) -> tuple | None:
+    if decision_format is None:
+        return None
+    replay = decision_format.get("replay_kwargs", {})
+    return (
+        *(decision_format.get(k) for k in FORMAT_KEYS),
+        *(replay.get(k) for k in REPLAY_KEYS),
+    )
+
+
+def check_decision_format(experiences: Experiences, model: Any) -> None:
+    """Refuse experiences of another decision format than ``model``'s: per-step experiences
+    (raw rewards) in a decision-level learner, decisions in a per-step learner (their durations
+    would be dropped and they would bootstrap with ``gamma`` instead of ``gamma ** slots``), or
+    decisions of another gamma, reward offset, segment or hold."""
+    target = getattr(model, "decision_format", None)
+    source = experiences.decision_format
+    if source is None and experiences.slots is not None and np.any(experiences.slots != 1):
+        raise ValueError(
+            "experience transfer: the source's transitions last several slots (semi-MDP "
+            "decisions) but record no decision format (gamma, reward offset, segment), so "
+            "they cannot be checked against the target's; export them from a model trained "
+            "with this version"
+        )
+    if _format_key(source) != _format_key(target):
+
+        def describe(f: dict[str, Any] | None) -> str:
+            if f is None:
+                return "per-step (no decision format)"
+            replay = f.get("replay_kwargs", {})
+            return ", ".join(
+                [
+                    *(f"{k}={f.get(k)!r}" for k in FORMAT_KEYS),
+                    *(f"{k}={replay.get(k)!r}" for k in REPLAY_KEYS),
+                ]
+            )
+
+        raise ValueError(
+            "experience transfer: the source's experiences are "
+            f"{describe(source)}, the target learns {describe(target)}; transfer between "
+            "learners of the same decision format"
+        )
+
+
 def check_target_buffer(buffer: Any, n_experiences: int) -> ReplayBuffer:
     """Refuse replay buffers in which inserted transitions would not be valid samples."""
     if not isinstance(buffer, ReplayBuffer) or isinstance(buffer, DictReplayBuffer):
@@ -95,10 +145,11 @@ def check_target_buffer(buffer: Any, n_experiences: int) -> ReplayBuffer:
             f"experience transfer: the target's NStepReplayBuffer (n_steps={buffer.n_steps}) "
             "would chain unrelated transferred transitions; accepted: n_steps=1"
         )
-    if n_experiences > buffer.buffer_size:
+    if n_experiences > buffer.buffer_size * buffer.n_envs:
         raise ValueError(
             f"experience transfer: {n_experiences} experiences do not fit the target's replay "
-            f"buffer (buffer_size={buffer.buffer_size})"
+            f"buffer (buffer_size={buffer.buffer_size} rows of n_envs={buffer.n_envs}: "
+            f"{buffer.buffer_size * buffer.n_envs} transitions)"
         )
     if n_experiences % buffer.n_envs:
         raise ValueError(
@@ -215,6 +266,7 @@ class TransferCallback(BaseCallback):
         if self.mode in ("experience", "hybrid"):
             experiences = load_experiences(self.experiences)
             check_experiences(experiences, model)
+            check_decision_format(experiences, model)
             indices = select_experiences(experiences, self.n_experiences, self.selector, self.seed)
             buffer = check_target_buffer(getattr(model, "replay_buffer", None), len(indices))
             selected = experiences.subset(indices)

@@ -27,6 +27,11 @@ key                    shape, dtype          meaning
 ``format_version``     ``()`` int64          :data:`FORMAT_VERSION`
 =====================  ====================  ==========================================
 
+``decision_format`` (``()`` string, JSON), when present, records how the source's steps were
+decisions (the ``decision_format`` of a decision-level env such as
+:class:`envs.wrappers.DecisionWrapper`: gamma, reward offset, segment or hold); with ``slots``
+(``(n,)`` int64, slots each transition lasted). Without it the experiences are per-step.
+
 Optional keys record the source's spaces when they are a ``Box`` observation space
 (``observation_low``, ``observation_high``: ``obs_shape`` arrays) and a ``Discrete`` action
 space (``action_n``, ``action_start``: ``()`` int64); the transfer checks them against the
@@ -36,6 +41,7 @@ target's spaces.
 from __future__ import annotations
 
 import io
+import json
 import os
 import pathlib
 import tempfile
@@ -73,6 +79,8 @@ class Experiences:
     :param slots: ``(n,)`` int, slots each transition lasted (semi-MDP decisions of
         :class:`envs.wrappers.DecisionWrapper`, stored by
         :class:`~sb3_d3ql.common.buffers.SemiMDPReplayBuffer`); ``None``: one step each.
+    :param decision_format: how the source's steps were decisions (its learner's
+        ``decision_format``); ``None``: per-step experiences.
     """
 
     observations: np.ndarray
@@ -84,6 +92,7 @@ class Experiences:
     observation_space: spaces.Space | None = field(default=None, compare=False)
     action_space: spaces.Space | None = field(default=None, compare=False)
     slots: np.ndarray | None = field(default=None, compare=False)
+    decision_format: dict[str, Any] | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         n = len(self.observations)
@@ -119,6 +128,7 @@ class Experiences:
             observation_space=self.observation_space,
             action_space=self.action_space,
             slots=None if self.slots is None else self.slots[indices],
+            decision_format=self.decision_format,
         )
 
     @classmethod
@@ -135,6 +145,9 @@ class Experiences:
             if any(v != values[0] for v in values[1:]):
                 raise ValueError(f"experiences: sources with different {side}s {values}")
             known[side] = values[0] if len(values) == len(parts) else None
+        formats = [p.decision_format for p in parts]
+        if any(f != formats[0] for f in formats[1:]):
+            raise ValueError(f"experiences: sources with different decision formats {formats}")
         slots = None
         if any(p.slots is not None for p in parts):
             slots = np.concatenate(
@@ -144,6 +157,7 @@ class Experiences:
             *(np.concatenate([getattr(p, name) for p in parts]) for name in FIELDS),
             **known,
             slots=slots,
+            decision_format=formats[0],
         )
 
 
@@ -198,6 +212,7 @@ def experiences_from_buffer(buffer: ReplayBuffer) -> Experiences:
         observation_space=buffer.observation_space,
         action_space=buffer.action_space,
         slots=flat(buffer.slots[rows]).astype(np.int64) if hasattr(buffer, "slots") else None,
+        decision_format=getattr(buffer, "decision_format", None),
     )
 
 
@@ -249,6 +264,9 @@ def _load_file(path: pathlib.Path) -> Experiences:
                 *(data[name] for name in FIELDS),
                 **_spaces_from_npz(data),
                 slots=data.get("slots"),
+                decision_format=(
+                    json.loads(str(data["decision_format"])) if "decision_format" in data else None
+                ),
             )
     if path.suffix == ".pkl":
         return experiences_from_buffer(load_from_pkl(path))
@@ -297,6 +315,11 @@ def save_experiences(experiences: Experiences, path: str | os.PathLike) -> pathl
         **{name: getattr(experiences, name) for name in FIELDS},
         **_spaces_to_npz(experiences),
         **({} if experiences.slots is None else {"slots": experiences.slots}),
+        **(
+            {}
+            if experiences.decision_format is None
+            else {"decision_format": np.str_(json.dumps(experiences.decision_format))}
+        ),
     )
     atomic_write_bytes(path, buffer.getvalue())
     return path
