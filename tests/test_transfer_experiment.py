@@ -36,5 +36,6 @@ def test_hyperparameters_default_to_the_paper_and_accept_overrides():
     defaults = d3ql_hyperparameters()
     params = d3ql_hyperparameters({"gamma": 0.5, "batch_size": None})
     assert defaults["gamma"] != 0.5 and params["gamma"] == 0.5  # an override applies
-    assert params["batch_size"] == defaults["batch_size"]  # None keeps the default
+    assert params.get("batch_size") == defaults.get("batch_size")  # None keeps the default
+    assert d3ql_hyperparameters({"batch_size": 64})["batch_size"] == 64
     assert set(SCENARIOS) == {1, 2}
