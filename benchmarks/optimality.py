@@ -3,8 +3,8 @@
 Each algorithm trains with its shipped rl-zoo3 config (``zoo_configs/<algo>.yml``) through
 ``sb3-d3ql train`` (one subprocess per run, ``--jobs`` at a time), then its saved model is
 evaluated with ``envs.evaluate`` over ``--eval-slots`` slots from ``s = 0, e = E`` (as a
-per-slot policy: a run trained through ``envs.wrappers.DecisionWrapper`` is replayed with
-``HoldPolicy``). D3QL-TL is the paper's main D3QL-TL: the same D3QL config plus experience
+per-slot policy: a model trained through ``envs.wrappers.DecisionWrapper`` replays its
+decisions in ``predict``). D3QL-TL is the paper's main D3QL-TL: the same D3QL config plus experience
 transfer of ``--n-experiences`` experiences within ``--radius`` metres of the station, taken
 from the replay buffer of the D3QL run of the same seed (its learning phase on M_S).
 
@@ -37,7 +37,6 @@ from pathlib import Path
 import numpy as np
 
 from envs import ENV_IDS, UAVConfig, evaluate, solve
-from sb3_d3ql.compare import per_slot_policy
 from sb3_d3ql.zoo import config_dir
 
 #: The paper's training budget (slots): also reported, from the zoo's periodic evaluations.
@@ -165,15 +164,13 @@ def measure(algo: str, seed: int, run: Path, optimum: float, args: argparse.Name
         run / f"{args.env}.zip", device="cpu"
     )
     config = UAVConfig.scenario(ENV_IDS[args.env])
-    policy = per_slot_policy(model, run / args.env, config)
-    result = evaluate(policy, config, n_slots=args.eval_slots, seed=1000 + seed)
+    result = evaluate(model, config, n_slots=args.eval_slots, seed=1000 + seed)
     # The zoo's best checkpoint (chosen on its own evaluation episodes), scored afresh here.
     best_ratio = ""
     if (run / "best_model.zip").is_file():
         best = type(model).load(run / "best_model.zip", device="cpu")
-        best_policy = per_slot_policy(best, run / args.env, config)
         best_ratio = (
-            evaluate(best_policy, config, n_slots=args.eval_slots, seed=2000 + seed).average_reward
+            evaluate(best, config, n_slots=args.eval_slots, seed=2000 + seed).average_reward
             / optimum
         )
     slots = 0

@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import Any
 
 from envs import ENV_IDS, UAVConfig, evaluate, fixed_speed_policies, solve
-from envs.wrappers import HoldPolicy
 
 #: The paper's training budget (steps), for Q-learning when ``--budget`` is not given.
 PAPER_BUDGET = 150_000
@@ -39,31 +38,11 @@ def table_row(name: str, result: Any, optimum: float) -> str:
     )
 
 
-def per_slot_policy(model: Any, run_dir: Path, config: UAVConfig) -> Any:
-    """``model`` as a per-slot policy: wrapped in :class:`envs.wrappers.HoldPolicy` when the zoo
-    run trained it through :class:`envs.wrappers.DecisionWrapper` (read from the run's saved
-    ``config.yml``), else the model itself."""
-    import yaml
-
-    saved = run_dir / "config.yml"
-    if not saved.is_file():
-        return model
-    with open(saved) as f:
-        hyperparams = dict(yaml.load(f, Loader=yaml.UnsafeLoader))  # rl-zoo3's own format
-    wrappers = hyperparams.get("env_wrapper") or []
-    for wrapper in wrappers if isinstance(wrappers, list) else [wrappers]:
-        if isinstance(wrapper, dict) and "envs.wrappers.DecisionWrapper" in wrapper:
-            kwargs = wrapper["envs.wrappers.DecisionWrapper"] or {}
-            return HoldPolicy(
-                model, hold=kwargs.get("hold", 1), segment=kwargs.get("segment"), config=config
-            )
-    return model
-
-
-def train_d3ql(env_id: str, budget: int | None, seed: int, log_folder: Path) -> tuple[Any, Any]:
+def train_d3ql(env_id: str, budget: int | None, seed: int, log_folder: Path) -> Any:
     """Train D3QL with the shipped zoo settings through ``sb3-d3ql train``.
 
-    :return: ``(model, per-slot policy)`` (see :func:`per_slot_policy`).
+    :return: the trained model (a model trained on decisions replays them per slot in its
+        ``predict``).
     """
     from rl_zoo3.utils import get_latest_run_id
 
@@ -89,7 +68,7 @@ def train_d3ql(env_id: str, budget: int | None, seed: int, log_folder: Path) -> 
     train_main(argv)
     run = log_folder / "d3ql" / f"{env_id}_{get_latest_run_id(str(log_folder / 'd3ql'), env_id)}"
     model = D3QL.load(run / f"{env_id}.zip", device="cpu")
-    return model, per_slot_policy(model, run / env_id, UAVConfig.scenario(ENV_IDS[env_id]))
+    return model
 
 
 def train_q_learning(config: UAVConfig, budget: int, seed: int) -> Any:
@@ -153,12 +132,11 @@ def evaluate_main(argv: list[str]) -> int:
         from sb3_d3ql import D3QL
 
         d3ql = D3QL.load(args.d3ql_model, device="cpu")
-        policy = per_slot_policy(d3ql, args.d3ql_model.parent / env_id, config)
         label = f"D3QL ({args.d3ql_model})"
     else:
-        d3ql, policy = train_d3ql(env_id, args.budget, args.seed, args.log_folder)
+        d3ql = train_d3ql(env_id, args.budget, args.seed, args.log_folder)
         label = f"D3QL ({d3ql.num_timesteps} decisions, zoo config)"
-    run(label, policy)
+    run(label, d3ql)
     q_budget = args.budget or PAPER_BUDGET
     run(f"Q-learning ({q_budget} steps)", train_q_learning(config, q_budget, args.seed))
     print(

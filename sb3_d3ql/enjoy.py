@@ -8,6 +8,9 @@ absence makes the zoo try to download from the Hugging Face Hub.
 rl-zoo3 2.9's ``enjoy`` module imports its Hub downloader, which needs ``requests`` (not a
 declared dependency of rl-zoo3). Without ``requests``, :func:`main` gives the zoo a downloader
 that raises a clear error instead, so enjoying a local model works offline.
+
+A model trained on decisions (``envs.wrappers.DecisionWrapper`` in its ``env_wrapper``) is run
+on the plain per-slot env, where its ``predict`` replays each decision slot by slot.
 """
 
 from __future__ import annotations
@@ -54,13 +57,20 @@ def main(argv: list[str] | None = None) -> int:
     zoo.register()
     _offline_hub_downloader()
     import rl_zoo3.enjoy
+    import rl_zoo3.utils
+
+    get_wrapper_class = rl_zoo3.utils.get_wrapper_class
+
+    def per_slot_wrapper_class(hyperparams: dict[str, Any], key: str = "env_wrapper") -> Any:
+        return get_wrapper_class(zoo.per_slot_hyperparams(hyperparams), key)
 
     saved_argv = sys.argv
     sys.argv = ["sb3-d3ql enjoy", *zoo_argv(argv)]
+    rl_zoo3.utils.get_wrapper_class = per_slot_wrapper_class
     try:
         rl_zoo3.enjoy.enjoy()
     finally:
-        sys.argv = saved_argv
+        sys.argv, rl_zoo3.utils.get_wrapper_class = saved_argv, get_wrapper_class
     return 0
 
 

@@ -13,6 +13,11 @@ absent:
 - with ``-optimize``: ``--storage sqlite:///<log-folder>/<algo>/optuna.db`` and
   ``--study-name <algo>_<env>``, so a study persists and resumes.
 
+The evaluation envs (the zoo's ``EvalCallback`` and the Optuna objective) are built without
+the decision wrappers of the entry (:func:`sb3_d3ql.zoo.per_slot_hyperparams`): a model trained
+on decisions is scored per slot on the plain env, replaying its decisions in ``predict``, the
+way every other evaluation of this package scores it.
+
 Own flags (removed before the zoo parses the rest), for RDB storages with ``-optimize``:
 ``--heartbeat-interval SECONDS`` (default 60), ``--grace-period SECONDS`` (default twice the
 interval), ``--max-retry N`` (default 3): see :func:`sb3_d3ql.tuning.make_storage`.
@@ -22,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
 from sb3_d3ql import tuning, zoo
 
@@ -80,6 +86,28 @@ def zoo_argv(argv: list[str]) -> list[str]:
     return [*argv, *extra]
 
 
+def experiment_manager_class() -> type:
+    """rl-zoo3's ``ExperimentManager`` with per-slot evaluation envs (see the module docstring)."""
+    from rl_zoo3.exp_manager import ExperimentManager
+    from rl_zoo3.utils import get_wrapper_class
+
+    class PerSlotEvaluationExperimentManager(ExperimentManager):
+        def _preprocess_hyperparams(self, hyperparams: dict[str, Any]) -> Any:
+            self._eval_env_wrapper = get_wrapper_class(zoo.per_slot_hyperparams(hyperparams))
+            return super()._preprocess_hyperparams(hyperparams)
+
+        def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> Any:
+            if not eval_env:
+                return super().create_envs(n_envs, eval_env, no_log)
+            train_wrapper, self.env_wrapper = self.env_wrapper, self._eval_env_wrapper
+            try:
+                return super().create_envs(n_envs, eval_env, no_log)
+            finally:
+                self.env_wrapper = train_wrapper
+
+    return PerSlotEvaluationExperimentManager
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run rl-zoo3's ``train()`` on ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -89,13 +117,14 @@ def main(argv: list[str] | None = None) -> int:
     zoo.register()
     import rl_zoo3.train
 
-    saved_argv = sys.argv
+    saved_argv, saved_manager = sys.argv, rl_zoo3.train.ExperimentManager
     sys.argv = ["sb3-d3ql train", *zoo_argv(rest)]
+    rl_zoo3.train.ExperimentManager = experiment_manager_class()
     try:
         with tuning.heartbeat_storages(own.heartbeat_interval, own.grace_period, own.max_retry):
             rl_zoo3.train.train()
     finally:
-        sys.argv = saved_argv
+        sys.argv, rl_zoo3.train.ExperimentManager = saved_argv, saved_manager
     return 0
 
 

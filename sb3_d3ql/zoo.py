@@ -115,6 +115,27 @@ def register() -> None:
     HYPERPARAMS_CONVERTER["qlearning"] = tuning.convert_qlearning_params
 
 
+def is_decision_wrapper(entry: Any) -> bool:
+    """Whether an ``env_wrapper`` entry of a zoo config (``"module.Class"`` or
+    ``{"module.Class": kwargs}``) makes decisions of several steps: its class has a
+    ``decision_format`` (as :class:`envs.wrappers.DecisionWrapper`)."""
+    import importlib
+
+    name = next(iter(entry)) if isinstance(entry, dict) else entry
+    module, _, cls = str(name).rpartition(".")
+    return hasattr(getattr(importlib.import_module(module), cls), "decision_format")
+
+
+def per_slot_hyperparams(hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """``hyperparams`` with the decision wrappers removed from ``env_wrapper``: the env on
+    which a model trained on decisions is evaluated (its ``predict`` replays the decisions)."""
+    wrappers = hyperparams.get("env_wrapper")
+    if wrappers is None:
+        return hyperparams
+    wrappers = wrappers if isinstance(wrappers, list) else [wrappers]
+    return {**hyperparams, "env_wrapper": [w for w in wrappers if not is_decision_wrapper(w)]}
+
+
 class PerSlotEpisodeStatistics(gym.Wrapper):
     """Report each episode's reward per slot instead of its return, in ``info["episode"]``.
 

@@ -1,35 +1,26 @@
-"""``sb3-d3ql evaluate``'s pieces: per-slot policies of zoo runs, table rows."""
+"""``sb3-d3ql evaluate``'s pieces: per-slot evaluation envs, table rows."""
 
 from __future__ import annotations
 
-from collections import OrderedDict
-
 import numpy as np
-import yaml
 
-from envs import UAVConfig, evaluate, fixed_speed_policies
-from envs.wrappers import HoldPolicy
-from sb3_d3ql.compare import HEADER, per_slot_policy, table_row
-
-
-def write_config(folder, hyperparams):
-    folder.mkdir(parents=True)
-    with open(folder / "config.yml", "w") as f:
-        yaml.dump(OrderedDict(hyperparams), f)  # the way rl-zoo3 saves it
+from envs import evaluate, fixed_speed_policies
+from sb3_d3ql.compare import HEADER, table_row
+from sb3_d3ql.zoo import per_slot_hyperparams
 
 
-def test_a_run_trained_through_the_decision_wrapper_is_replayed_per_slot(tmp_path):
-    model = fixed_speed_policies()["middle"]
+def test_evaluation_envs_drop_the_decision_wrappers():
     wrappers = [
         {"envs.wrappers.DecisionWrapper": {"segment": 15, "gamma": 0.99}},
         "sb3_d3ql.zoo.PerSlotEpisodeStatistics",
     ]
-    write_config(tmp_path / "run", {"env_wrapper": wrappers, "gamma": 0.99})
-    policy = per_slot_policy(model, tmp_path / "run", UAVConfig())
-    assert isinstance(policy, HoldPolicy) and policy.segment == 15 and policy.policy is model
-    write_config(tmp_path / "plain", {"env_wrapper": "sb3_d3ql.zoo.PerSlotEpisodeStatistics"})
-    assert per_slot_policy(model, tmp_path / "plain", UAVConfig()) is model
-    assert per_slot_policy(model, tmp_path / "missing", UAVConfig()) is model
+    hyperparams = {"env_wrapper": wrappers, "gamma": 0.99}
+    per_slot = per_slot_hyperparams(hyperparams)
+    assert per_slot == {"env_wrapper": ["sb3_d3ql.zoo.PerSlotEpisodeStatistics"], "gamma": 0.99}
+    assert hyperparams["env_wrapper"] == wrappers  # the training entry is untouched
+    plain = {"env_wrapper": "sb3_d3ql.zoo.PerSlotEpisodeStatistics"}
+    assert per_slot_hyperparams(plain)["env_wrapper"] == [plain["env_wrapper"]]
+    assert per_slot_hyperparams({"gamma": 0.9}) == {"gamma": 0.9}
 
 
 def test_table_row_reports_the_ratio_to_the_optimum():

@@ -136,7 +136,7 @@ class D3QL(DQN):
         exploration_weights: Sequence[float] | None = None,
         prioritized_replay: bool = False,
         reward_centering: bool = False,
-        centering_step_size: float = 0.01,
+        centering_step_size: float = 0.05,
         initial_average_reward: float = 0.0,
         _init_setup_model: bool = True,
     ) -> None:
