@@ -6,7 +6,11 @@ Importing this package registers the Gymnasium ids (``--gym-packages envs`` for 
 - ``UAVDataCollectionTrajectory-v0``: target ``M_T1`` (trajectory changed);
 - ``UAVDataCollectionArrival-v0``: target ``M_T2`` (arrival probabilities changed).
 
-Each truncates after :data:`MAX_EPISODE_STEPS` slots; ``gym.make(id, t_b=20)`` overrides a
+- ``UAVDataCollectionDecisions-v0``: ``M_S`` as decisions for learning
+  (:func:`envs.wrappers.make_decision_env`: 15-m decisions, reward offset 0.4 per slot,
+  exploring starts, 300 slots per episode); ``scenario="M_T1"`` etc. and config fields as kwargs.
+
+The first three truncate after :data:`MAX_EPISODE_STEPS` slots; ``gym.make(id, t_b=20)`` overrides a
 config field and ``gym.make(id, max_episode_steps=N)`` the time limit.
 """
 
@@ -17,6 +21,9 @@ from envs.config import SCENARIOS, UAVConfig
 from envs.evaluation import EvaluationResult, evaluate
 from envs.solver import SolverResult, solve
 from envs.uav_env import RETURN, UAVDataCollectionEnv
+
+#: The decision-level id for learning (see the module docstring).
+DECISION_ENV_ID = "UAVDataCollectionDecisions-v0"
 
 #: Time limit (slots) of the registered ids: about six battery cycles at the lowest speed.
 MAX_EPISODE_STEPS = 1000
@@ -35,8 +42,12 @@ for _env_id, _scenario in ENV_IDS.items():
             kwargs={"config": _scenario},
             max_episode_steps=MAX_EPISODE_STEPS,
         )
+if DECISION_ENV_ID not in registry:
+    # The time limit counts slots inside the decision wrapper (make_decision_env).
+    register(id=DECISION_ENV_ID, entry_point="envs.wrappers:make_decision_env")
 
 __all__ = [
+    "DECISION_ENV_ID",
     "ENV_IDS",
     "MAX_EPISODE_STEPS",
     "RETURN",

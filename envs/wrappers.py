@@ -236,3 +236,29 @@ class HoldPolicy:
         returning = working & ((last == self._return_action) | (observation[:, 2] <= 0))
         progress[returning] = limit
         return last.copy(), (last, progress)
+
+
+def make_decision_env(
+    config: UAVConfig | str | None = None,
+    segment: int | None = 15,
+    hold: int = 1,
+    gamma: float = 0.99,
+    reward_offset: float = 0.4,
+    random_start: bool = True,
+    max_episode_steps: int | None = 300,
+    **overrides: Any,
+) -> DecisionWrapper:
+    """The decision-level UAV env of the shipped D3QL setting (``UAVDataCollectionDecisions-v0``).
+
+    :class:`DecisionWrapper` (15-m decisions, ``gamma`` 0.99, ``reward_offset`` 0.4 per slot)
+    over the per-slot env with exploring starts, cut after ``max_episode_steps`` slots (the
+    time limit counts slots, inside the wrapper). For training; evaluate the trained model on
+    the plain per-slot env (e.g. ``UAVDataCollection-v0``), where its ``predict`` replays the
+    decisions. ``overrides`` are config fields (``t_b=20``).
+    """
+    env: gym.Env = UAVDataCollectionEnv(config, random_start=random_start, **overrides)
+    if max_episode_steps is not None:
+        env = gym.wrappers.TimeLimit(env, max_episode_steps)
+    return DecisionWrapper(
+        env, hold=hold, segment=segment, gamma=gamma, reward_offset=reward_offset
+    )

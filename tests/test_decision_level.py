@@ -177,3 +177,21 @@ def _episode_return(policy, seed, slots):
         obs, r, *_ = env.step(int(a[0]))
         total += r
     return total
+
+
+def test_the_registered_decision_level_id_is_the_shipped_setting():
+    env = gym.make(envs.DECISION_ENV_ID, config="M_T1", t_b=20)
+    decision_format = env.get_wrapper_attr("decision_format")
+    assert decision_format["gamma"] == 0.99 and decision_format["reward_offset"] == 0.4
+    assert decision_format["replay_kwargs"]["segment"] == 15
+    assert env.unwrapped.config == envs.UAVConfig.trajectory(t_b=20)
+    assert env.unwrapped.random_start
+    model = D3QL("MlpPolicy", env)
+    assert model.semi_mdp and isinstance(model.replay_buffer, SemiMDPReplayBuffer)
+    # The time limit counts slots: an episode ends after 300 slots, not 300 decisions.
+    env.reset(seed=0)
+    slots, truncated = 0, False
+    while not truncated:
+        _, _, _, truncated, info = env.step(1)
+        slots += info["slots"]
+    assert 300 <= slots < 300 + 15
