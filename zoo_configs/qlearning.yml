@@ -1,7 +1,4 @@
-# Tabular Q-learning (sb3_d3ql.QLearning, the paper's Algorithm 1) in rl-zoo3's format.
-# NOT tuned: the paper's values (Section V: beta = 0.1, zeta = 0.9, epsilon 1 -> 0.01) and
-# its budget (1.5e5 slots). Tune with:
-#   sb3-d3ql train --algo qlearning --env UAVDataCollection-v0 -optimize ...
+# Not tuned: the paper's values (Section V: beta = 0.1, zeta = 0.9, epsilon 1 -> 0.01, 1.5e5 slots).
 UAVDataCollection-v0: &uav
   env_wrapper: sb3_d3ql.zoo.PerSlotEpisodeStatistics
   callback: sb3_d3ql.callbacks.UAVMetricsCallback

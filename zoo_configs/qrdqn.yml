@@ -1,15 +1,4 @@
-# sb3-contrib QR-DQN on the UAV envs, for comparisons: `sb3-d3ql train --algo qrdqn --env ID`.
-#
-# The values of the tuned SB3 DQN entry (zoo_configs/dqn.yml, the best trial of a small real
-# Optuna study) with QR-DQN's quantile head of 25 quantiles, so that the comparison in
-# benchmarks/optimality.py differs from DQN only by the distributional loss.
-# History: an earlier entry held trial #0 of an interrupted QR-DQN study (never completed:
-# batch 512, 108 quantiles); its quantile loss (512 x 108 x 108 pairs) cost 271 ms per
-# gradient step on this 2-core machine against 3.9 ms for the DQN entry, i.e. about 7.5 hours
-# for 3e5 slots, so it could not be benchmarked; its one evaluation was the always-lowest-speed
-# level (0.367 reward/slot), so nothing tuned was lost. Rerun the zoo's QR-DQN sampler with a
-# real budget to tune it.
-# M_T1 and M_T2 reuse the M_S values. n_timesteps is the paper's budget (1.5e5 slots).
+# Not tuned: the tuned DQN values (zoo_configs/dqn.yml) with 25 quantiles.
 UAVDataCollection-v0: &uav
   env_wrapper: sb3_d3ql.zoo.PerSlotEpisodeStatistics
   callback: sb3_d3ql.callbacks.UAVMetricsCallback
