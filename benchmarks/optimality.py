@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import statistics
 import subprocess
 import sys
@@ -37,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from envs import ENV_IDS, UAVConfig, evaluate, solve
+from sb3_d3ql.common.files import atomic_write_text
 from sb3_d3ql.zoo import config_dir
 
 #: The paper's training budget (slots): also reported, from the zoo's periodic evaluations.
@@ -231,19 +233,18 @@ def measure(algo: str, seed: int, run: Path, optimum: float, args: argparse.Name
 def write_rows(path: Path, rows: list[dict]) -> None:
     """Merge ``rows`` into the CSV at ``path``: a row replaces the earlier row of its
     (algorithm, seed), rows of other runs stay (an invocation for one seed keeps the others').
-    Written to a temporary file first, then renamed: a crash never leaves half a file."""
+    Written atomically (``atomic_write_text``): a crash never leaves half a file."""
     merged: dict[tuple[str, str], dict] = {}
     if path.is_file():
         with open(path, newline="") as f:
             merged = {(r["algo"], r["seed"]): r for r in csv.DictReader(f)}
     merged.update({(r["algo"], str(r["seed"])): r for r in rows})
     fields = list(rows[0]) + [k for r in merged.values() for k in r if k not in rows[0]]
-    tmp = path.with_suffix(".csv.tmp")
-    with open(tmp, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(dict.fromkeys(fields)), restval="")
-        writer.writeheader()
-        writer.writerows(merged.values())
-    tmp.replace(path)
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=list(dict.fromkeys(fields)), restval="")
+    writer.writeheader()
+    writer.writerows(merged.values())
+    atomic_write_text(path, text.getvalue())
 
 
 def main() -> None:

@@ -12,10 +12,9 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-if TYPE_CHECKING:
-    from envs.model import UAVModel
+from envs.model import UAVModel
 
 #: Waypoints of the source loop ``M_S`` (metres): a 60 m square starting at the station.
 SQUARE_60 = ((0.0, 0.0), (60.0, 0.0), (60.0, 60.0), (0.0, 60.0))
@@ -202,8 +201,6 @@ class UAVConfig:
     @cached_property
     def model(self) -> UAVModel:
         """Per-position tables (geometry, zones, rewards, replenishment times), built once."""
-        from envs.model import UAVModel
-
         return UAVModel(self)
 
     def replace(self, **overrides: Any) -> UAVConfig:

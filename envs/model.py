@@ -7,12 +7,57 @@ builds its transition model from the same ones, so the two cannot disagree.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from envs.config import UAVConfig
+
+class ModelParameters(Protocol):
+    """The parameters the tables are derived from: the fields of :class:`envs.config.UAVConfig`
+    read here (see its docstring for their meaning and units).
+
+    A structural type rather than an import of :mod:`envs.config`, which imports this module
+    (``UAVConfig.model``): the dependency goes one way, config -> model.
+    """
+
+    @property
+    def loop_length(self) -> int: ...
+    @property
+    def waypoints(self) -> tuple[tuple[float, float], ...]: ...
+    @property
+    def zone_lengths(self) -> tuple[int, ...]: ...
+    @property
+    def p(self) -> tuple[float, ...]: ...
+    @property
+    def station(self) -> tuple[float, float]: ...
+    @property
+    def speeds(self) -> tuple[int, ...]: ...
+    @property
+    def costs(self) -> tuple[int, ...]: ...
+    @property
+    def t_b(self) -> int: ...
+    @property
+    def v_r(self) -> float: ...
+    @property
+    def omega(self) -> float: ...
+    @property
+    def w1(self) -> float: ...
+    @property
+    def w2(self) -> float: ...
+    @property
+    def c(self) -> float: ...
+    @property
+    def w3(self) -> float: ...
+    @property
+    def w4(self) -> float: ...
+    @property
+    def w5(self) -> float: ...
+    @property
+    def w6(self) -> float: ...
+    @property
+    def r_b_floor(self) -> float | None: ...
+    @property
+    def area_size(self) -> float: ...
 
 
 class UAVModel:
@@ -29,7 +74,7 @@ class UAVModel:
     - ``obs_xy``: ``(L, 2)`` float32, ``xy / area_size``, the position part of observations.
     """
 
-    def __init__(self, config: UAVConfig) -> None:
+    def __init__(self, config: ModelParameters) -> None:
         self.config = config
         self.L = config.loop_length
         s = np.arange(self.L, dtype=np.float64)
@@ -57,7 +102,7 @@ class UAVModel:
         return return_reward(self.config, np.asarray(energy), self.distance[position])
 
 
-def replenishment_slots(config: UAVConfig, distance: np.ndarray) -> np.ndarray:
+def replenishment_slots(config: ModelParameters, distance: np.ndarray) -> np.ndarray:
     """``t_e = max(1, 2 * ceil(l / v_r) + t_b)``: slots of a replenishment, return slot included.
 
     :param distance: distances ``l(s)`` to the station, metres, any shape.
@@ -68,7 +113,7 @@ def replenishment_slots(config: UAVConfig, distance: np.ndarray) -> np.ndarray:
     return np.maximum(1, 2 * flights.astype(np.int64) + config.t_b)
 
 
-def return_reward(config: UAVConfig, energy: np.ndarray, distance: np.ndarray) -> np.ndarray:
+def return_reward(config: ModelParameters, energy: np.ndarray, distance: np.ndarray) -> np.ndarray:
     """Eq. 4: ``max(c - w3 exp(w4 e) - w5 exp(w6 l), r_b_floor)``, elementwise (broadcasts).
 
     :param energy: residual energy ``e`` in units; :param distance: ``l(s)`` in metres.

@@ -2,18 +2,36 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 if TYPE_CHECKING:
-    from envs.uav_env import UAVDataCollectionEnv
+    from envs.config import UAVConfig
+    from envs.model import UAVModel
+
+
+class RenderedEnv(Protocol):
+    """What :func:`render_frame` reads of the env (:class:`envs.uav_env.UAVDataCollectionEnv`).
+
+    A structural type rather than an import of :mod:`envs.uav_env`, which imports this module
+    (``render()``): the dependency goes one way, env -> rendering.
+    """
+
+    config: UAVConfig
+    model: UAVModel
+
+    @property
+    def state(self) -> tuple[int, int, int]:
+        """``(s, e, slots_left)``: position (m), energy (units), replenishing slots to come."""
+        ...
+
 
 #: Zone colours (cycled when there are more zones).
 ZONE_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:olive")
 
 
-def render_frame(env: UAVDataCollectionEnv, size_px: int = 400) -> np.ndarray:
+def render_frame(env: RenderedEnv, size_px: int = 400) -> np.ndarray:
     """A ``(size_px, size_px, 3)`` uint8 picture: the loop coloured by zone (with ``p``), the
     station, the UAV (or where it will resume, hollow, while replenishing) and its energy."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg

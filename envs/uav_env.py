@@ -10,6 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from envs.config import UAVConfig, as_config
+from envs.rendering import render_frame
 
 #: Action index of the voluntary return for battery replacement (when ``allow_return``).
 RETURN = 0
@@ -167,8 +168,6 @@ class UAVDataCollectionEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
             return None
-        from envs.rendering import render_frame
-
         return render_frame(self)
 
     # ------------------------------------------------------------------ state access

@@ -19,7 +19,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from envs import EvaluationResult, UAVConfig, evaluate
-from sb3_d3ql.transfer.experiences import atomic_write_bytes
+from sb3_d3ql.common.files import atomic_write_bytes
 from sb3_d3ql.transfer.metrics import LearningCurve
 
 #: Metrics logged under ``eval/`` (fields of :class:`envs.EvaluationResult`).

@@ -16,9 +16,9 @@ the greedy action there is action 0 (ties go to the lowest index, as ``numpy.arg
 
 from __future__ import annotations
 
+import io
 import os
 import pathlib
-import tempfile
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -30,6 +30,8 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
 from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.dqn import DQN
+
+from sb3_d3ql.common.files import atomic_write_bytes
 
 SelfQLearning = TypeVar("SelfQLearning", bound="QLearning")
 
@@ -327,23 +329,18 @@ class QLearning(BaseAlgorithm):
         exclude: Any = None,
         include: Any = None,
     ) -> None:
-        """SB3's ``save``, but a file path is written to a temporary file and then renamed, so
-        an existing save is never left half-written. A path without suffix gets ``.zip``."""
+        """SB3's ``save``, but a file path is written atomically
+        (:func:`~sb3_d3ql.common.files.atomic_write_bytes`), so an existing save is never left
+        half-written. A path without suffix gets ``.zip``."""
         if not isinstance(path, (str, os.PathLike)):
             super().save(path, exclude, include)
             return
         target = pathlib.Path(path)
         if target.suffix == "":
             target = target.with_suffix(".zip")
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=".tmp.zip", dir=target.parent)
-        os.close(fd)
-        try:
-            super().save(tmp, exclude, include)
-            os.replace(tmp, target)
-        finally:
-            if os.path.exists(tmp):
-                os.remove(tmp)
+        archive = io.BytesIO()
+        super().save(archive, exclude, include)
+        atomic_write_bytes(target, archive.getvalue())
 
 
 def _check_range(name: str, value: Any, low: float, high: float, low_open: bool = False) -> None:

@@ -35,8 +35,6 @@ import contextlib
 import hashlib
 import json
 import multiprocessing
-import os
-import tempfile
 import time
 import warnings
 from collections.abc import Sequence
@@ -47,17 +45,11 @@ import optuna
 from optuna.storages._heartbeat import is_heartbeat_enabled
 from optuna.trial import TrialState
 
+# FILE_MODE (the mode of the files written) is re-exported: it was defined here.
+from sb3_d3ql.common.files import FILE_MODE as FILE_MODE
+from sb3_d3ql.common.files import atomic_write_text
 from sb3_d3ql.experiments.runners import RunSpec, execute
 
-
-def _default_file_mode() -> int:
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
-
-
-#: Mode of the files written, as ``open()`` would make them (``mkstemp`` makes them 0600).
-FILE_MODE = _default_file_mode()
 #: Heartbeat of RDB storages (seconds) and the silence after which a trial is stale.
 HEARTBEAT_INTERVAL = 5
 GRACE_PERIOD = 30
@@ -120,21 +112,7 @@ def write_record(out: Path, record: dict[str, Any]) -> bool:
     :return: whether this call wrote it (``False``: an earlier result is kept).
     """
     path = _record_path(out, record["key"])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(record, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, FILE_MODE)
-        try:
-            os.link(tmp, path)
-        except FileExistsError:
-            return False
-        return True
-    finally:
-        os.unlink(tmp)
+    return atomic_write_text(path, json.dumps(record), overwrite=False)
 
 
 def read_local_record(out: Path, key: str) -> dict[str, Any] | None:

@@ -7,8 +7,7 @@ labelled axes and units. Files are written atomically (temporary file, then rena
 
 from __future__ import annotations
 
-import os
-import tempfile
+import io
 from pathlib import Path
 
 import matplotlib
@@ -18,7 +17,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from sb3_d3ql.experiments.grid import FILE_MODE
+from sb3_d3ql.common.files import atomic_write_bytes
 from sb3_d3ql.experiments.presets import SWEEP_AXES
 from sb3_d3ql.experiments.runners import ALGORITHMS
 
@@ -51,19 +50,14 @@ def label(algorithm: str) -> str:
 
 
 def save(fig: plt.Figure, path: Path) -> Path:
-    """Save ``fig`` to ``path`` atomically and close it."""
+    """Save ``fig`` to ``path`` atomically (in the format of its suffix) and close it."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
+    image = io.BytesIO()
     try:
-        fig.savefig(tmp, dpi=120, bbox_inches="tight")
-        os.chmod(tmp, FILE_MODE)
-        os.replace(tmp, path)
+        fig.savefig(image, format=path.suffix[1:] or None, dpi=120, bbox_inches="tight")
     finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
         plt.close(fig)
+    atomic_write_bytes(path, image.getvalue())
     return path
 
 

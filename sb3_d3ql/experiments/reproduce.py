@@ -24,17 +24,16 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import sys
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
+from sb3_d3ql.common.files import atomic_write_text
 from sb3_d3ql.experiments import plots
-from sb3_d3ql.experiments.grid import FILE_MODE, collect, default_storage, run_grid
+from sb3_d3ql.experiments.grid import collect, default_storage, run_grid
 from sb3_d3ql.experiments.presets import PRESETS, SWEEP_AXES, Preset, get_preset
 from sb3_d3ql.experiments.runners import ALGORITHMS, FIXED_SPEEDS, LEARNERS, RunSpec
 
@@ -127,18 +126,8 @@ def build_grid(
 
 # ---------------------------------------------------------------------- outputs
 def write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (temporary file, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.chmod(tmp, FILE_MODE)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    """Write ``text`` to ``path`` atomically (:func:`~sb3_d3ql.common.files.atomic_write_text`)."""
+    atomic_write_text(path, text)
 
 
 def runs_table(records: Sequence[dict[str, Any]]) -> pd.DataFrame:

@@ -30,7 +30,6 @@ import csv
 import io
 import json
 import math
-import os
 import pathlib
 import time
 from collections.abc import Sequence
@@ -42,6 +41,7 @@ import gymnasium as gym
 
 import envs
 from envs import UAVConfig, evaluate, fixed_speed_policies
+from sb3_d3ql.common.files import atomic_write_bytes
 from sb3_d3ql.learning_curve import LearningCurveCallback
 from sb3_d3ql.transfer import (
     LearningCurve,
@@ -52,7 +52,7 @@ from sb3_d3ql.transfer import (
     jump_start,
     time_to_threshold,
 )
-from sb3_d3ql.transfer.experiences import ExperienceSource, atomic_write_bytes
+from sb3_d3ql.transfer.experiences import ExperienceSource
 
 #: Paper Section V-A: learning rate 1e-4, target network update every 1e4 steps, discount 0.9,
 #: epsilon from 1 to 0.01. ``learning_starts=0``: Algorithm 2 trains from its first step, so
@@ -234,9 +234,9 @@ def train_source(settings: Settings, seed: int) -> tuple[pathlib.Path, pathlib.P
     source_config = UAVConfig.source()
     model = _make_d3ql(source_config, seed, settings.params)
     model.learn(settings.source_budget)
-    tmp = model_path.with_name(f".{model_path.stem}.tmp.zip")
-    model.save(tmp)
-    os.replace(tmp, model_path)
+    saved = io.BytesIO()
+    model.save(saved)
+    atomic_write_bytes(model_path, saved.getvalue())
     export_experiences(
         model, exp_path, selector=NearStationSelector.from_config(source_config, settings.radius)
     )

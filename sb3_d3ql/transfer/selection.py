@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sb3_d3ql.transfer.experiences import Experiences
+from sb3_d3ql.transfer.transitions import Experiences
 
 #: A vectorised predicate: experiences -> bool mask of shape ``(n,)``.
 Predicate = Callable[[Experiences], np.ndarray]
