@@ -1,6 +1,9 @@
-"""Callbacks that log the UAV domain's metrics to SB3's logger (hence to TensorBoard)."""
+"""Callbacks: the UAV metrics in SB3's logger (hence TensorBoard), a training budget in time slots
+and its progress bar."""
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
@@ -132,3 +135,62 @@ class StopTrainingOnSlotBudget(BaseCallback):
                 )
             return False
         return True
+
+
+class SlotProgressBar(BaseCallback):
+    """A progress bar of the training slots (tqdm), with the last greedy evaluation.
+
+    The budget is ``max_slots`` if given, else that of a :class:`StopTrainingOnSlotBudget` in
+    the same callback list, else ``total_timesteps`` of ``learn`` (one slot a step). The bar's
+    postfix shows the mean reward of the last evaluation of an ``EvalCallback`` (rl-zoo3's,
+    or SB3's) in the same callback list, when there is one (per slot under rl-zoo3's UAV entries,
+    which report reward per slot).
+
+    :param max_slots: budget in slots (``None``: found as above).
+    :param position: tqdm line (several bars in parallel processes).
+    """
+
+    def __init__(self, max_slots: int | None = None, position: int | None = None) -> None:
+        super().__init__()
+        self.max_slots = max_slots
+        self.position = position
+        self.slots = 0
+        self._bar: Any = None
+        self._evaluation: Any = None
+        self._shown: float | None = None
+
+    def _on_training_start(self) -> None:
+        from stable_baselines3.common.callbacks import CallbackList, EvalCallback
+        from tqdm.auto import tqdm
+
+        callbacks: list[BaseCallback] = []
+        pending = [self.locals.get("callback")]
+        while pending:
+            callback = pending.pop()
+            if isinstance(callback, CallbackList):
+                pending += callback.callbacks
+            elif callback is not None:
+                callbacks.append(callback)
+        budgets = [c.max_slots for c in callbacks if isinstance(c, StopTrainingOnSlotBudget)]
+        total = self.max_slots or (budgets[0] if budgets else None)
+        if total is None:
+            total = int(self.locals.get("total_timesteps", 0)) - self.model.num_timesteps
+        self._evaluation = next((c for c in callbacks if isinstance(c, EvalCallback)), None)
+        self.slots, self._shown = 0, None
+        self._bar = tqdm(total=total, unit="slot", position=self.position, dynamic_ncols=True)
+
+    def _on_step(self) -> bool:
+        slots = sum(int(info.get("slots", 1)) for info in self.locals.get("infos", ()))
+        self.slots += slots
+        self._bar.update(slots)
+        if self._evaluation is not None:
+            reward = self._evaluation.last_mean_reward
+            if np.isfinite(reward) and reward != self._shown:
+                self._shown = reward
+                self._bar.set_postfix_str(f"last evaluation {reward:.4f}", refresh=False)
+        return True
+
+    def _on_training_end(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None

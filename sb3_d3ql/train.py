@@ -20,7 +20,11 @@ way every other evaluation of this package scores it.
 
 Own flags (removed before the zoo parses the rest), for RDB storages with ``-optimize``:
 ``--heartbeat-interval SECONDS`` (default 60), ``--grace-period SECONDS`` (default twice the
-interval), ``--max-retry N`` (default 3): see :func:`sb3_d3ql.tuning.make_storage`.
+interval), ``--max-retry N`` (default 3): see :func:`sb3_d3ql.tuning.make_storage`;
+``--max-slots N``: the training budget in slots instead of the entry's
+``StopTrainingOnSlotBudget``; ``--no-progress``: no progress bar (by default training shows
+one, :class:`sb3_d3ql.callbacks.SlotProgressBar`: slots done of the budget and the last
+evaluation).
 """
 
 from __future__ import annotations
@@ -40,6 +44,8 @@ def _own_parser() -> argparse.ArgumentParser:
     parser.add_argument("--heartbeat-interval", type=int, default=tuning.DEFAULT_HEARTBEAT_INTERVAL)
     parser.add_argument("--grace-period", type=int, default=None)
     parser.add_argument("--max-retry", type=int, default=tuning.DEFAULT_MAX_RETRY)
+    parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--max-slots", type=int, default=None)
     return parser
 
 
@@ -86,15 +92,41 @@ def zoo_argv(argv: list[str]) -> list[str]:
     return [*argv, *extra]
 
 
-def experiment_manager_class() -> type:
-    """rl-zoo3's ``ExperimentManager`` with per-slot evaluation envs (see the module docstring)."""
+def experiment_manager_class(
+    hyperparams: dict[str, Any] | None = None,
+    max_slots: int | None = None,
+    progress: bool = True,
+) -> type:
+    """rl-zoo3's ``ExperimentManager`` with per-slot evaluation envs (see the module docstring).
+
+    :param hyperparams: overrides of the entry applied like rl-zoo3's ``-params`` (after the
+        YAML), whose values may be Python objects (e.g. a ``callback`` list holding a
+        ``TransferCallback``), which a command line cannot carry.
+    :param max_slots: the budget of the entry's ``StopTrainingOnSlotBudget`` (added if absent).
+    :param progress: add a :class:`~sb3_d3ql.callbacks.SlotProgressBar`.
+    """
     from rl_zoo3.exp_manager import ExperimentManager
     from rl_zoo3.utils import get_wrapper_class
 
+    from sb3_d3ql.callbacks import SlotProgressBar, StopTrainingOnSlotBudget
+
     class PerSlotEvaluationExperimentManager(ExperimentManager):
-        def _preprocess_hyperparams(self, hyperparams: dict[str, Any]) -> Any:
-            self._eval_env_wrapper = get_wrapper_class(zoo.per_slot_hyperparams(hyperparams))
-            return super()._preprocess_hyperparams(hyperparams)
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            if hyperparams:
+                self.custom_hyperparams = {**(self.custom_hyperparams or {}), **hyperparams}
+
+        def _preprocess_hyperparams(self, entry: dict[str, Any]) -> Any:
+            self._eval_env_wrapper = get_wrapper_class(zoo.per_slot_hyperparams(entry))
+            processed, env_wrapper, callbacks, vec_env_wrapper = super()._preprocess_hyperparams(
+                entry
+            )
+            if max_slots is not None:
+                callbacks = [c for c in callbacks if not isinstance(c, StopTrainingOnSlotBudget)]
+                callbacks.append(StopTrainingOnSlotBudget(max_slots))
+            if progress and not self.optimize_hyperparameters:
+                callbacks.append(SlotProgressBar())
+            return processed, env_wrapper, callbacks, vec_env_wrapper
 
         def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> Any:
             if not eval_env:
@@ -108,8 +140,12 @@ def experiment_manager_class() -> type:
     return PerSlotEvaluationExperimentManager
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run rl-zoo3's ``train()`` on ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
+def main(argv: list[str] | None = None, hyperparams: dict[str, Any] | None = None) -> int:
+    """Run rl-zoo3's ``train()`` on ``argv`` (default ``sys.argv[1:]``); returns the exit code.
+
+    :param hyperparams: overrides of the entry that may hold Python objects (see
+        :func:`experiment_manager_class`); from Python only.
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
     own, rest = _own_parser().parse_known_args(argv)
     if any(arg in ("-h", "--help") for arg in argv):
@@ -119,7 +155,9 @@ def main(argv: list[str] | None = None) -> int:
 
     saved_argv, saved_manager = sys.argv, rl_zoo3.train.ExperimentManager
     sys.argv = ["sb3-d3ql train", *zoo_argv(rest)]
-    rl_zoo3.train.ExperimentManager = experiment_manager_class()
+    rl_zoo3.train.ExperimentManager = experiment_manager_class(
+        hyperparams, own.max_slots, progress=not own.no_progress
+    )
     try:
         with tuning.heartbeat_storages(own.heartbeat_interval, own.grace_period, own.max_retry):
             rl_zoo3.train.train()
