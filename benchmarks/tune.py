@@ -1,0 +1,157 @@
+"""An Optuna study of the D3QL UAV entry: the ratio to the exact optimum at a slot budget.
+
+Each trial samples D3QL's settings around the shipped entry (:func:`sample`), trains it with the
+one runner (:mod:`sb3_d3ql.experiments.zoo_run`, one torch thread) on each ``--seeds`` seed for
+``--max-slots`` training slots, scores the final model per slot over ``--eval-slots`` slots from
+``s = 0, e = E``, and returns the mean ratio to ``envs.solve``'s gain over the seeds. After each
+seed the running mean is reported to the pruner (Optuna's ``MedianPruner``), so a trial whose
+first seed is well below the other trials' stops there. TPE sampler; the study lives in an
+Optuna storage (default: SQLite in ``--out``), so it resumes, and ``--workers`` processes share
+it. The best trial's overrides are printed in the zoo's YAML terms.
+
+Run: ``python benchmarks/tune.py --trials 50 --workers 2 --seeds 0 1 --max-slots 150000
+--out runs/tune``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+from pathlib import Path
+from typing import Any
+
+import optuna
+
+import envs
+from sb3_d3ql.experiments.zoo_run import ZooRun, run_many
+
+ENV_ID = "UAVDataCollection-v0"
+#: The best setting of the 3-seed hand screen (docs/RESULTS.md), in :func:`sample`'s terms.
+HAND_SETTING = {
+    "gamma": 0.995,
+    "reward_offset": 0.4,
+    "learning_rate": 5e-4,
+    "batch_size": 128,
+    "gradient_steps": 4,
+    "target_update_interval": 100,
+    "exploration_fraction": 0.1,
+    "exploration_final_eps": 0.02,
+    "prioritized_replay": False,
+}
+
+
+def sample(trial: optuna.Trial) -> dict[str, Any]:
+    """Overrides of the D3QL entry (its decision wrapper carries the sampled gamma and offset)."""
+    gamma = trial.suggest_categorical("gamma", [0.99, 0.995, 0.998, 0.999])
+    offset = trial.suggest_float("reward_offset", 0.3, 0.6)
+    return {
+        "gamma": gamma,
+        "env_wrapper": [
+            {
+                "envs.wrappers.DecisionWrapper": {
+                    "segment": 15,
+                    "gamma": gamma,
+                    "reward_offset": offset,
+                }
+            },
+            "sb3_d3ql.zoo.PerSlotEpisodeStatistics",
+        ],
+        "learning_rate": trial.suggest_float("learning_rate", 2e-4, 1.5e-3, log=True),
+        "batch_size": trial.suggest_categorical("batch_size", [64, 128, 256]),
+        "gradient_steps": trial.suggest_categorical("gradient_steps", [2, 3, 4]),
+        "target_update_interval": trial.suggest_categorical(
+            "target_update_interval", [50, 100, 250]
+        ),
+        "exploration_fraction": trial.suggest_float("exploration_fraction", 0.05, 0.3),
+        "exploration_final_eps": trial.suggest_float("exploration_final_eps", 0.01, 0.1, log=True),
+        "prioritized_replay": trial.suggest_categorical("prioritized_replay", [False, True]),
+    }
+
+
+class Objective:
+    def __init__(self, args: argparse.Namespace, optimum: float) -> None:
+        self.args, self.optimum = args, optimum
+
+    def __call__(self, trial: optuna.Trial) -> float:
+        overrides = sample(trial)
+        ratios = []
+        for step, seed in enumerate(self.args.seeds):
+            run = ZooRun(
+                "d3ql",
+                ENV_ID,
+                seed,
+                self.args.out / f"trial{trial.number}_seed{seed}",
+                hyperparams=overrides,
+                max_slots=self.args.max_slots,
+                eval_slots=self.args.eval_slots,
+                progress=False,
+            )
+            (record,) = run_many([run])
+            ratios.append(record["average_reward"] / self.optimum)
+            trial.set_user_attr(f"ratio_seed{seed}", ratios[-1])
+            trial.set_user_attr(f"train_seconds_seed{seed}", record["train_seconds"])
+            trial.report(sum(ratios) / len(ratios), step)
+            if step < len(self.args.seeds) - 1 and trial.should_prune():
+                raise optuna.TrialPruned()
+        return sum(ratios) / len(ratios)
+
+
+def work(args: argparse.Namespace, n_trials: int) -> None:
+    study = optuna.load_study(
+        study_name=args.study_name,
+        storage=args.storage,
+        sampler=optuna.samplers.TPESampler(n_startup_trials=10, multivariate=True),
+        pruner=optuna.pruners.MedianPruner(n_startup_trials=10, n_warmup_steps=0),
+    )
+    optimum = envs.solve(envs.UAVConfig.source()).gain
+
+    def complete_enough(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
+        done = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+        if len(done) >= args.trials:
+            study.stop()
+
+    study.optimize(Objective(args, optimum), n_trials=n_trials, callbacks=[complete_enough])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--trials", type=int, default=50, help="complete trials to reach")
+    parser.add_argument("--max-trials", type=int, default=200, help="trials at most (pruned too)")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
+    parser.add_argument("--max-slots", type=int, default=150_000)
+    parser.add_argument("--eval-slots", type=int, default=20_000)
+    parser.add_argument("--out", type=Path, default=Path("runs/tune"))
+    parser.add_argument("--storage", default=None, help="default: sqlite:///<out>/study.db")
+    parser.add_argument("--study-name", default="d3ql_uav_ratio")
+    args = parser.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    args.storage = args.storage or f"sqlite:///{(args.out / 'study.db').resolve()}"
+    study = optuna.create_study(
+        study_name=args.study_name, storage=args.storage, direction="maximize", load_if_exists=True
+    )
+    if not study.trials:
+        study.enqueue_trial(HAND_SETTING)  # the best setting of the hand screen, as trial 0
+    per_worker = -(-args.max_trials // max(1, args.workers))
+    workers = [
+        multiprocessing.get_context("spawn").Process(target=work, args=(args, per_worker))
+        for _ in range(max(1, args.workers))
+    ]
+    for worker in workers:
+        worker.start()
+    for worker in workers:
+        worker.join()
+    best = study.best_trial
+    complete = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
+    pruned = study.get_trials(states=(optuna.trial.TrialState.PRUNED,))
+    print(
+        f"{len(complete)} complete, {len(pruned)} pruned trials; best #{best.number}: "
+        f"mean ratio {best.value:.4f} over seeds {args.seeds}"
+    )
+    for key, value in best.params.items():
+        print(f"  {key}: {value}")
+    print({k: v for k, v in best.user_attrs.items()})
+
+
+if __name__ == "__main__":
+    main()
