@@ -38,46 +38,33 @@ def table_row(name: str, result: Any, optimum: float) -> str:
     )
 
 
-def train_d3ql(env_id: str, budget: int | None, seed: int, log_folder: Path) -> Any:
-    """Train D3QL with the shipped zoo settings through ``sb3-d3ql train``.
+def train_d3ql(
+    env_id: str, max_slots: int | None, seed: int, log_folder: Path, progress: bool = True
+) -> Any:
+    """Train D3QL with the shipped zoo entry through the one runner (reused if already trained
+    with the same budget and seed in ``log_folder``); return the loaded model (a model trained
+    on decisions replays them per slot in its ``predict``)."""
+    from sb3_d3ql.experiments.zoo_run import ZooRun, load_model, train
 
-    :return: the trained model (a model trained on decisions replays them per slot in its
-        ``predict``).
-    """
-    from rl_zoo3.utils import get_latest_run_id
-
-    from sb3_d3ql import D3QL
-    from sb3_d3ql.train import main as train_main
-
-    argv = [
-        "--algo",
+    budget = "entry" if max_slots is None else str(max_slots)
+    run = ZooRun(
         "d3ql",
-        "--env",
         env_id,
-        "--seed",
-        str(seed),
-        "-f",
-        str(log_folder),
-        "--eval-freq",
-        "-1",
-        "--verbose",
-        "0",
-    ]
-    if budget is not None:
-        argv += ["-n", str(budget)]
-    train_main(argv)
-    run = log_folder / "d3ql" / f"{env_id}_{get_latest_run_id(str(log_folder / 'd3ql'), env_id)}"
-    model = D3QL.load(run / f"{env_id}.zip", device="cpu")
-    return model
+        seed,
+        log_folder / f"evaluate_{env_id}_seed{seed}_slots-{budget}",
+        max_slots=max_slots,
+        progress=progress,
+    )
+    return load_model("d3ql", train(run))
 
 
-def train_q_learning(config: UAVConfig, budget: int, seed: int) -> Any:
+def train_q_learning(config: UAVConfig, budget: int, seed: int, progress: bool = True) -> Any:
     """Tabular Q-learning with the paper's defaults (beta 0.1, gamma 0.9, epsilon 1 -> 0.01)."""
     from envs import UAVDataCollectionEnv
     from sb3_d3ql import QLearning
 
     model = QLearning("TabularPolicy", UAVDataCollectionEnv(config), seed=seed)
-    return model.learn(budget)
+    return model.learn(budget, progress_bar=progress)
 
 
 def evaluate_main(argv: list[str]) -> int:
@@ -88,8 +75,8 @@ def evaluate_main(argv: list[str]) -> int:
         "--budget",
         type=int,
         default=None,
-        help="training steps of each learner (default: the zoo config's "
-        "n_timesteps, 1.5e5 for the UAV ids)",
+        help="training slots of each learner (default: the D3QL entry's slot budget, and "
+        "1.5e5 for Q-learning)",
     )
     parser.add_argument("--n-slots", type=int, default=50_000, help="evaluation slots")
     parser.add_argument("--seed", type=int, default=0)
@@ -106,13 +93,14 @@ def evaluate_main(argv: list[str]) -> int:
         help="evaluate this saved D3QL model instead of training one",
     )
     parser.add_argument(
-        "--quick", action="store_true", help="smoke run: 3000 training steps, 5000 evaluation slots"
+        "--quick", action="store_true", help="smoke run: 3000 training slots, 5000 evaluation slots"
     )
+    parser.add_argument("--no-progress", dest="progress", action="store_false")
     args = parser.parse_args(argv)
     if args.quick:
         args.budget, args.n_slots = args.budget or 3_000, min(args.n_slots, 5_000)
     if args.budget is not None and args.budget < 1:
-        parser.error(f"--budget must be >= 1 step, got {args.budget}")
+        parser.error(f"--budget must be >= 1 slot, got {args.budget}")
     config = UAVConfig.scenario(args.scenario)
     env_id = SCENARIO_IDS[args.scenario]
     rows: list[tuple[str, Any]] = []
@@ -121,24 +109,40 @@ def evaluate_main(argv: list[str]) -> int:
         rows.append((name, evaluate(policy, cfg, n_slots=args.n_slots, seed=args.seed)))
 
     started = time.perf_counter()
+    phases: list[tuple[str, float]] = []
+
+    def phase(name: str, since: float) -> float:
+        now = time.perf_counter()
+        phases.append((name, now - since))
+        print(f"[{name}: {now - since:.0f} s]", flush=True)
+        return now
+
     optimum = solve(config)
-    run("exact optimum (average reward)", optimum.policy)
-    run("exact optimum, discounted gamma=0.9", solve(config, "discounted", gamma=0.9).policy)
+    discounted = solve(config, "discounted", gamma=0.9)
     nora = config.replace(allow_return=False)
-    run("exact optimum without return (NoRA)", solve(nora).policy, nora)
+    nora_optimum = solve(nora)
+    mark = phase("exact solutions", started)
+    run("exact optimum (average reward)", optimum.policy)
+    run("exact optimum, discounted gamma=0.9", discounted.policy)
+    run("exact optimum without return (NoRA)", nora_optimum.policy, nora)
     for name, policy in fixed_speed_policies(config).items():
         run(f"always {name} speed", policy)
+    mark = phase("evaluation of the exact and fixed-speed policies", mark)
     if args.d3ql_model is not None:
         from sb3_d3ql import D3QL
 
         d3ql = D3QL.load(args.d3ql_model, device="cpu")
         label = f"D3QL ({args.d3ql_model})"
     else:
-        d3ql = train_d3ql(env_id, args.budget, args.seed, args.log_folder)
-        label = f"D3QL ({d3ql.num_timesteps} decisions, zoo config)"
+        d3ql = train_d3ql(env_id, args.budget, args.seed, args.log_folder, args.progress)
+        label = f"D3QL ({d3ql.num_timesteps} decisions, zoo entry)"
+        mark = phase("D3QL training", mark)
     run(label, d3ql)
     q_budget = args.budget or PAPER_BUDGET
-    run(f"Q-learning ({q_budget} steps)", train_q_learning(config, q_budget, args.seed))
+    q_learning = train_q_learning(config, q_budget, args.seed, args.progress)
+    mark = phase("Q-learning training", mark)
+    run(f"Q-learning ({q_budget} slots)", q_learning)
+    phase("evaluation of the learners", mark)
     print(
         f"\n{args.scenario}: exact optimum gain {optimum.gain:.4f} reward/slot; "
         f"each policy evaluated over {args.n_slots} slots from s=0, e=E (seed {args.seed})\n"
@@ -146,7 +150,11 @@ def evaluate_main(argv: list[str]) -> int:
     print(HEADER)
     for name, result in rows:
         print(table_row(name, result, optimum.gain))
-    print(f"\n({time.perf_counter() - started:.0f} s)")
+    print(
+        f"\n({time.perf_counter() - started:.0f} s: "
+        + ", ".join(f"{name} {seconds:.0f} s" for name, seconds in phases)
+        + ")"
+    )
     return 0
 
 

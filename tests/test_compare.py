@@ -39,14 +39,24 @@ def test_evaluate_prints_every_policy_against_the_exact_optimum(tmp_path, capsys
     D3QL("MlpPolicy", UAVDataCollectionEnv(), learning_starts=0).learn(50).save(tmp_path / "m")
     assert (
         evaluate_main(
-            ["--d3ql-model", str(tmp_path / "m.zip"), "--budget", "300", "--n-slots", "3000"]
+            [
+                "--d3ql-model",
+                str(tmp_path / "m.zip"),
+                "--budget",
+                "300",
+                "--n-slots",
+                "3000",
+                "--no-progress",
+            ]
         )
         == 0
     )
-    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| ")]
+    out = capsys.readouterr().out
+    assert "[exact solutions: " in out and "[Q-learning training: " in out  # phase times
+    lines = [line for line in out.splitlines() if line.startswith("| ")]
     rows = {line.split("|")[1].strip(): line.split("|")[2:-1] for line in lines[1:]}
     assert len(rows) == 8 and any(name.startswith("D3QL (") for name in rows)
-    assert any(name.startswith("Q-learning (300 steps)") for name in rows)
+    assert any(name.startswith("Q-learning (300 slots)") for name in rows)
     optimum = float(rows["exact optimum (average reward)"][1])
     assert abs(optimum - 1.0) < 0.03  # the optimal policy scores its own gain
     for name, cells in rows.items():  # nothing beats the optimum beyond sampling noise
