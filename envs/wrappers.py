@@ -68,7 +68,8 @@ class DecisionWrapper(gym.Wrapper):
     :param hold: slots a speed decision lasts (>= 1).
     :param segment: metres a speed decision lasts (>= 1), instead of ``hold``.
     :param gamma: per-slot discount applied to rewards inside a decision, in (0, 1]; the
-        learner's ``gamma`` must be the same (``D3QL`` refuses a mismatch).
+        learner's ``gamma`` must be the same (``D3QL`` refuses a mismatch). ``None`` (default):
+        the learner's, which ``D3QL`` sets (:meth:`set_decision_gamma`) before the first step.
     :param reward_offset: a constant subtracted from every slot's reward, replenishing slots
         included (reward centering). In the continuing task every policy loses the same
         ``offset / (1 - gamma)``, so the optimal policy is unchanged, while the Q-values the
@@ -80,7 +81,7 @@ class DecisionWrapper(gym.Wrapper):
         env: gym.Env,
         hold: int = 1,
         segment: int | None = None,
-        gamma: float = 0.99,
+        gamma: float | None = None,
         reward_offset: float = 0.0,
     ) -> None:
         super().__init__(env)
@@ -89,12 +90,18 @@ class DecisionWrapper(gym.Wrapper):
                 f"DecisionWrapper needs a UAVDataCollectionEnv, got {type(env.unwrapped).__name__}"
             )
         self.hold, self.segment = _check_duration(hold, segment)
-        if not 0.0 < gamma <= 1.0:
-            raise ValueError(f"gamma must be in (0, 1], got {gamma!r}")
-        self.gamma = float(gamma)
+        self.gamma: float | None = None
+        if gamma is not None:
+            self.set_decision_gamma(gamma)
         if not np.isfinite(reward_offset):
             raise ValueError(f"reward_offset must be a finite number, got {reward_offset!r}")
         self.reward_offset = float(reward_offset)
+
+    def set_decision_gamma(self, gamma: float) -> None:
+        """Set the discount inside decisions (a learner's ``gamma``), in (0, 1]."""
+        if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0.0 < gamma <= 1.0:
+            raise ValueError(f"gamma must be in (0, 1], got {gamma!r}")
+        self.gamma = float(gamma)
 
     @property
     def decision_format(self) -> dict[str, Any]:
@@ -121,6 +128,11 @@ class DecisionWrapper(gym.Wrapper):
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Run one decision: a held speed, or a whole return and replenishment."""
+        if self.gamma is None:
+            raise ValueError(
+                "DecisionWrapper(gamma=None) takes the learner's gamma: learn with D3QL (it sets "
+                "it), or give gamma"
+            )
         uav: UAVDataCollectionEnv = self.env.unwrapped
         total, discount, slots, metres, raw, energy_at_return = 0.0, 1.0, 0, 0, 0.0, -1
         sums = dict.fromkeys(SUMMED_KEYS, 0)
@@ -242,7 +254,7 @@ def make_decision_env(
     config: UAVConfig | str | None = None,
     segment: int | None = 15,
     hold: int = 1,
-    gamma: float = 0.99,
+    gamma: float | None = None,
     reward_offset: float = 0.4,
     random_start: bool = True,
     max_episode_steps: int | None = 300,
@@ -250,7 +262,7 @@ def make_decision_env(
 ) -> DecisionWrapper:
     """The decision-level UAV env of the shipped D3QL setting (``UAVDataCollectionDecisions-v0``).
 
-    :class:`DecisionWrapper` (15-m decisions, ``gamma`` 0.99, ``reward_offset`` 0.4 per slot)
+    :class:`DecisionWrapper` (15-m decisions, the learner's ``gamma``, ``reward_offset`` 0.4/slot)
     over the per-slot env with exploring starts, cut after ``max_episode_steps`` slots (the
     time limit counts slots, inside the wrapper). For training; evaluate the trained model on
     the plain per-slot env (e.g. ``UAVDataCollection-v0``), where its ``predict`` replays the

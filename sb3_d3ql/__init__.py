@@ -2,7 +2,12 @@
 
 __version__ = "0.1.0"
 
-from sb3_d3ql.callbacks import StopTrainingOnSlotBudget, UAVMetricsCallback  # noqa: F401
+from sb3_d3ql.callbacks import (  # noqa: F401
+    SlotProgressBar,
+    StopTrainingOnSlotBudget,
+    UAVMetricsCallback,
+)
+from sb3_d3ql.common import PrioritizedReplayBuffer, SemiMDPReplayBuffer  # noqa: F401
 from sb3_d3ql.d3ql import D3QL, DuelingDQNPolicy, DuelingQNetwork  # noqa: F401
 from sb3_d3ql.learning_curve import LearningCurveCallback  # noqa: F401
 from sb3_d3ql.qlearning import QLearning  # noqa: F401

@@ -28,6 +28,16 @@ def test_a_gamma_other_than_the_envs_is_refused_naming_both():
         D3QL("MlpPolicy", decision_env(gamma=1.0), gamma=0.9)
 
 
+def test_a_wrapper_without_gamma_takes_the_learners():
+    env = DecisionWrapper(UAVDataCollectionEnv(), segment=15)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="takes the learner's gamma"):
+        env.step(1)
+    model = D3QL("MlpPolicy", env, gamma=0.97)
+    assert env.gamma == 0.97 and model.decision_format["gamma"] == 0.97
+    assert model.replay_buffer.gamma == 0.97
+
+
 def test_semi_mdp_false_on_a_decision_level_env_is_refused():
     with pytest.raises(ValueError, match="semi_mdp=False with a decision-level env"):
         D3QL("MlpPolicy", decision_env(), semi_mdp=False)
@@ -182,12 +192,14 @@ def _episode_return(policy, seed, slots):
 def test_the_registered_decision_level_id_is_the_shipped_setting():
     env = gym.make(envs.DECISION_ENV_ID, config="M_T1", t_b=20)
     decision_format = env.get_wrapper_attr("decision_format")
-    assert decision_format["gamma"] == 0.99 and decision_format["reward_offset"] == 0.4
+    assert decision_format["gamma"] is None  # the learner's
+    assert decision_format["reward_offset"] == 0.4
     assert decision_format["replay_kwargs"]["segment"] == 15
     assert env.unwrapped.config == envs.UAVConfig.trajectory(t_b=20)
     assert env.unwrapped.random_start
     model = D3QL("MlpPolicy", env)
     assert model.semi_mdp and isinstance(model.replay_buffer, SemiMDPReplayBuffer)
+    assert env.get_wrapper_attr("decision_format")["gamma"] == model.gamma == 0.99
     # The time limit counts slots: an episode ends after 300 slots, not 300 decisions.
     env.reset(seed=0)
     slots, truncated = 0, False

@@ -56,7 +56,7 @@ def test_a_forced_return_ends_the_decision_after_the_replenishment():
 
 
 def test_truncation_inside_a_decision_ends_it():
-    env = DecisionWrapper(gym.make("UAVDataCollection-v0", max_episode_steps=5), hold=3)
+    env = DecisionWrapper(gym.make("UAVDataCollection-v0", max_episode_steps=5), hold=3, gamma=0.99)
     env.reset(seed=0)
     assert env.step(1)[3] is False
     _, _, _, truncated, info = env.step(1)
@@ -187,7 +187,7 @@ def test_hold_policy_ends_a_decision_at_a_forced_return():
             self.calls += 1
             return np.full(len(np.asarray(obs).reshape(-1, 3)), 1 if self.calls == 17 else 3), None
 
-    wrapper = DecisionWrapper(UAVDataCollectionEnv(config), hold=3)
+    wrapper = DecisionWrapper(UAVDataCollectionEnv(config), hold=3, gamma=1.0)
     wrapper.reset(seed=0)
     policy, decisions = SlowOn17th(), []
     while len(decisions) < 60:
@@ -211,7 +211,7 @@ def test_a_time_limit_inside_a_replacement_ends_on_the_resumed_working_state():
 
     # Fly 2 slots to s = 2, return: 2 + 10 + 2 = 14 replenishing slots; the limit is at 8.
     limited = Monitor(gym.make("UAVDataCollection-v0", max_episode_steps=8))
-    env = DecisionWrapper(limited, hold=2, reward_offset=0.4)
+    env = DecisionWrapper(limited, hold=2, gamma=0.99, reward_offset=0.4)
     env.reset(seed=0)
     env.step(1)
     obs, reward, terminated, truncated, info = env.step(RETURN)

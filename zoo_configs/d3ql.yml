@@ -13,7 +13,6 @@ UAVDataCollection-v0: &uav
   env_wrapper:
     - envs.wrappers.DecisionWrapper:
         segment: 15
-        gamma: 0.99
         reward_offset: 0.4
     - sb3_d3ql.zoo.PerSlotEpisodeStatistics
   callback:

@@ -228,6 +228,10 @@ class D3QL(DQN):
     def _resolve_replay_buffer(self) -> None:
         """Choose the replay buffer from ``semi_mdp``, ``prioritized_replay`` and the env."""
         env_format = self._env_decision_format()
+        if env_format is not None and env_format.get("gamma") is None:
+            # The env takes the learner's discount inside its decisions.
+            self.env.env_method("set_decision_gamma", self.gamma)  # type: ignore[union-attr]
+            env_format = self._env_decision_format()
         if env_format is not None:
             self.decision_format = env_format
         if self.semi_mdp is None:
