@@ -155,6 +155,8 @@ class SlotProgressBar(BaseCallback):
         self.max_slots = max_slots
         self.position = position
         self.slots = 0
+        #: The bar's total (slots), known once training starts.
+        self.total: int | None = None
         self._bar: Any = None
         self._evaluation: Any = None
         self._shown: float | None = None
@@ -176,7 +178,7 @@ class SlotProgressBar(BaseCallback):
         if total is None:
             total = int(self.locals.get("total_timesteps", 0)) - self.model.num_timesteps
         self._evaluation = next((c for c in callbacks if isinstance(c, EvalCallback)), None)
-        self.slots, self._shown = 0, None
+        self.slots, self._shown, self.total = 0, None, total
         self._bar = tqdm(total=total, unit="slot", position=self.position, dynamic_ncols=True)
 
     def _on_step(self) -> bool:

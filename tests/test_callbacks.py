@@ -163,3 +163,24 @@ def test_slot_budget_per_slot_env_is_a_step_budget():
 def test_slot_budget_rejects_bad_budgets(max_slots):
     with pytest.raises(ValueError, match="max_slots must be an integer >= 1"):
         StopTrainingOnSlotBudget(max_slots=max_slots)
+
+
+def test_slot_progress_bar_counts_slots_of_the_budget_and_shows_the_evaluation(capsys):
+    import gymnasium as gym
+    from stable_baselines3.common.callbacks import EvalCallback
+
+    from envs.wrappers import DecisionWrapper
+    from sb3_d3ql import D3QL, SlotProgressBar, StopTrainingOnSlotBudget
+
+    env = DecisionWrapper(gym.make("UAVDataCollection-v0", max_episode_steps=300), segment=15)
+    model = D3QL("MlpPolicy", env, learning_starts=10_000, seed=0)
+    bar, budget = SlotProgressBar(), StopTrainingOnSlotBudget(2_000)
+    evaluation = EvalCallback(
+        gym.make("UAVDataCollection-v0", max_episode_steps=500), eval_freq=40, n_eval_episodes=1
+    )
+    model.learn(10_000, callback=[budget, evaluation, bar])
+    assert bar.total == 2_000  # the budget's, not learn's 10 000 steps
+    assert bar.slots == budget.slots >= 2_000  # slots, not decisions
+    assert model.num_timesteps < bar.slots / 3
+    err = capsys.readouterr().err
+    assert f"last evaluation {evaluation.last_mean_reward:.4f}" in err
