@@ -1,4 +1,4 @@
-"""Weighted random actions for epsilon-greedy exploration (issue 8's "rarely draw the return").
+"""Weighted random actions for epsilon-greedy exploration, e.g. to draw the return less often.
 
 SB3's DQN explores with ``self.action_space.sample()`` (during ``learning_starts`` and with
 probability ``exploration_rate`` afterwards): uniform over the actions. On the UAV env a random

@@ -1,4 +1,4 @@
-"""Input encodings for low-dimensional Box observations (issue 8's "derive more from the state").
+"""Input encodings for low-dimensional Box observations: Gaussian RBF features per dimension.
 
 :class:`RBFFeaturesExtractor` encodes each observation dimension separately by Gaussian radial
 basis functions on an even grid over the dimension's bounds (plus the raw value). The network

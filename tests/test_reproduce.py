@@ -76,7 +76,7 @@ def test_grids_cover_every_setting_algorithm_and_seed():
 
 def test_sweep_outputs_and_the_exact_optimum_as_the_upper_line(tmp_path):
     result = run_experiment("t_b", TINY, tmp_path, algorithms=REFERENCES, progress=False)
-    assert result["pending"] == [] and result["missing_algorithms"] == {}
+    assert set(result) == {"records", "pending", "files"} and result["pending"] == []
     runs = pd.read_csv(tmp_path / "t_b.csv")
     assert list(runs.columns) == list(COLUMNS)
     assert len(runs) == len(TINY.sweeps["t_b"]) * len(REFERENCES)
@@ -101,16 +101,34 @@ def test_sweep_outputs_and_the_exact_optimum_as_the_upper_line(tmp_path):
     assert calls == [] and again["records"].keys() == result["records"].keys()
 
 
-def test_unavailable_algorithms_are_reported_not_run(tmp_path, monkeypatch):
-    missing = runners.Algorithm("future", "future", runners._fixed("lowest"),
-                                requires=("sb3_d3ql:NotYetWritten",))  # fmt: skip
-    monkeypatch.setitem(ALGORITHMS, "future", missing)
-    monkeypatch.setattr(reproduce, "FIXED_SPEEDS", ("future", "lowest"))
-    result = run_experiment("E", TINY, tmp_path, algorithms=["future", "lowest"], progress=False)
-    assert result["missing_algorithms"] == {"future": ["sb3_d3ql:NotYetWritten"]}
+def test_unknown_algorithms_are_refused_naming_the_accepted_ones(tmp_path, capsys):
+    accepted = sorted(ALGORITHMS)
+    with pytest.raises(ValueError, match="unknown algorithm 'future'") as error:
+        build_grid("E", TINY, ["lowest", "future"])
+    assert all(repr(name) in str(error.value) for name in accepted)
+    with pytest.raises(ValueError, match="unknown algorithm 'future'"):
+        run_experiment("E", TINY, tmp_path, algorithms=["future"], progress=False)
+    assert not (tmp_path / "E.csv").exists()
+    with pytest.raises(SystemExit):
+        cli_main(["reproduce", "E", "--out", str(tmp_path), "--algorithms", "future"])
+    message = capsys.readouterr().err
+    assert "invalid choice: 'future'" in message
+    assert all(name in message for name in accepted)
+    assert not (tmp_path / "E.csv").exists()
+
+
+def test_every_algorithm_of_an_experiment_is_run(tmp_path, monkeypatch):
+    # A table entry is run like the built-in ones (no availability filter in between).
+    extra = runners.Algorithm("lowest_again", "lowest speed again", runners._fixed("lowest"))
+    monkeypatch.setitem(ALGORITHMS, "lowest_again", extra)
+    monkeypatch.setattr(reproduce, "FIXED_SPEEDS", ("lowest_again", "lowest"))
+    result = run_experiment("E", TINY, tmp_path, algorithms=["lowest_again", "lowest"],
+                            progress=False)  # fmt: skip
+    assert result["pending"] == []
     runs = pd.read_csv(tmp_path / "E.csv")
-    assert set(runs["algorithm"]) == {"lowest"}
-    assert "NotYetWritten" in (tmp_path / "E.md").read_text()
+    assert sorted(runs["algorithm"]) == sorted(["lowest", "lowest_again"] * len(TINY.sweeps["E"]))
+    rewards = runs.groupby("algorithm")["average_reward"].apply(list)
+    assert rewards["lowest"] == rewards["lowest_again"]
 
 
 def test_learner_run_records_its_curve_and_a_consistent_trace():

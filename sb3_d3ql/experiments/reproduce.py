@@ -23,7 +23,6 @@ shares one grid between machines.
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -32,10 +31,16 @@ from typing import Any
 import pandas as pd
 
 from sb3_d3ql.common.files import atomic_write_text
-from sb3_d3ql.experiments import plots
+from sb3_d3ql.experiments import plots, transfer
 from sb3_d3ql.experiments.grid import collect, default_storage, run_grid
 from sb3_d3ql.experiments.presets import PRESETS, SWEEP_AXES, Preset, get_preset
-from sb3_d3ql.experiments.runners import ALGORITHMS, FIXED_SPEEDS, LEARNERS, RunSpec
+from sb3_d3ql.experiments.runners import (
+    ALGORITHMS,
+    FIXED_SPEEDS,
+    LEARNERS,
+    RunSpec,
+    get_algorithm,
+)
 
 #: Discount factors of the ``discount`` experiment (the paper uses 0.9).
 DISCOUNTS = (0.9, 0.95, 0.99, 0.995, 0.999)
@@ -51,18 +56,6 @@ COLUMNS = (
 
 
 # ---------------------------------------------------------------------- grids
-def available(names: Sequence[str]) -> tuple[list[str], dict[str, list[str]]]:
-    """Split algorithm names into the available ones and ``{name: missing requirements}``."""
-    ok, missing = [], {}
-    for name in names:
-        lacking = ALGORITHMS[name].missing()
-        if lacking:
-            missing[name] = lacking
-        else:
-            ok.append(name)
-    return ok, missing
-
-
 def _hp(preset: Preset, algorithm: str) -> tuple[tuple[str, Any], ...]:
     family = "d3ql" if algorithm.startswith("d3ql") else algorithm
     return tuple(sorted(preset.hyperparameters.get(family, {}).items()))
@@ -81,10 +74,13 @@ def build_grid(
 ) -> list[RunSpec]:
     """The runs of one experiment (``transfer`` has none here: it is delegated).
 
-    :param algorithms: restrict to these algorithm names (default: the experiment's own).
+    :param algorithms: restrict to these algorithm names (default: the experiment's own);
+        ``ValueError`` naming the accepted ones for a name not in :data:`ALGORITHMS`.
     """
     if experiment not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {experiment!r}; accepted: {[*EXPERIMENTS, 'all']}")
+    for name in algorithms or ():
+        get_algorithm(name)
 
     def keep(names: Sequence[str]) -> list[str]:
         return [n for n in names if algorithms is None or n in algorithms]
@@ -226,18 +222,14 @@ def run_experiment(
     :param report_only: run nothing: write the outputs from the results already in ``out``
         and ``storage`` (e.g. on one machine while others still work on the grid).
 
-    :return: ``{"records": {key: record}, "missing_algorithms": {...}, "pending": [keys],
-        "files": [paths]}``.
+    :return: ``{"records": {key: record}, "pending": [keys], "files": [paths]}``.
     """
     out = Path(out)
     if experiment == "transfer":
         if report_only:
-            return {"records": {}, "missing_algorithms": {}, "pending": [], "files": []}
+            return {"records": {}, "pending": [], "files": []}
         return _transfer(preset, out, n_jobs)
     specs = build_grid(experiment, preset, algorithms)
-    names = list(dict.fromkeys(s.algorithm for s in specs))
-    ok, missing = available(names)
-    specs = [s for s in specs if s.algorithm in ok]
     if report_only:
         records = collect(specs, out, storage or default_storage(out), experiment)
     else:
@@ -247,28 +239,22 @@ def run_experiment(
     notes = [f"preset `{preset.name}`: train steps {preset.train_steps} "
              f"(sweeps {preset.sweep_steps}), evaluation {preset.eval_slots} slots, "
              f"seeds {list(preset.seeds)}"]  # fmt: skip
-    notes += [f"not run, `{n}` unavailable: missing {', '.join(m)}" for n, m in missing.items()]
     if pending:
         notes.append(f"{len(pending)} run(s) without a result yet (running elsewhere?)")
     files = write_outputs(experiment, ordered, out, notes)
-    return {"records": records, "missing_algorithms": missing, "pending": pending, "files": files}
+    return {"records": records, "pending": pending, "files": files}
 
 
 def _transfer(preset: Preset, out: Path, n_jobs: int = 1) -> dict[str, Any]:
     """Fig. 11: ``sb3-d3ql transfer`` for both scenarios, into ``OUT/transfer``."""
-    try:
-        module = importlib.import_module("sb3_d3ql.experiments.transfer")
-    except ImportError as error:
-        return {"records": {}, "missing_algorithms": {"transfer": [str(error)]}, "pending": [],
-                "files": []}  # fmt: skip
     target = Path(out) / "transfer"
     for scenario in (1, 2):
         argv = [*preset.transfer_args, "--scenario", str(scenario), "--out", str(target),
                 "--seeds", *map(str, preset.seeds), "--jobs", str(n_jobs)]  # fmt: skip
-        code = module.main(argv)
+        code = transfer.main(argv)
         if code:
             raise RuntimeError(f"sb3-d3ql transfer {' '.join(argv)} exited with {code}")
-    return {"records": {}, "missing_algorithms": {}, "pending": [], "files": [target]}
+    return {"records": {}, "pending": [], "files": [target]}
 
 
 def main(argv: list[str]) -> int:
@@ -312,8 +298,6 @@ def main(argv: list[str]) -> int:
     for name in names:
         result = run_experiment(name, preset, args.out, args.algorithms, args.storage,
                                 args.n_jobs, not args.no_progress, args.report_only)  # fmt: skip
-        for algorithm, lacking in result["missing_algorithms"].items():
-            print(f"[{name}] skipped {algorithm}: missing {', '.join(lacking)}", file=sys.stderr)
         if result["pending"]:
             print(f"[{name}] {len(result['pending'])} run(s) pending", file=sys.stderr)
         for path in result["files"]:

@@ -5,29 +5,29 @@ seed, budgets); :func:`execute` runs it and returns a JSON-serialisable record: 
 ``envs.evaluate`` metrics of the final policy (per-slot averages over one long episode), the
 learning curve (Fig. 6a) and the energy trace (Fig. 6b) when asked for, and the wall time.
 
-:data:`ALGORITHMS` is the pluggable table. Each entry lists what it needs from ``sb3_d3ql``
-or ``envs`` (e.g. ``"sb3_d3ql:D3QL"``); :meth:`Algorithm.missing` says what is not there yet,
-so an experiment runs what exists and reports the rest.
+:data:`ALGORITHMS` is the algorithm table: the fixed speeds, the exact optima of
+``envs.solve`` (average reward, without return, discounted), Q-learning, D3QL, D3QL-NoRA and
+D3QL-TL, each under its CSV ``algorithm`` name; :func:`get_algorithm` looks a name up.
 """
 
 from __future__ import annotations
 
-import importlib
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 import envs
-from envs import UAVConfig, UAVDataCollectionEnv, evaluate, fixed_speed_policies
+from envs import UAVConfig, UAVDataCollectionEnv, evaluate, fixed_speed_policies, solve
+from envs.solver import build_transition_table, policy_gain
+from sb3_d3ql import D3QL, LearningCurveCallback, QLearning
 from sb3_d3ql.experiments.presets import sweep_config
+from sb3_d3ql.experiments.transfer import d3ql_tl_callback
 
-#: Where the exact solver lives (``envs.solve`` once exported).
-SOLVE = "envs:solve|envs.solver:solve"
 #: Seeds of the evaluation episodes are offset from the training seeds.
 EVAL_SEED_OFFSET = 10_000
 #: Per-slot D3QL hyperparameters of the committed results (docs/results): the paper's learning
@@ -119,36 +119,12 @@ class Algorithm:
     :param name: key (CSV ``algorithm`` column); :param label: legend label.
     :param run: ``run(spec) -> (policy, config evaluated on, extra metrics, curve)``.
     :param learner: whether it trains (spends ``budget``).
-    :param requires: ``"module:attribute"`` names it needs.
     """
 
     name: str
     label: str
     run: Callable[[RunSpec], tuple[Any, UAVConfig, dict[str, Any], list[list[float]]]]
     learner: bool = False
-    requires: tuple[str, ...] = field(default=())
-
-    def missing(self) -> list[str]:
-        """The required names that cannot be imported (empty: available)."""
-        return [name for name in self.requires if _resolve(name) is None]
-
-
-def _resolve(name: str) -> Any:
-    """``"module:attribute"`` (alternatives separated by ``|``) -> the object, or ``None``."""
-    for option in name.split("|"):
-        module, _, attribute = option.partition(":")
-        try:
-            return getattr(importlib.import_module(module), attribute)
-        except (ImportError, AttributeError):
-            continue
-    return None
-
-
-def _need(name: str) -> Any:
-    found = _resolve(name)
-    if found is None:
-        raise ImportError(f"{name} is not available (not implemented yet?)")
-    return found
 
 
 # ---------------------------------------------------------------------- non-learners
@@ -158,8 +134,6 @@ def _fixed(level: str) -> Callable[[RunSpec], Any]:
         policy = fixed_speed_policies(config)[level]
         extra = {}
         if spec.experiment == "discount":  # the exact reference of that comparison
-            solver = _need("envs.solver:policy_gain"), _need("envs.solver:build_transition_table")
-            policy_gain, build_transition_table = solver
             actions = np.full((config.loop_length, config.E + 1), policy.action, dtype=np.int64)
             extra["exact_gain"] = float(policy_gain(build_transition_table(config), actions))
         return policy, config, extra, []
@@ -169,7 +143,6 @@ def _fixed(level: str) -> Callable[[RunSpec], Any]:
 
 def _optimum(criterion: str, allow_return: bool = True) -> Callable[[RunSpec], Any]:
     def run(spec: RunSpec) -> tuple[Any, UAVConfig, dict[str, Any], list[list[float]]]:
-        solve = _need(SOLVE)
         config = spec.config().replace(allow_return=allow_return)
         gamma = None
         if criterion == "discounted":
@@ -196,7 +169,6 @@ def _curve_callback(spec: RunSpec, config: UAVConfig) -> Any:
     """``LearningCurveCallback`` with ``spec.curve_points`` evaluations (step 0 included)."""
     if spec.curve_points < 1:
         return None
-    LearningCurveCallback = _need("sb3_d3ql.learning_curve:LearningCurveCallback")
     every = max(1, spec.budget // max(1, spec.curve_points - 1))
     return LearningCurveCallback(
         config, eval_freq=every, n_slots=spec.curve_eval_slots, seed=spec.seed + EVAL_SEED_OFFSET
@@ -226,7 +198,6 @@ def d3ql_kwargs(spec: RunSpec) -> dict[str, Any]:
 
 def _d3ql(allow_return: bool) -> Callable[[RunSpec], Any]:
     def run(spec: RunSpec) -> tuple[Any, UAVConfig, dict[str, Any], list[list[float]]]:
-        D3QL = _need("sb3_d3ql:D3QL")
         config = spec.config().replace(allow_return=allow_return)
         kwargs = d3ql_kwargs(spec)
         model = D3QL("MlpPolicy", _train_env(config, spec.seed), seed=spec.seed, **kwargs)
@@ -236,7 +207,6 @@ def _d3ql(allow_return: bool) -> Callable[[RunSpec], Any]:
 
 
 def _q_learning(spec: RunSpec) -> tuple[Any, UAVConfig, dict[str, Any], list[list[float]]]:
-    QLearning = _need("sb3_d3ql:QLearning")
     config = spec.config()
     kwargs = {**PAPER_Q_LEARNING_HYPERPARAMETERS, **dict(spec.hyperparameters)}
     model = QLearning("TabularPolicy", _train_env(config, spec.seed), seed=spec.seed, **kwargs)
@@ -247,8 +217,6 @@ def _d3ql_tl(spec: RunSpec) -> tuple[Any, UAVConfig, dict[str, Any], list[list[f
     """D3QL-TL as in the paper's Section V-B: experience transfer of the experiences that a
     D3QL gathered near the station while learning the same MDP (``budget`` steps) into a new
     D3QL, which then learns for ``budget`` steps (the curve is the new learner's)."""
-    D3QL = _need("sb3_d3ql:D3QL")
-    d3ql_tl_callback = _need("sb3_d3ql.experiments.transfer:d3ql_tl_callback")
     config = spec.config()
     kwargs = d3ql_kwargs(spec)
     source = D3QL("MlpPolicy", _train_env(config, spec.seed), seed=spec.seed, **kwargs)
@@ -267,45 +235,19 @@ ALGORITHMS: dict[str, Algorithm] = {
         Algorithm("lowest", "lowest speed", _fixed("lowest")),
         Algorithm("middle", "middle speed", _fixed("middle")),
         Algorithm("highest", "highest speed", _fixed("highest")),
-        Algorithm(
-            "optimum", "exact optimum (average reward)", _optimum("average"), requires=(SOLVE,)
-        ),
+        Algorithm("optimum", "exact optimum (average reward)", _optimum("average")),
         Algorithm(
             "optimum_nora",
             "exact optimum without return (NoRA)",
             _optimum("average", allow_return=False),
-            requires=(SOLVE,),
         ),
         Algorithm(
-            "optimum_discounted",
-            "exact optimum (discounted, gamma)",
-            _optimum("discounted"),
-            requires=(SOLVE,),
+            "optimum_discounted", "exact optimum (discounted, gamma)", _optimum("discounted")
         ),
-        Algorithm(
-            "q_learning", "Q-learning", _q_learning, learner=True, requires=("sb3_d3ql:QLearning",)
-        ),
-        Algorithm(
-            "d3ql",
-            "D3QL",
-            _d3ql(True),
-            learner=True,
-            requires=("sb3_d3ql:D3QL",),
-        ),
-        Algorithm(
-            "d3ql_nora",
-            "D3QL-NoRA",
-            _d3ql(False),
-            learner=True,
-            requires=("sb3_d3ql:D3QL",),
-        ),
-        Algorithm(
-            "d3ql_tl",
-            "D3QL-TL",
-            _d3ql_tl,
-            learner=True,
-            requires=("sb3_d3ql:D3QL", "sb3_d3ql.experiments.transfer:d3ql_tl_callback"),
-        ),
+        Algorithm("q_learning", "Q-learning", _q_learning, learner=True),
+        Algorithm("d3ql", "D3QL", _d3ql(True), learner=True),
+        Algorithm("d3ql_nora", "D3QL-NoRA", _d3ql(False), learner=True),
+        Algorithm("d3ql_tl", "D3QL-TL", _d3ql_tl, learner=True),
     )
 }
 FIXED_SPEEDS = ("lowest", "middle", "highest")
