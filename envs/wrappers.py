@@ -255,14 +255,14 @@ def make_decision_env(
     segment: int | None = 15,
     hold: int = 1,
     gamma: float | None = None,
-    reward_offset: float = 0.4,
+    reward_offset: float = 0.4086,
     random_start: bool = True,
     max_episode_steps: int | None = 300,
     **overrides: Any,
 ) -> DecisionWrapper:
     """The decision-level UAV env of the shipped D3QL setting (``UAVDataCollectionDecisions-v0``).
 
-    :class:`DecisionWrapper` (15-m decisions, the learner's ``gamma``, ``reward_offset`` 0.4/slot)
+    :class:`DecisionWrapper` (15-m decisions, the learner's ``gamma``, offset 0.4086 per slot)
     over the per-slot env with exploring starts, cut after ``max_episode_steps`` slots (the
     time limit counts slots, inside the wrapper). For training; evaluate the trained model on
     the plain per-slot env (e.g. ``UAVDataCollection-v0``), where its ``predict`` replays the

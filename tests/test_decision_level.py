@@ -193,7 +193,13 @@ def test_the_registered_decision_level_id_is_the_shipped_setting():
     env = gym.make(envs.DECISION_ENV_ID, config="M_T1", t_b=20)
     decision_format = env.get_wrapper_attr("decision_format")
     assert decision_format["gamma"] is None  # the learner's
-    assert decision_format["reward_offset"] == 0.4
+    import yaml
+
+    from sb3_d3ql.zoo import config_dir
+
+    entry = yaml.safe_load((config_dir() / "d3ql.yml").read_text())["UAVDataCollection-v0"]
+    wrapper = entry["env_wrapper"][0]["envs.wrappers.DecisionWrapper"]
+    assert decision_format["reward_offset"] == wrapper["reward_offset"]  # the zoo entry's
     assert decision_format["replay_kwargs"]["segment"] == 15
     assert env.unwrapped.config == envs.UAVConfig.trajectory(t_b=20)
     assert env.unwrapped.random_start

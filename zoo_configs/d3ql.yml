@@ -1,11 +1,10 @@
 # D3QL (sb3_d3ql.D3QL) hyperparameters in rl-zoo3's format: `sb3-d3ql train --algo d3ql --env ID`.
 #
-# UAV entries: 15-m decisions (envs.wrappers.DecisionWrapper; D3QL learns them as a semi-MDP and
-# its saved model replays them per slot), reward offset 0.4 per slot, exploring starts, a budget
-# of 3e5 training slots (StopTrainingOnSlotBudget; n_timesteps in decisions is an upper bound that
-# also sets the exploration schedule). Values from a 5-seed lever screen at 3e5 slots
-# (docs/RESULTS.md, `python benchmarks/optimality.py --algos d3ql --params KEY:VALUE`), not from
-# an Optuna study; M_T1 and M_T2 reuse the M_S values.
+# UAV entries: 15-m decisions (envs.wrappers.DecisionWrapper, learned as a semi-MDP; the saved
+# model replays them per slot), exploring starts, a budget of 1.5e5 training slots. Best trial
+# (#28, mean ratio 0.979 to the exact optimum on seeds 0, 1) of the study
+#   python benchmarks/tune.py --trials 50 --workers 2 --seeds 0 1 --max-slots 150000 --out DIR
+# (values rounded to 4 digits); M_T1 and M_T2 reuse the M_S values.
 UAVDataCollection-v0: &uav
   env_kwargs:
     random_start: true
@@ -13,25 +12,26 @@ UAVDataCollection-v0: &uav
   env_wrapper:
     - envs.wrappers.DecisionWrapper:
         segment: 15
-        reward_offset: 0.4
+        reward_offset: 0.4086
     - sb3_d3ql.zoo.PerSlotEpisodeStatistics
   callback:
     - sb3_d3ql.callbacks.UAVMetricsCallback
     - sb3_d3ql.callbacks.StopTrainingOnSlotBudget:
-        max_slots: 300000
+        max_slots: 150000
   n_timesteps: !!float 2e4
   policy: MlpPolicy
   semi_mdp: true
-  learning_rate: !!float 5e-4
-  gamma: 0.99
-  batch_size: 128
+  prioritized_replay: true
+  learning_rate: !!float 2.877e-4
+  gamma: 0.995
+  batch_size: 256
   buffer_size: 100000
   learning_starts: 1000
-  exploration_fraction: 0.3
-  exploration_final_eps: 0.02
-  target_update_interval: 250
+  exploration_fraction: 0.1134
+  exploration_final_eps: 0.02053
+  target_update_interval: 100
   train_freq: 1
-  gradient_steps: 8
+  gradient_steps: 4
   double_q: true
   policy_kwargs: "dict(net_arch=[128, 128], dueling_aggregation='mean')"
 
