@@ -199,9 +199,9 @@ def test_configs_have_every_uav_entry_and_build_their_model(algo):
             assert isinstance(wrapper(gym.make(env_id)), zoo.PerSlotEpisodeStatistics)
             names = [type(c).__name__ for c in callbacks]
             assert names[0] == "UAVMetricsCallback"
-            if algo == "d3ql":  # the budget of the goal, in slots (not decisions)
+            if algo == "d3ql":  # the paper's budget, in slots (not decisions)
                 assert names[1:] == ["StopTrainingOnSlotBudget"]
-                assert callbacks[1].max_slots == 300_000
+                assert callbacks[1].max_slots == 150_000
             else:
                 assert names == ["UAVMetricsCallback"]
         if "buffer_size" in hyperparams:
