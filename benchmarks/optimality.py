@@ -42,7 +42,7 @@ import yaml
 from envs import ENV_IDS, UAVConfig, solve
 from sb3_d3ql.common.files import atomic_write_text
 from sb3_d3ql.experiments.zoo_run import ZooRun, load_model, run_many
-from sb3_d3ql.zoo import config_dir
+from sb3_d3ql.zoo import entry as zoo_entry
 
 #: The paper's training budget (slots): also reported, from the zoo's periodic evaluations.
 PAPER_BUDGET = 150_000
@@ -103,8 +103,7 @@ def make_run(
     d3ql = algo in ("d3ql", "d3ql-tl")
     hyperparams: dict[str, Any] = dict(args.params) if d3ql else {}
     if algo == "d3ql-tl":
-        entry = yaml.safe_load((config_dir() / "d3ql.yml").read_text())[env_id]
-        callbacks = entry.get("callback") or []
+        callbacks = zoo_entry("d3ql", env_id).get("callback") or []
         callbacks = callbacks if isinstance(callbacks, list) else [callbacks]
         hyperparams["callback"] = [transfer_callback(args, seed), *callbacks]
     return ZooRun(
@@ -323,7 +322,7 @@ def main() -> None:
 
 def entry_budget(env_id: str) -> int:
     """The slot budget of the shipped D3QL entry (its StopTrainingOnSlotBudget)."""
-    entry = yaml.safe_load((config_dir() / "d3ql.yml").read_text())[env_id]
+    entry = zoo_entry("d3ql", env_id)
     callbacks = entry.get("callback") or []
     for callback in callbacks if isinstance(callbacks, list) else [callbacks]:
         if isinstance(callback, dict) and "sb3_d3ql.callbacks.StopTrainingOnSlotBudget" in callback:

@@ -12,6 +12,11 @@ from stable_baselines3.common.callbacks import BaseCallback
 UAV_INFO_KEYS = ("packets", "energy_used", "voluntary_return", "forced_return")
 
 
+def step_slots(infos: Any) -> int:
+    """Slots of one step of all envs: ``info["slots"]`` of a decision-level env, else 1 each."""
+    return sum(int(info.get("slots", 1)) for info in infos)
+
+
 class UAVMetricsCallback(BaseCallback):
     """Log the UAV metrics of the training slots under ``uav/...``.
 
@@ -125,7 +130,7 @@ class StopTrainingOnSlotBudget(BaseCallback):
             self.slots = 0
 
     def _on_step(self) -> bool:
-        self.slots += sum(int(info.get("slots", 1)) for info in self.locals.get("infos", ()))
+        self.slots += step_slots(self.locals.get("infos", ()))
         self.logger.record("time/slots", self.slots)
         if self.slots >= self.max_slots:
             if self.verbose >= 1:
@@ -182,7 +187,7 @@ class SlotProgressBar(BaseCallback):
         self._bar = tqdm(total=total, unit="slot", position=self.position, dynamic_ncols=True)
 
     def _on_step(self) -> bool:
-        slots = sum(int(info.get("slots", 1)) for info in self.locals.get("infos", ()))
+        slots = step_slots(self.locals.get("infos", ()))
         self.slots += slots
         self._bar.update(slots)
         if self._evaluation is not None:

@@ -22,6 +22,8 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import yaml
 
+from sb3_d3ql.common.imports import import_object
+
 #: Environment variable naming a folder of ``<algo>.yml`` files that replaces :func:`config_dir`.
 CONFIG_DIR_ENV = "SB3_D3QL_ZOO_CONFIGS"
 
@@ -68,6 +70,16 @@ def default_config(algo: str, env_id: str) -> Path | None:
     return None
 
 
+def entry(algo: str, env_id: str) -> dict[str, Any]:
+    """The raw YAML entry of ``env_id`` in this project's ``<algo>.yml`` (before rl-zoo3's
+    preprocessing; ``KeyError`` if there is none)."""
+    path = default_config(algo, env_id)
+    if path is None:
+        raise KeyError(f"zoo_configs/{algo}.yml has no entry for {env_id!r}")
+    with open(path) as f:
+        return (yaml.safe_load(f) or {})[env_id]
+
+
 def uav_env_ids() -> tuple[str, ...]:
     """The registered UAV Gymnasium ids (importing :mod:`envs` registers them)."""
     import envs
@@ -80,13 +92,6 @@ ZOO_ALGOS: dict[str, str] = {
     "d3ql": "sb3_d3ql.d3ql:D3QL",
     "qlearning": "sb3_d3ql.qlearning:QLearning",
 }
-
-
-def _load(target: str) -> Any:
-    import importlib
-
-    module, name = target.split(":")
-    return getattr(importlib.import_module(module), name)
 
 
 def register() -> None:
@@ -108,7 +113,7 @@ def register() -> None:
     from sb3_d3ql import tuning
 
     for name, target in ZOO_ALGOS.items():
-        ALGOS[name] = _load(target)
+        ALGOS[name] = import_object(target)
     HYPERPARAMS_SAMPLER["d3ql"] = tuning.sample_d3ql_params
     HYPERPARAMS_CONVERTER["d3ql"] = tuning.convert_d3ql_params
     HYPERPARAMS_SAMPLER["qlearning"] = tuning.sample_qlearning_params

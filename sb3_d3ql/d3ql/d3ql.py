@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib
 import numbers
 from collections.abc import Sequence
 from typing import Any, ClassVar, TypeVar
@@ -24,6 +23,7 @@ from stable_baselines3.dqn.policies import DQNPolicy
 from torch.nn import functional as F
 
 from sb3_d3ql.common.buffers import SemiMDPReplayBuffer
+from sb3_d3ql.common.imports import import_object
 from sb3_d3ql.common.prioritized import PrioritizedReplayBuffer
 from sb3_d3ql.d3ql.policies import CnnPolicy, MlpPolicy, MultiInputPolicy
 from sb3_d3ql.exploration import WeightedDiscrete
@@ -326,7 +326,7 @@ class D3QL(DQN):
                 next_q_values = next_q_values.max(dim=1, keepdim=True).values
             rewards = replay_data.rewards
             if self.reward_centering:
-                rewards = rewards - self.average_reward * self._durations(discounts)
+                rewards = rewards - self.average_reward * self._durations(replay_data)
             target_q_values = rewards + (1 - replay_data.dones) * discounts * next_q_values
             if self.al_alpha > 0.0:
                 q_values = self.q_net_target(replay_data.observations)
@@ -386,12 +386,8 @@ class D3QL(DQN):
                 )
             if self.reward_centering:
                 w = th.ones_like(td_errors) if weights is None else weights
-                durations = self._durations(
-                    replay_data.discounts if replay_data.discounts is not None else self.gamma
-                )
-                durations = th.broadcast_to(th.as_tensor(durations), td_errors.shape)
                 self.average_reward += self.centering_step_size * float(
-                    (w * td_errors).sum() / (w * durations).sum()
+                    (w * td_errors).sum() / (w * self._durations(replay_data)).sum()
                 )
 
         self._n_updates += gradient_steps
@@ -401,9 +397,12 @@ class D3QL(DQN):
         if self.reward_centering:
             self.logger.record("train/average_reward", self.average_reward)
 
-    def _durations(self, discounts: th.Tensor | float) -> th.Tensor | float:
-        """Discounted steps ``(1 - gamma^k) / (1 - gamma)`` of samples with ``discounts``
-        ``gamma^k``: what a per-step reward offset costs them."""
+    def _durations(self, replay_data: ReplayBufferSamples) -> th.Tensor:
+        """Discounted steps ``(1 - gamma^k) / (1 - gamma)`` of each sample, ``(batch, 1)``
+        (``gamma^k`` its ``discounts``, else ``gamma``): what a per-step reward offset costs."""
+        discounts = replay_data.discounts
+        if discounts is None:
+            return th.ones_like(replay_data.rewards)
         return (1.0 - discounts) / (1.0 - self.gamma)
 
     def predict(
@@ -431,8 +430,7 @@ class D3QL(DQN):
     def _decision_replay(self) -> Any:
         """The per-slot replay of :attr:`decision_format` (its ``replay`` class), built once."""
         if self._replay is None:
-            module, name = self.decision_format["replay"].split(":")
-            replay_class = getattr(importlib.import_module(module), name)
+            replay_class = import_object(self.decision_format["replay"])
             self._replay = replay_class(
                 _DecisionPolicy(self), **self.decision_format.get("replay_kwargs", {})
             )

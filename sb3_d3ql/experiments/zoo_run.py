@@ -27,20 +27,25 @@ from typing import Any
 
 import numpy as np
 
-#: Zoo algorithm name -> the class that loads its saved models.
-MODEL_CLASSES = {
-    "d3ql": "sb3_d3ql.d3ql:D3QL",
-    "qlearning": "sb3_d3ql.qlearning:QLearning",
-    "dqn": "stable_baselines3:DQN",
-    "qrdqn": "sb3_contrib:QRDQN",
-}
+
+def algorithms() -> dict[str, Any]:
+    """The algorithms this project has zoo configs for (``zoo_configs/<algo>.yml``), each with
+    its class from rl-zoo3's algorithm table (``rl_zoo3.utils.ALGOS``)."""
+    from rl_zoo3.utils import ALGOS
+
+    from sb3_d3ql import zoo
+
+    zoo.register()
+    return {
+        p.stem: ALGOS[p.stem] for p in sorted(zoo.config_dir().glob("*.yml")) if p.stem in ALGOS
+    }
 
 
 @dataclass(frozen=True)
 class ZooRun:
     """One training run and its score.
 
-    :param algo: zoo algorithm name (a key of :data:`MODEL_CLASSES`).
+    :param algo: zoo algorithm name with a config here (see :func:`algorithms`).
     :param env_id: registered env id of the zoo entry (``UAVDataCollection-v0``, ...).
     :param seed: training seed (the score's evaluation uses ``eval_seed``).
     :param folder: this run's log folder (``-f``); one folder per run.
@@ -70,8 +75,8 @@ class ZooRun:
     progress: bool = True
 
     def __post_init__(self) -> None:
-        if self.algo not in MODEL_CLASSES:
-            raise ValueError(f"algo must be one of {sorted(MODEL_CLASSES)}, got {self.algo!r}")
+        if self.algo not in algorithms():
+            raise ValueError(f"algo must be one of {sorted(algorithms())}, got {self.algo!r}")
         for name in ("max_slots", "n_timesteps"):
             value = getattr(self, name)
             if value is not None and (not isinstance(value, (int, np.integer)) or value < 1):
@@ -106,10 +111,7 @@ class ZooRun:
 
 def load_model(algo: str, path: Path) -> Any:
     """The saved model of a zoo run of ``algo``."""
-    import importlib
-
-    module, name = MODEL_CLASSES[algo].split(":")
-    return getattr(importlib.import_module(module), name).load(path, device="cpu")
+    return algorithms()[algo].load(path, device="cpu")
 
 
 def train(run: ZooRun) -> Path:

@@ -83,14 +83,15 @@ FORMAT_KEYS = ("gamma", "reward_offset")
 REPLAY_KEYS = ("hold", "segment")
 
 
-def _format_key(decision_format: dict[str, Any] | None) -> tuple | None:
+def _format_items(decision_format: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The :data:`FORMAT_KEYS` and :data:`REPLAY_KEYS` of a decision format (``None``: per step)."""
     if decision_format is None:
         return None
     replay = decision_format.get("replay_kwargs", {})
-    return (
-        *(decision_format.get(k) for k in FORMAT_KEYS),
-        *(replay.get(k) for k in REPLAY_KEYS),
-    )
+    return {
+        **{k: decision_format.get(k) for k in FORMAT_KEYS},
+        **{k: replay.get(k) for k in REPLAY_KEYS},
+    }
 
 
 def check_decision_format(experiences: Experiences, model: Any) -> None:
@@ -98,8 +99,8 @@ def check_decision_format(experiences: Experiences, model: Any) -> None:
     (raw rewards) in a decision-level learner, decisions in a per-step learner (their durations
     would be dropped and they would bootstrap with ``gamma`` instead of ``gamma ** slots``), or
     decisions of another gamma, reward offset, segment or hold."""
-    target = getattr(model, "decision_format", None)
-    source = experiences.decision_format
+    target = _format_items(getattr(model, "decision_format", None))
+    source = _format_items(experiences.decision_format)
     if source is None and experiences.slots is not None and np.any(experiences.slots != 1):
         raise ValueError(
             "experience transfer: the source's transitions last several slots (semi-MDP "
@@ -107,18 +108,12 @@ def check_decision_format(experiences: Experiences, model: Any) -> None:
             "they cannot be checked against the target's; export them from a model trained "
             "with this version"
         )
-    if _format_key(source) != _format_key(target):
+    if source != target:
 
-        def describe(f: dict[str, Any] | None) -> str:
-            if f is None:
+        def describe(items: dict[str, Any] | None) -> str:
+            if items is None:
                 return "per-step (no decision format)"
-            replay = f.get("replay_kwargs", {})
-            return ", ".join(
-                [
-                    *(f"{k}={f.get(k)!r}" for k in FORMAT_KEYS),
-                    *(f"{k}={replay.get(k)!r}" for k in REPLAY_KEYS),
-                ]
-            )
+            return ", ".join(f"{k}={v!r}" for k, v in items.items())
 
         raise ValueError(
             "experience transfer: the source's experiences are "
