@@ -10,12 +10,16 @@ Optuna storage (default: SQLite in ``--out``), so it resumes, and ``--workers`` 
 it. The best trial's overrides are printed in the zoo's YAML terms.
 
 Run: ``python benchmarks/tune.py --trials 50 --workers 2 --seeds 0 1 --max-slots 150000
---out runs/tune``.
+--out runs/tune``. ``OUT/trials.csv`` (one row per trial: state, value, parameters, per-seed
+ratios and training seconds) is rewritten after every trial; ``--import-csv FILE`` starts an
+empty study from such a file (its finished trials, with their per-seed reports), so a study
+continues from its committed CSV on another machine.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import multiprocessing
 from pathlib import Path
 from typing import Any
@@ -68,6 +72,73 @@ def sample(trial: optuna.Trial) -> dict[str, Any]:
     }
 
 
+def distributions() -> dict[str, optuna.distributions.BaseDistribution]:
+    """The search space of :func:`sample`, by parameter name."""
+    trial = optuna.trial.FixedTrial(HAND_SETTING | {"reward_offset": 0.4})
+    sample(trial)
+    return trial.distributions
+
+
+def export_csv(study: optuna.Study, path: Path) -> None:
+    """Write one row per trial (number, state, value, parameters, user attributes) to ``path``."""
+    trials = study.get_trials(deepcopy=False)
+    params = sorted({k for t in trials for k in t.params})
+    attrs = sorted({k for t in trials for k in t.user_attrs})
+    tmp = path.with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["trial", "state", "value", *params, *attrs])
+        for t in trials:
+            row = [t.number, t.state.name, "" if t.value is None else t.value]
+            row += [t.params.get(k, "") for k in params]
+            row += [t.user_attrs.get(k, "") for k in attrs]
+            writer.writerow(row)
+    tmp.replace(path)
+
+
+def import_csv(study: optuna.Study, path: Path, seeds: list[int]) -> int:
+    """Add the COMPLETE and PRUNED trials of an :func:`export_csv` file to ``study``.
+
+    Each keeps its parameters, value, per-seed user attributes and the pruner's reports (the
+    running mean after each seed). Returns the number of trials added.
+    """
+    space = distributions()
+    states = {
+        "COMPLETE": optuna.trial.TrialState.COMPLETE,
+        "PRUNED": optuna.trial.TrialState.PRUNED,
+    }
+    added = 0
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            if row["state"] not in states:
+                continue
+            params = {}
+            for name, dist in space.items():
+                raw = row[name]
+                if isinstance(dist, optuna.distributions.CategoricalDistribution):
+                    value = next(c for c in dist.choices if str(c) == raw)
+                else:
+                    value = float(raw)
+                params[name] = value
+            ratios = [float(row[f"ratio_seed{s}"]) for s in seeds if row.get(f"ratio_seed{s}")]
+            reports = {i: sum(ratios[: i + 1]) / (i + 1) for i in range(len(ratios))}
+            attrs = {
+                k: float(v) for k, v in row.items() if k.startswith(("ratio_", "train_")) and v
+            }
+            study.add_trial(
+                optuna.trial.create_trial(
+                    state=states[row["state"]],
+                    value=float(row["value"]) if row["state"] == "COMPLETE" else None,
+                    params=params,
+                    distributions=space,
+                    user_attrs=attrs | {"imported_trial": int(row["trial"])},
+                    intermediate_values=reports,
+                )
+            )
+            added += 1
+    return added
+
+
 class Objective:
     def __init__(self, args: argparse.Namespace, optimum: float) -> None:
         self.args, self.optimum = args, optimum
@@ -107,6 +178,7 @@ def work(args: argparse.Namespace, n_trials: int) -> None:
 
     def complete_enough(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
         done = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+        export_csv(study, args.out / "trials.csv")
         if len(done) >= args.trials:
             study.stop()
 
@@ -124,13 +196,16 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/tune"))
     parser.add_argument("--storage", default=None, help="default: sqlite:///<out>/study.db")
     parser.add_argument("--study-name", default="d3ql_uav_ratio")
+    parser.add_argument("--import-csv", type=Path, default=None, help="start from a trials.csv")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     args.storage = args.storage or f"sqlite:///{(args.out / 'study.db').resolve()}"
     study = optuna.create_study(
         study_name=args.study_name, storage=args.storage, direction="maximize", load_if_exists=True
     )
-    if not study.trials:
+    if not study.trials and args.import_csv is not None:
+        print(f"imported {import_csv(study, args.import_csv, args.seeds)} trials")
+    elif not study.trials:
         study.enqueue_trial(HAND_SETTING)  # the best setting of the hand screen, as trial 0
     per_worker = -(-args.max_trials // max(1, args.workers))
     workers = [
@@ -141,6 +216,7 @@ def main() -> None:
         worker.start()
     for worker in workers:
         worker.join()
+    export_csv(study, args.out / "trials.csv")
     best = study.best_trial
     complete = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
     pruned = study.get_trials(states=(optuna.trial.TrialState.PRUNED,))
