@@ -1,12 +1,16 @@
-"""Callbacks: the UAV metrics in SB3's logger (hence TensorBoard), a training budget in time slots
-and its progress bar."""
+"""Callbacks: the UAV metrics in SB3's logger (hence TensorBoard), a count of the training slots, a
+training budget in time slots and its progress bar."""
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_d3ql.common.files import atomic_write_text
 
 #: ``info`` keys of :class:`envs.UAVDataCollectionEnv` that the callback reads.
 UAV_INFO_KEYS = ("packets", "energy_used", "voluntary_return", "forced_return")
@@ -98,6 +102,30 @@ class UAVMetricsCallback(BaseCallback):
         if self.voluntary_returns:
             record("uav/energy_at_return", self.energy_at_return_sum / self.voluntary_returns)
         record("uav/slots", self.slots)
+
+
+class SlotCounter(BaseCallback):
+    """Count the time slots of training (``info["slots"]`` per step of a decision-level env,
+    1 otherwise; summed over the envs) in ``slots``.
+
+    :param log_path: a ``.txt`` file that receives the count (an integer) atomically when
+        training ends; ``None``: kept in memory only.
+    """
+
+    def __init__(self, log_path: str | os.PathLike | None = None, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if log_path is not None and Path(log_path).suffix != ".txt":
+            raise ValueError(f"log_path must end in '.txt', got {str(log_path)!r}")
+        self.log_path = None if log_path is None else Path(log_path)
+        self.slots = 0
+
+    def _on_step(self) -> bool:
+        self.slots += step_slots(self.locals.get("infos", ()))
+        return True
+
+    def _on_training_end(self) -> None:
+        if self.log_path is not None:
+            atomic_write_text(self.log_path, f"{self.slots}\n")
 
 
 class StopTrainingOnSlotBudget(BaseCallback):

@@ -19,6 +19,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from envs import EvaluationResult, UAVConfig, evaluate
+from sb3_d3ql.callbacks import step_slots
 from sb3_d3ql.common.files import atomic_write_bytes
 from sb3_d3ql.transfer.metrics import LearningCurve
 
@@ -33,12 +34,17 @@ LOGGED_METRICS = (
 )
 
 
+#: What ``eval_freq`` counts.
+UNITS = ("steps", "slots")
+
+
 class LearningCurveCallback(BaseCallback):
     """Evaluate the greedy policy every ``eval_freq`` environment steps and keep the curve.
 
     :param eval_config_or_env: what to evaluate on: a :class:`envs.UAVConfig`, a scenario
         name (``"M_T1"``) or a UAV env (as :func:`envs.evaluate` accepts).
-    :param eval_freq: environment steps (``model.num_timesteps``) between evaluations (>= 1).
+    :param eval_freq: training steps (``model.num_timesteps``) between evaluations (>= 1), or
+        time slots with ``unit="slots"``.
     :param n_slots: slots per evaluation (>= 1).
     :param seed: seed of every evaluation (the same packet arrivals each time, so points
         differ only by the policy).
@@ -47,6 +53,9 @@ class LearningCurveCallback(BaseCallback):
         placed before this one in a ``CallbackList``, e.g. a ``TransferCallback``).
     :param log_path: CSV file (columns ``timesteps`` and the metrics), rewritten atomically
         after every evaluation; ``None`` keeps the curve in memory only.
+    :param unit: what ``eval_freq`` counts: ``"steps"`` (model steps) or ``"slots"`` (time slots,
+        ``info["slots"]`` per step of a decision-level env, 1 per step otherwise; summed over
+        the envs). The training slots at each evaluation are kept in ``slots`` either way.
     :param verbose: 1 prints each evaluation.
 
     ``steps``, ``results`` (one :class:`envs.EvaluationResult` each) and :attr:`curve`.
@@ -61,9 +70,12 @@ class LearningCurveCallback(BaseCallback):
         n_envs: int = 1,
         eval_at_start: bool = True,
         log_path: str | os.PathLike | None = None,
+        unit: str = "steps",
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
+        if unit not in UNITS:
+            raise ValueError(f"unit must be one of {UNITS}, got {unit!r}")
         for name, value in (("eval_freq", eval_freq), ("n_slots", n_slots), ("n_envs", n_envs)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
@@ -76,7 +88,10 @@ class LearningCurveCallback(BaseCallback):
         self.n_envs = int(n_envs)
         self.eval_at_start = eval_at_start
         self.log_path = None if log_path is None else pathlib.Path(log_path)
+        self.unit = unit
         self.steps: list[int] = []
+        self.slots: list[int] = []
+        self._slots = 0
         self.results: list[EvaluationResult] = []
         self._next_eval = 0
 
@@ -87,15 +102,19 @@ class LearningCurveCallback(BaseCallback):
             np.array(self.steps), np.array([r.average_reward for r in self.results])
         )
 
+    def _count(self) -> int:
+        return self._slots if self.unit == "slots" else self.num_timesteps
+
     def _on_training_start(self) -> None:
-        self._next_eval = self.num_timesteps + self.eval_freq
+        self._next_eval = self._count() + self.eval_freq
         if self.eval_at_start:
             self._evaluate()
 
     def _on_step(self) -> bool:
-        if self.num_timesteps >= self._next_eval:
+        self._slots += step_slots(self.locals.get("infos", ()))
+        if self._count() >= self._next_eval:
             self._evaluate()
-            while self._next_eval <= self.num_timesteps:
+            while self._next_eval <= self._count():
                 self._next_eval += self.eval_freq
         return True
 
@@ -108,6 +127,7 @@ class LearningCurveCallback(BaseCallback):
             n_envs=self.n_envs,
         )
         self.steps.append(int(self.num_timesteps))
+        self.slots.append(self._slots)
         self.results.append(result)
         for name in LOGGED_METRICS:
             self.logger.record(f"eval/{name}", getattr(result, name))
@@ -122,10 +142,11 @@ class LearningCurveCallback(BaseCallback):
         """The curve as CSV text: ``timesteps`` and every scalar metric."""
         out = io.StringIO()
         rows: list[dict[str, Any]] = [
-            {"timesteps": step, **result.as_dict()}
-            for step, result in zip(self.steps, self.results, strict=True)
+            {"timesteps": step, "slots": slots, **result.as_dict()}
+            for step, slots, result in zip(self.steps, self.slots, self.results, strict=True)
         ]
-        fields = ["timesteps", *[k for k in (rows[0] if rows else {}) if k != "timesteps"]]
+        first = ("timesteps", "slots")
+        fields = [*first, *[k for k in (rows[0] if rows else {}) if k not in first]]
         writer = csv.DictWriter(out, fieldnames=fields)
         writer.writeheader()
         writer.writerows(rows)

@@ -79,11 +79,11 @@ def test_rerun_skips_done_runs_and_retries_failed_ones(tmp_path, monkeypatch):
     calls: list[str] = []
     real = grid.execute
 
-    def flaky(spec):
+    def flaky(spec, context=None):
         calls.append(spec.key)
         if spec.key == broken:
             raise RuntimeError("simulated crash")
-        return real(spec)
+        return real(spec, context)
 
     monkeypatch.setattr(grid, "execute", flaky)
     with pytest.raises(RuntimeError, match="simulated crash"):
@@ -91,7 +91,9 @@ def test_rerun_skips_done_runs_and_retries_failed_ones(tmp_path, monkeypatch):
     done_before = set(collect(specs, tmp_path, default_storage(tmp_path), "t_b"))
     assert broken not in done_before
     calls.clear()
-    monkeypatch.setattr(grid, "execute", lambda spec: calls.append(spec.key) or real(spec))
+    monkeypatch.setattr(
+        grid, "execute", lambda spec, context=None: calls.append(spec.key) or real(spec, context)
+    )
     records = run_grid(specs, tmp_path, "t_b", progress=False)
     assert sorted(records) == sorted(s.key for s in specs)
     # Nothing done before is recomputed; the failed run (a FAILED, hence "visited", grid
@@ -111,7 +113,9 @@ def test_half_written_files_are_not_results(tmp_path, monkeypatch):
     (runs / ".tmp-crashed.json").write_text('{"key": "' + specs[0].key)  # a crash mid-write
     calls: list[str] = []
     real = grid.execute
-    monkeypatch.setattr(grid, "execute", lambda spec: calls.append(spec.key) or real(spec))
+    monkeypatch.setattr(
+        grid, "execute", lambda spec, context=None: calls.append(spec.key) or real(spec, context)
+    )
     records = run_grid(specs, tmp_path, "t_b", progress=False)
     assert sorted(calls) == sorted(s.key for s in specs)
     assert sorted(records) == sorted(s.key for s in specs)

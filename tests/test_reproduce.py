@@ -62,11 +62,23 @@ def test_grids_cover_every_setting_algorithm_and_seed():
         keys = [s.key for s in specs]
         assert len(set(keys)) == len(keys)
         assert {s.value for s in specs} == {float(v) for v in preset.sweeps[sweep]}
-        for name in ("q_learning", "d3ql", "d3ql_nora", "d3ql_tl"):
+        assert {s.algorithm for s in specs if ALGORITHMS[s.algorithm].learner} == {
+            "d3ql",
+            "d3ql_tl",
+        }
+        for name in ("d3ql", "d3ql_tl"):
             runs = [s for s in specs if s.algorithm == name]
-            assert len(runs) == len(preset.sweeps[sweep]) * len(preset.seeds)
-            assert all(s.budget == preset.sweep_steps for s in runs)
-        assert all(s.budget == 0 for s in specs if not ALGORITHMS[s.algorithm].learner)
+            assert len(runs) == len(preset.sweeps[sweep]) * len(preset.sweep_seed_list) >= 20
+        d3ql = {s.train_key for s in specs if s.algorithm == "d3ql"}
+        for s in specs:
+            if s.algorithm == "d3ql":
+                assert s.budget == preset.sweep_steps == 150_000
+            elif s.algorithm == "d3ql_tl":
+                # Its source is the sweep's own D3QL run of the same setting and seed.
+                assert s.budget == preset.sweep_tl_steps == 75_000
+                assert runners.tl_source(s).train_key in d3ql
+            else:
+                assert s.budget == 0
     convergence = build_grid("convergence", preset)
     assert all(s.curve_points == preset.curve_points for s in convergence if s.budget)
     # Fig. 6b's D3QL-TL is the convergence run itself (same key: trained once).
@@ -92,7 +104,7 @@ def test_sweep_outputs_and_the_exact_optimum_as_the_upper_line(tmp_path):
     # Rerun: nothing is recomputed.
     calls = []
     real = grid.execute
-    grid_execute = lambda spec: calls.append(spec) or real(spec)  # noqa: E731
+    grid_execute = lambda spec, context=None: calls.append(spec) or real(spec, context)  # noqa: E731
     try:
         grid.execute = grid_execute
         again = run_experiment("t_b", TINY, tmp_path, algorithms=REFERENCES, progress=False)
@@ -136,8 +148,11 @@ def test_learner_run_records_its_curve_and_a_consistent_trace():
                    curve_eval_slots=100, trace_slots=80,
                    hyperparameters=(("buffer_size", 2000), ("learning_starts", 100)))  # fmt: skip
     record = execute(spec)
-    steps = [step for step, _ in record["curve"]]
-    assert steps[0] == 0 and steps[-1] == 600 and len(steps) == 3
+    slots = [slot for slot, _ in record["curve"]]
+    # Every 300 training slots from slot 0; a decision of the zoo entry may pass a mark.
+    longest = 15 * 3 + spec.config().t_b  # a 15-m decision at the lowest speed, or a return
+    assert len(slots) == 3 and slots[0] == 0
+    assert 300 <= slots[1] < 300 + longest and 600 <= slots[2] < 600 + longest
     assert record["budget"] == 600 and record["key"] == spec.key
     trace = record["trace"]
     assert [row["slot"] for row in trace] == list(range(80))
@@ -191,7 +206,7 @@ def test_transfer_delegates_both_scenarios_to_the_transfer_runner(tmp_path, monk
 
 
 def test_report_only_runs_nothing_and_lists_what_is_pending(tmp_path, monkeypatch):
-    def forbidden(spec):
+    def forbidden(spec, context=None):
         raise AssertionError("report_only must not run anything")
 
     kwargs = {"algorithms": ["lowest"], "progress": False}

@@ -48,7 +48,7 @@ from optuna.trial import TrialState
 # FILE_MODE (the mode of the files written) is re-exported: it was defined here.
 from sb3_d3ql.common.files import FILE_MODE as FILE_MODE
 from sb3_d3ql.common.files import atomic_write_text
-from sb3_d3ql.experiments.runners import RunSpec, execute
+from sb3_d3ql.experiments.runners import RunContext, RunSpec, execute
 
 #: Heartbeat of RDB storages (seconds) and the silence after which a trial is stale.
 HEARTBEAT_INTERVAL = 5
@@ -149,8 +149,11 @@ def _load_or_create(name: str, storage: str, n: int) -> optuna.Study:
 
 
 class _Objective:
-    def __init__(self, specs: Sequence[RunSpec], out: Path, heartbeat: bool) -> None:
+    def __init__(
+        self, specs: Sequence[RunSpec], out: Path, heartbeat: bool, progress: bool = False
+    ) -> None:
         self.specs, self.out, self.heartbeat = list(specs), Path(out), heartbeat
+        self.context = RunContext(models=self.out / "models", progress=progress)
 
     def __call__(self, trial: optuna.Trial) -> float:
         index = trial.suggest_int("run", 0, len(self.specs) - 1)
@@ -163,7 +166,7 @@ class _Objective:
         if self.heartbeat and self._running_elsewhere(study, index, trial.number):
             study.stop()  # only running points are left: nothing for this worker to do
             raise optuna.TrialPruned(f"{spec.key} is running in another worker")
-        record = execute(spec)
+        record = execute(spec, self.context)
         trial.set_user_attr("record", record)
         write_record(self.out, record)
         return float(record["average_reward"])
@@ -211,15 +214,24 @@ def collect(
     return records
 
 
-def _worker(name: str, storage: str, specs: Sequence[RunSpec], out: Path, threads: int = 1) -> None:
-    """One worker: take runs from the study until the grid is exhausted."""
+def _worker(
+    name: str,
+    storage: str,
+    specs: Sequence[RunSpec],
+    out: Path,
+    threads: int = 1,
+    progress: bool = False,
+) -> None:
+    """One worker: take runs from the study until the grid is exhausted (``progress``: each
+    training shows its slot progress bar)."""
     import torch
 
     torch.set_num_threads(threads)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = _load_or_create(name, storage, len(specs))
     heartbeat = is_heartbeat_enabled(study._storage)
-    study.optimize(_Objective(specs, out, heartbeat), n_trials=None, gc_after_trial=True)
+    objective = _Objective(specs, out, heartbeat, progress)
+    study.optimize(objective, n_trials=None, gc_after_trial=True)
 
 
 def run_grid(
@@ -260,11 +272,13 @@ def run_grid(
     bar = _progress_bar(len(specs), len(done), experiment, progress)
     try:
         if n_jobs == 1:
-            _run_here(name, storage, specs, out, bar)
+            _run_here(name, storage, specs, out, bar, progress)
         else:
             context = multiprocessing.get_context("spawn")
             workers = [
-                context.Process(target=_worker, args=(name, storage, specs, out), daemon=False)
+                context.Process(
+                    target=_worker, args=(name, storage, specs, out, 1, progress), daemon=False
+                )
                 for _ in range(n_jobs)
             ]
             for w in workers:
@@ -283,7 +297,9 @@ def run_grid(
     return records
 
 
-def _run_here(name: str, storage: str, specs: Sequence[RunSpec], out: Path, bar: Any) -> None:
+def _run_here(
+    name: str, storage: str, specs: Sequence[RunSpec], out: Path, bar: Any, progress: bool
+) -> None:
     study = _load_or_create(name, storage, len(specs))
     heartbeat = is_heartbeat_enabled(study._storage)
 
@@ -291,7 +307,8 @@ def _run_here(name: str, storage: str, specs: Sequence[RunSpec], out: Path, bar:
         if bar is not None and trial.state == TrialState.COMPLETE:
             bar.update(1)
 
-    study.optimize(_Objective(specs, out, heartbeat), n_trials=None, callbacks=[tick])
+    objective = _Objective(specs, out, heartbeat, progress)
+    study.optimize(objective, n_trials=None, callbacks=[tick])
 
 
 def _progress_bar(total: int, initial: int, experiment: str, enabled: bool) -> Any:

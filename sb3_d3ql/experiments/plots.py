@@ -30,6 +30,7 @@ STYLES: dict[str, tuple[str, str, str]] = {
     "d3ql": ("tab:blue", "D", "-"),
     "d3ql_nora": ("tab:purple", "x", "-"),
     "d3ql_tl": ("tab:red", "*", "-"),
+    "dqn": ("tab:orange", "h", "-"),
     "optimum": ("black", "", "--"),
     "optimum_nora": ("tab:cyan", "", "--"),
     "optimum_discounted": ("tab:olive", "P", "-."),
@@ -61,41 +62,64 @@ def save(fig: plt.Figure, path: Path) -> Path:
     return path
 
 
-def plot_convergence(curves: pd.DataFrame, runs: pd.DataFrame, path: Path) -> Path:
-    """Fig. 6a: average reward vs training steps, mean and min-max band over seeds, with the
-    exact optimum and the best fixed speed as horizontal lines.
+#: 0.975 quantiles of Student's t with 1..30 degrees of freedom (two-sided 95% intervals).
+_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179,
+         2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064,
+         2.060, 2.056, 2.052, 2.048, 2.045, 2.042)  # fmt: skip
 
-    :param curves: columns ``algorithm, seed, step, average_reward``.
+
+def t_quantile(dof: pd.Series) -> np.ndarray:
+    """The 0.975 quantile of Student's t per entry of ``dof`` (>= 1; 1.96 beyond 30)."""
+    dof = np.asarray(dof, dtype=np.int64)
+    table = np.array(_T975)
+    return np.where(dof > 30, 1.96, table[np.clip(dof, 1, 30) - 1])
+
+
+def plot_convergence(curves: pd.DataFrame, runs: pd.DataFrame, path: Path) -> Path:
+    """Fig. 6a: average reward vs training slots, mean and 95% confidence band over seeds
+    (Student t), with the exact optimum, the exact NoRA optimum and the best fixed speed as
+    horizontal lines.
+
+    :param curves: columns ``algorithm, seed, point, slots, average_reward`` (``point``: index
+        of the evaluation along the curve; a point's slots are averaged over the seeds).
     :param runs: one row per run (``algorithm, average_reward``) for the reference lines.
     """
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for algorithm, group in curves.groupby("algorithm", sort=False):
         colour, marker, _ = STYLES.get(algorithm, ("tab:cyan", "o", "-"))
-        stats = group.groupby("step")["average_reward"].agg(["mean", "min", "max", "count"])
-        n = int(stats["count"].max())
+        by_point = group.groupby("point")
+        slots = by_point["slots"].mean()
+        reward = by_point["average_reward"].agg(["mean", "std", "count"])
+        n = int(reward["count"].max())
         ax.plot(
-            stats.index,
-            stats["mean"],
+            slots,
+            reward["mean"],
             color=colour,
             marker=marker,
             markersize=4,
             label=f"{label(algorithm)} (n={n})",
         )
         if n > 1:
-            ax.fill_between(stats.index, stats["min"], stats["max"], color=colour, alpha=0.15)
+            half = t_quantile(reward["count"] - 1) * reward["std"] / np.sqrt(reward["count"])
+            low, high = reward["mean"] - half, reward["mean"] + half
+            ax.fill_between(slots, low, high, color=colour, alpha=0.15)
     _reference_lines(ax, runs)
-    ax.set_xlabel("training steps (slots)")
+    ax.set_xlabel("training slots")
     ax.set_ylabel(METRICS["average_reward"])
-    ax.set_title("Fig. 6a: convergence on $M_S$ (mean, min-max over seeds)")
+    ax.set_title("Fig. 6a: convergence on $M_S$ (mean, 95% band over seeds)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
     return save(fig, path)
 
 
 def _reference_lines(ax: plt.Axes, runs: pd.DataFrame) -> None:
-    if "optimum" in set(runs["algorithm"]):
-        value = runs.loc[runs["algorithm"] == "optimum", "average_reward"].mean()
-        ax.axhline(value, color="black", linestyle="--", label=f"exact optimum ({value:.3f})")
+    references = (("optimum", "black", "--"), ("optimum_nora", "tab:brown", "-."))
+    for algorithm, colour, style in references:
+        if algorithm in set(runs["algorithm"]):
+            value = runs.loc[runs["algorithm"] == algorithm, "average_reward"].mean()
+            ax.axhline(
+                value, color=colour, linestyle=style, label=f"{label(algorithm)} ({value:.3f})"
+            )
     fixed = runs[runs["algorithm"].isin(["lowest", "middle", "highest"])]
     if len(fixed):
         best = fixed.groupby("algorithm")["average_reward"].mean()

@@ -58,7 +58,7 @@ class Preset:
     """Budgets of one scale of the evaluation.
 
     :param name: ``"quick"`` or ``"paper"`` (or a custom name).
-    :param train_steps: environment steps (slots) per learner run; the paper uses 1.5e5.
+    :param train_steps: training slots per learner run; the paper uses 1.5e5.
     :param eval_slots: slots of the long evaluation episode of every policy (``envs.evaluate``).
     :param seeds: seeds of the learner runs (the fixed speeds and the exact optimum are
         deterministic up to the packet draws and run with the first seed only).
@@ -69,8 +69,11 @@ class Preset:
     :param reference_trace_slots: slots of the exact optimum's trace (long enough to show
         its battery replacement).
     :param sweeps: sweep name -> values (Figs. 7-10).
-    :param sweep_train_steps: training steps of the learner runs of the sweeps
+    :param sweep_train_steps: training slots of the learner runs of the sweeps
         (default ``train_steps``).
+    :param sweep_tl_train_steps: training slots of D3QL-TL in the sweeps (default
+        ``sweep_train_steps``); its source is the sweep's D3QL run of the same seed.
+    :param sweep_seeds: seeds of the sweeps' learner runs (default ``seeds``).
     :param hyperparameters: per-algorithm overrides of the learners' hyperparameters
         (e.g. a shorter ``learning_starts`` for a tiny budget).
     :param transfer_args: extra arguments of ``sb3-d3ql transfer`` (Fig. 11); the seeds and
@@ -87,6 +90,8 @@ class Preset:
     reference_trace_slots: int = 300
     sweeps: dict[str, tuple[float, ...]] = field(default_factory=lambda: dict(PAPER_SWEEPS))
     sweep_train_steps: int | None = None
+    sweep_tl_train_steps: int | None = None
+    sweep_seeds: tuple[int, ...] | None = None
     hyperparameters: dict[str, dict[str, Any]] = field(default_factory=dict)
     transfer_args: tuple[str, ...] = ()
 
@@ -95,8 +100,16 @@ class Preset:
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"Preset.{name} must be an integer >= 1, got {value!r}")
-        if not self.seeds or any(not isinstance(s, int) or s < 0 for s in self.seeds):
-            raise ValueError(f"Preset.seeds must be non-empty integers >= 0, got {self.seeds!r}")
+        for name in ("seeds", "sweep_seeds"):
+            seeds = getattr(self, name)
+            if seeds is None and name == "sweep_seeds":
+                continue
+            if not seeds or any(not isinstance(s, int) or s < 0 for s in seeds):
+                raise ValueError(f"Preset.{name} must be non-empty integers >= 0, got {seeds!r}")
+        for name in ("sweep_train_steps", "sweep_tl_train_steps"):
+            value = getattr(self, name)
+            if value is not None and (not isinstance(value, int) or value < 1):
+                raise ValueError(f"Preset.{name} must be None or an integer >= 1, got {value!r}")
         unknown = sorted(set(self.sweeps) - set(SWEEP_AXES))
         if unknown:
             raise ValueError(
@@ -105,8 +118,18 @@ class Preset:
 
     @property
     def sweep_steps(self) -> int:
-        """Training steps of a sweep's learner run."""
+        """Training slots of a sweep's learner run."""
         return self.sweep_train_steps or self.train_steps
+
+    @property
+    def sweep_tl_steps(self) -> int:
+        """Training slots of a sweep's D3QL-TL run."""
+        return self.sweep_tl_train_steps or self.sweep_steps
+
+    @property
+    def sweep_seed_list(self) -> tuple[int, ...]:
+        """Seeds of a sweep's learner runs."""
+        return self.sweep_seeds or self.seeds
 
     def replace(self, **overrides: Any) -> Preset:
         """A validated copy with some fields changed."""
@@ -127,13 +150,19 @@ PRESETS: dict[str, Preset] = {
         },
         transfer_args=("--quick",),
     ),
+    # Seeds 10-14 were never used to choose a hyperparameter (the zoo entries were chosen on
+    # seeds 0-4). D3QL-TL learns the sweeps for 7.5e4 slots, the budget after which the
+    # paper's D3QL-TL converges (Fig. 6a).
     "paper": Preset(
         name="paper",
         train_steps=150_000,
         eval_slots=50_000,
-        seeds=(0, 1, 2),
+        seeds=(10, 11, 12, 13, 14),
         curve_points=16,
         curve_eval_slots=10_000,
+        policy_slots=300,
+        sweep_tl_train_steps=75_000,
+        sweep_seeds=(10, 11),
     ),
 }
 

@@ -44,6 +44,8 @@ from sb3_d3ql.experiments.runners import (
 
 #: Discount factors of the ``discount`` experiment (the paper uses 0.9).
 DISCOUNTS = (0.9, 0.95, 0.99, 0.995, 0.999)
+#: Learners of the sweeps (Figs. 7-10), as in the paper's figures.
+SWEEP_LEARNERS = ("d3ql", "d3ql_tl")
 #: Exact references of the convergence plot and the sweeps.
 OPTIMA = ("optimum", "optimum_nora")
 EXPERIMENTS = ("convergence", "policy", *SWEEP_AXES, "discount", "transfer")
@@ -51,7 +53,8 @@ EXPERIMENTS = ("convergence", "policy", *SWEEP_AXES, "discount", "transfer")
 COLUMNS = (
     "experiment", "setting", "sweep", "value", "algorithm", "seed",
     "average_reward", "throughput", "energy_per_slot", "voluntary_returns", "forced_returns",
-    "mean_energy_at_return", "exact_gain", "budget", "eval_slots", "wall_time_s", "key",
+    "mean_energy_at_return", "exact_gain", "budget", "training_slots", "eval_slots",
+    "train_seconds", "wall_time_s", "key",
 )  # fmt: skip
 
 
@@ -111,12 +114,16 @@ def build_grid(
             for name in keep([*FIXED_SPEEDS, *OPTIMA]):
                 specs.append(RunSpec(experiment, name, first, sweep=experiment,
                                      value=float(value), eval_slots=preset.eval_slots))  # fmt: skip
-            for name in keep(LEARNERS):
-                for seed in preset.seeds:
+            for name in keep(SWEEP_LEARNERS):
+                tl = name == "d3ql_tl"
+                budgets = {
+                    "budget": preset.sweep_tl_steps if tl else preset.sweep_steps,
+                    "source_budget": preset.sweep_steps if tl else 0,
+                }
+                for seed in preset.sweep_seed_list:
                     specs.append(RunSpec(experiment, name, seed, sweep=experiment,
-                                         value=float(value), budget=preset.sweep_steps,
-                                         eval_slots=preset.eval_slots,
-                                         hyperparameters=_hp(preset, name)))  # fmt: skip
+                                         value=float(value), eval_slots=preset.eval_slots,
+                                         hyperparameters=_hp(preset, name), **budgets))  # fmt: skip
     return specs
 
 
@@ -138,7 +145,7 @@ def summary_table(runs: pd.DataFrame) -> str:
     ``exact gain`` is the solver's exact average reward per slot of the policy (solver rows)."""
     lines = [
         "| setting | algorithm | runs | avg reward/slot | throughput (pkt/slot) | "
-        "energy (units/slot) | returns (vol./forced) | budget (steps) | exact gain |",
+        "energy (units/slot) | returns (vol./forced) | budget (slots) | exact gain |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     runs = runs.copy()
@@ -176,10 +183,10 @@ def write_outputs(
     _save_csv(runs, written[0])
     if experiment == "convergence":
         curves = pd.DataFrame(
-            [{"algorithm": r["algorithm"], "seed": r["seed"], "step": step,
+            [{"algorithm": r["algorithm"], "seed": r["seed"], "point": point, "slots": slots,
               "average_reward": reward, "key": r["key"]}
-             for r in records for step, reward in r.get("curve") or []],
-            columns=["algorithm", "seed", "step", "average_reward", "key"],
+             for r in records for point, (slots, reward) in enumerate(r.get("curve") or [])],
+            columns=["algorithm", "seed", "point", "slots", "average_reward", "key"],
         )  # fmt: skip
         _save_csv(curves, out / "convergence_curves.csv")
         written.append(out / "convergence_curves.csv")

@@ -12,45 +12,44 @@ D3QL-TL, each under its CSV ``algorithm`` name; :func:`get_algorithm` looks a na
 
 from __future__ import annotations
 
+import contextlib
+import csv
+import dataclasses
+import fcntl
+import hashlib
+import io
 import math
+import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
-import envs
 from envs import UAVConfig, UAVDataCollectionEnv, evaluate, fixed_speed_policies, solve
 from envs.solver import build_transition_table, policy_gain
-from sb3_d3ql import D3QL, LearningCurveCallback, QLearning
+from sb3_d3ql import zoo
+from sb3_d3ql.callbacks import SlotCounter
 from sb3_d3ql.experiments.presets import sweep_config
-from sb3_d3ql.experiments.transfer import d3ql_tl_callback
+from sb3_d3ql.experiments.zoo_run import ZooRun, load_model, train
+from sb3_d3ql.learning_curve import LearningCurveCallback
+from sb3_d3ql.transfer import NearStationSelector, TransferCallback
+
+#: What an algorithm's run returns: the policy, the config it is scored on, extra record
+#: fields and its learning curve (``[[training slots, average reward per slot], ...]``).
+Result = tuple[Any, UAVConfig, dict[str, Any], list[list[float]]]
 
 #: Seeds of the evaluation episodes are offset from the training seeds.
 EVAL_SEED_OFFSET = 10_000
-#: Per-slot D3QL hyperparameters of the committed results (docs/results): the paper's learning
-#: rate 1e-4 and epsilon 1 -> 0.01, with the per-slot ``zoo_configs/d3ql.yml`` entry of the
-#: time (gamma 0.99, target update 1 000, ...). Pinned here because that zoo entry has since
-#: become the semi-MDP setting, which needs its own env wrapper.
-PER_SLOT_D3QL_HYPERPARAMETERS: dict[str, Any] = {
-    "learning_rate": 1e-4,
-    "gamma": 0.99,
-    "batch_size": 64,
-    "buffer_size": 100_000,
-    "learning_starts": 1_000,
-    "exploration_fraction": 0.3,
-    "exploration_initial_eps": 1.0,
-    "exploration_final_eps": 0.01,
-    "target_update_interval": 1_000,
-    "train_freq": 4,
-    "gradient_steps": 1,
-    "double_q": True,
-    "policy_kwargs": {"net_arch": [64, 64], "dueling_aggregation": "mean"},
-}
-#: Paper Section V-A: Q-learning with learning rate 0.1 and gamma 0.9.
-PAPER_Q_LEARNING_HYPERPARAMETERS: dict[str, Any] = {"gamma": 0.9, "learning_rate": 0.1}
+#: The zoo id every learner trains on; a run's setting reaches the env as config overrides in
+#: ``env_kwargs`` (``UAVDataCollectionEnv(**overrides)``).
+ZOO_ENV_ID = "UAVDataCollection-v0"
+#: Radius (metres) around the station of the experiences D3QL-TL transfers.
+TL_RADIUS = 20.0
+#: D3QL-TL's learner seed is offset from its source's (the D3QL run of the same seed).
+TL_SEED_OFFSET = 100
 
 
 @dataclass(frozen=True)
@@ -68,7 +67,9 @@ class RunSpec:
     :param curve_points: evaluations along the learning curve (0: none).
     :param curve_eval_slots: slots of each learning-curve evaluation.
     :param trace_slots: slots of the recorded energy trace (0: none).
-    :param hyperparameters: overrides of the learner's hyperparameters, as sorted items.
+    :param hyperparameters: overrides of the learner's zoo entry, as sorted items.
+    :param source_budget: D3QL-TL only: training slots of its source, the D3QL run of the
+        same setting and seed (``0``: ``budget``).
     """
 
     experiment: str
@@ -82,6 +83,7 @@ class RunSpec:
     curve_eval_slots: int = 0
     trace_slots: int = 0
     hyperparameters: tuple[tuple[str, Any], ...] = ()
+    source_budget: int = 0
 
     @property
     def setting(self) -> str:
@@ -103,6 +105,21 @@ class RunSpec:
             parts.append(f"trace{self.trace_slots}")
         if self.hyperparameters:
             parts.append("hp" + ",".join(f"{k}={v}" for k, v in self.hyperparameters))
+        if self.source_budget:
+            parts.append(f"source{self.source_budget}")
+        return "|".join(parts)
+
+    @property
+    def train_key(self) -> str:
+        """Identity of the training: :attr:`key` without the experiment and the evaluation
+        fields, so runs that differ only in how they are scored share one trained model."""
+        parts = [self.setting, self.algorithm, f"seed{self.seed}", f"slots{self.budget}"]
+        if self.curve_points:
+            parts.append(f"curve{self.curve_points}x{self.curve_eval_slots}")
+        if self.hyperparameters:
+            parts.append("hp" + ",".join(f"{k}={v}" for k, v in self.hyperparameters))
+        if self.source_budget:
+            parts.append(f"source{self.source_budget}")
         return "|".join(parts)
 
     def config(self) -> UAVConfig:
@@ -111,25 +128,31 @@ class RunSpec:
             return UAVConfig.source()
         return sweep_config(self.sweep, float(self.value))
 
+    def config_overrides(self) -> dict[str, Any]:
+        """The fields in which :meth:`config` differs from ``M_S`` (env kwargs of the zoo id)."""
+        source, config = UAVConfig.source(), self.config()
+        names = [f.name for f in dataclasses.fields(UAVConfig)]
+        return {n: getattr(config, n) for n in names if getattr(config, n) != getattr(source, n)}
+
 
 @dataclass(frozen=True)
 class Algorithm:
     """An entry of the algorithm table.
 
     :param name: key (CSV ``algorithm`` column); :param label: legend label.
-    :param run: ``run(spec) -> (policy, config evaluated on, extra metrics, curve)``.
+    :param run: ``run(spec, context) -> (policy, config evaluated on, extra metrics, curve)``.
     :param learner: whether it trains (spends ``budget``).
     """
 
     name: str
     label: str
-    run: Callable[[RunSpec], tuple[Any, UAVConfig, dict[str, Any], list[list[float]]]]
+    run: Callable[[RunSpec, RunContext], Result]
     learner: bool = False
 
 
 # ---------------------------------------------------------------------- non-learners
-def _fixed(level: str) -> Callable[[RunSpec], Any]:
-    def run(spec: RunSpec) -> tuple[Any, UAVConfig, dict[str, Any], list[list[float]]]:
+def _fixed(level: str) -> Callable[[RunSpec, RunContext], Result]:
+    def run(spec: RunSpec, context: RunContext) -> Result:
         config = spec.config()
         policy = fixed_speed_policies(config)[level]
         extra = {}
@@ -141,8 +164,8 @@ def _fixed(level: str) -> Callable[[RunSpec], Any]:
     return run
 
 
-def _optimum(criterion: str, allow_return: bool = True) -> Callable[[RunSpec], Any]:
-    def run(spec: RunSpec) -> tuple[Any, UAVConfig, dict[str, Any], list[list[float]]]:
+def _optimum(criterion: str, allow_return: bool = True) -> Callable[[RunSpec, RunContext], Result]:
+    def run(spec: RunSpec, context: RunContext) -> Result:
         config = spec.config().replace(allow_return=allow_return)
         gamma = None
         if criterion == "discounted":
@@ -157,75 +180,176 @@ def _optimum(criterion: str, allow_return: bool = True) -> Callable[[RunSpec], A
 
 
 # ---------------------------------------------------------------------- learners
-def _train_env(config: UAVConfig, seed: int) -> gym.Env:
-    from stable_baselines3.common.monitor import Monitor
+@dataclass
+class RunContext:
+    """Where and how :func:`execute` trains: the folder of the models (one per run key, reused
+    when a run is repeated) and whether training shows its progress bar."""
 
-    env = Monitor(gym.wrappers.TimeLimit(UAVDataCollectionEnv(config), envs.MAX_EPISODE_STEPS))
-    env.reset(seed=seed)
-    return env
+    models: Path | None = None
+    progress: bool = False
 
 
-def _curve_callback(spec: RunSpec, config: UAVConfig) -> Any:
-    """``LearningCurveCallback`` with ``spec.curve_points`` evaluations (step 0 included)."""
-    if spec.curve_points < 1:
-        return None
-    every = max(1, spec.budget // max(1, spec.curve_points - 1))
-    return LearningCurveCallback(
-        config, eval_freq=every, n_slots=spec.curve_eval_slots, seed=spec.seed + EVAL_SEED_OFFSET
+def _zoo_run(
+    spec: RunSpec, algo: str, context: RunContext, allow_return: bool = True, **extra: Any
+) -> ZooRun:
+    """The :class:`ZooRun` of a learner spec: the zoo entry of ``algo`` on the spec's setting.
+
+    ``extra`` are more zoo hyperparameters (e.g. a ``callback`` list).
+    """
+    entry = zoo.entry(algo, ZOO_ENV_ID)
+    overrides = spec.config_overrides()
+    if not allow_return:
+        overrides["allow_return"] = False
+    hyperparams: dict[str, Any] = dict(spec.hyperparameters)
+    hyperparams["env_kwargs"] = {**entry.get("env_kwargs", {}), **overrides}
+    hyperparams.update(extra)
+    budget = _has_slot_budget(entry)
+    key = spec.train_key if allow_return else f"{spec.train_key}|nora"
+    folder = _models_dir(context) / hashlib.sha1(key.encode()).hexdigest()[:16]
+    return ZooRun(
+        algo,
+        ZOO_ENV_ID,
+        spec.seed,
+        folder,
+        hyperparams=hyperparams,
+        max_slots=spec.budget if budget else None,
+        n_timesteps=None if budget else spec.budget,
+        eval_slots=0,
+        save_replay_buffer=algo == "d3ql",
+        progress=context.progress,
     )
 
 
-def _curve(callback: Any) -> list[list[float]]:
-    if callback is None:
+def _has_slot_budget(entry: dict[str, Any]) -> bool:
+    callbacks = entry.get("callback") or []
+    callbacks = callbacks if isinstance(callbacks, list) else [callbacks]
+    names = [next(iter(c)) if isinstance(c, dict) else c for c in callbacks]
+    return any(str(n).endswith("StopTrainingOnSlotBudget") for n in names)
+
+
+def _models_dir(context: RunContext) -> Path:
+    if context.models is None:
+        context.models = Path(tempfile.mkdtemp(prefix="sb3-d3ql-runs-"))
+    return Path(context.models)
+
+
+def _entry_callbacks(algo: str) -> list[Any]:
+    callbacks = zoo.entry(algo, ZOO_ENV_ID).get("callback") or []
+    return list(callbacks) if isinstance(callbacks, list) else [callbacks]
+
+
+def _curve_callback(spec: RunSpec, config: UAVConfig, folder: Path) -> LearningCurveCallback:
+    """``LearningCurveCallback`` with ``spec.curve_points`` evaluations, every
+    ``budget / (curve_points - 1)`` training slots from slot 0; the curve is kept in
+    ``folder/curve.csv``."""
+    every = max(1, spec.budget // max(1, spec.curve_points - 1))
+    return LearningCurveCallback(
+        config,
+        eval_freq=every,
+        n_slots=spec.curve_eval_slots,
+        seed=spec.seed + EVAL_SEED_OFFSET,
+        log_path=folder / "curve.csv",
+        unit="slots",
+    )
+
+
+def _read_curve(folder: Path) -> list[list[float]]:
+    """``[[training slots, average reward per slot], ...]`` from ``folder/curve.csv``."""
+    path = folder / "curve.csv"
+    if not path.is_file():
         return []
-    return [
-        [int(s), float(r.average_reward)]
-        for s, r in zip(callback.steps, callback.results, strict=True)
-    ]
+    with open(path, newline="") as f:
+        return [[int(r["slots"]), float(r["average_reward"])] for r in csv.DictReader(f)]
 
 
-def _learn(model: Any, spec: RunSpec, config: UAVConfig, *callbacks: Any) -> list[list[float]]:
-    curve = _curve_callback(spec, config)
-    chain = [c for c in (*callbacks, curve) if c is not None]
-    model.learn(spec.budget, callback=chain or None)
-    return _curve(curve)
+def _read_slots(folder: Path) -> int:
+    """The training slots a :class:`SlotCounter` wrote to ``folder/training_slots.txt``."""
+    return int((folder / "training_slots.txt").read_text())
 
 
-def d3ql_kwargs(spec: RunSpec) -> dict[str, Any]:
-    """D3QL hyperparameters: :data:`PER_SLOT_D3QL_HYPERPARAMETERS`, then the spec's."""
-    return {**PER_SLOT_D3QL_HYPERPARAMETERS, **dict(spec.hyperparameters)}
+@contextlib.contextmanager
+def _locked(folder: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``folder`` (two grid workers never train one run at once)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / ".lock", "w") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
-def _d3ql(allow_return: bool) -> Callable[[RunSpec], Any]:
-    def run(spec: RunSpec) -> tuple[Any, UAVConfig, dict[str, Any], list[list[float]]]:
+@dataclass(frozen=True)
+class Trained:
+    """A learner's trained model, its zoo run, its learning curve and the training's wall time
+    (seconds; ``nan`` when the model was trained before and loaded)."""
+
+    model: Any
+    run: ZooRun
+    curve: list[list[float]]
+    seconds: float
+
+    def record(self) -> dict[str, Any]:
+        """Record fields: zoo algorithm, model steps, training slots, training seconds."""
+        return {
+            "zoo_algo": self.run.algo,
+            "model_steps": int(self.model.num_timesteps),
+            "training_slots": _read_slots(self.run.folder),
+            "train_seconds": self.seconds,
+        }
+
+
+def _train(
+    spec: RunSpec, algo: str, context: RunContext, allow_return: bool = True, *callbacks: Any
+) -> Trained:
+    """Train the zoo run of ``spec`` (unless its model exists), with ``callbacks`` before the
+    entry's and a learning curve after them."""
+    config = spec.config().replace(allow_return=allow_return)
+    run = _zoo_run(spec, algo, context, allow_return)
+    chain = [*callbacks, *_entry_callbacks(algo), SlotCounter(run.folder / "training_slots.txt")]
+    if spec.curve_points > 0:
+        chain.append(_curve_callback(spec, config, run.folder))
+    run = dataclasses.replace(run, hyperparams={**run.hyperparams, "callback": chain})
+    with _locked(run.folder), contextlib.redirect_stdout(io.StringIO()):
+        started, trained = time.perf_counter(), not run.model_path.is_file()
+        path = train(run)
+        seconds = time.perf_counter() - started if trained else math.nan
+    return Trained(load_model(algo, path), run, _read_curve(run.folder), seconds)
+
+
+def _learner(algo: str, allow_return: bool = True) -> Callable[[RunSpec, RunContext], Result]:
+    def run(spec: RunSpec, context: RunContext) -> Result:
         config = spec.config().replace(allow_return=allow_return)
-        kwargs = d3ql_kwargs(spec)
-        model = D3QL("MlpPolicy", _train_env(config, spec.seed), seed=spec.seed, **kwargs)
-        return model, config, {"hyperparameters": repr(kwargs)}, _learn(model, spec, config)
+        trained = _train(spec, algo, context, allow_return)
+        return trained.model, config, trained.record(), trained.curve
 
     return run
 
 
-def _q_learning(spec: RunSpec) -> tuple[Any, UAVConfig, dict[str, Any], list[list[float]]]:
-    config = spec.config()
-    kwargs = {**PAPER_Q_LEARNING_HYPERPARAMETERS, **dict(spec.hyperparameters)}
-    model = QLearning("TabularPolicy", _train_env(config, spec.seed), seed=spec.seed, **kwargs)
-    return model, config, {"hyperparameters": repr(kwargs)}, _learn(model, spec, config)
+def tl_source(spec: RunSpec) -> RunSpec:
+    """The D3QL run whose experiences D3QL-TL ``spec`` transfers: same setting and seed."""
+    budget = spec.source_budget or spec.budget
+    return dataclasses.replace(spec, algorithm="d3ql", budget=budget, source_budget=0)
 
 
-def _d3ql_tl(spec: RunSpec) -> tuple[Any, UAVConfig, dict[str, Any], list[list[float]]]:
-    """D3QL-TL as in the paper's Section V-B: experience transfer of the experiences that a
-    D3QL gathered near the station while learning the same MDP (``budget`` steps) into a new
-    D3QL, which then learns for ``budget`` steps (the curve is the new learner's)."""
+def _d3ql_tl(spec: RunSpec, context: RunContext) -> Result:
+    """D3QL-TL as in the paper's Section V-A: experience transfer of the experiences that D3QL
+    gathered within :data:`TL_RADIUS` metres of the station while learning the same setting
+    (the D3QL run of :func:`tl_source`, trained first if it has no model yet) into a new D3QL
+    (seed + :data:`TL_SEED_OFFSET`), which then learns for ``budget`` slots; the budget and
+    the curve are the new learner's."""
     config = spec.config()
-    kwargs = d3ql_kwargs(spec)
-    source = D3QL("MlpPolicy", _train_env(config, spec.seed), seed=spec.seed, **kwargs)
-    source.learn(spec.budget)
-    target_seed = spec.seed + 1
-    model = D3QL("MlpPolicy", _train_env(config, target_seed), seed=target_seed, **kwargs)
-    transfer = d3ql_tl_callback([source], config, seed=target_seed)
-    extra = {"source_steps": spec.budget, "hyperparameters": repr(kwargs)}
-    return model, config, extra, _learn(model, spec, config, transfer)
+    source_spec = tl_source(spec)
+    source = _train(source_spec, "d3ql", context).run
+    transfer = TransferCallback(
+        mode="experience",
+        experiences=str(source.run_folder / "replay_buffer.pkl"),
+        selector=NearStationSelector.from_config(config, TL_RADIUS),
+        seed=spec.seed + TL_SEED_OFFSET,
+    )
+    target = dataclasses.replace(spec, seed=spec.seed + TL_SEED_OFFSET)
+    trained = _train(target, "d3ql", context, True, transfer)
+    return trained.model, config, {"source_key": source_spec.key, **trained.record()}, trained.curve
 
 
 #: The algorithm table (CSV ``algorithm`` names). Add an entry to plug in a new algorithm.
@@ -244,14 +368,15 @@ ALGORITHMS: dict[str, Algorithm] = {
         Algorithm(
             "optimum_discounted", "exact optimum (discounted, gamma)", _optimum("discounted")
         ),
-        Algorithm("q_learning", "Q-learning", _q_learning, learner=True),
-        Algorithm("d3ql", "D3QL", _d3ql(True), learner=True),
-        Algorithm("d3ql_nora", "D3QL-NoRA", _d3ql(False), learner=True),
+        Algorithm("q_learning", "Q-learning", _learner("qlearning"), learner=True),
+        Algorithm("dqn", "DQN (SB3)", _learner("dqn"), learner=True),
+        Algorithm("d3ql", "D3QL", _learner("d3ql"), learner=True),
+        Algorithm("d3ql_nora", "D3QL-NoRA", _learner("d3ql", allow_return=False), learner=True),
         Algorithm("d3ql_tl", "D3QL-TL", _d3ql_tl, learner=True),
     )
 }
 FIXED_SPEEDS = ("lowest", "middle", "highest")
-LEARNERS = ("q_learning", "d3ql", "d3ql_nora", "d3ql_tl")
+LEARNERS = ("q_learning", "dqn", "d3ql", "d3ql_nora", "d3ql_tl")
 
 
 def get_algorithm(name: str) -> Algorithm:
@@ -296,8 +421,11 @@ def policy_trace(policy: Any, config: UAVConfig, n_slots: int, seed: int) -> lis
     return rows
 
 
-def execute(spec: RunSpec) -> dict[str, Any]:
+def execute(spec: RunSpec, context: RunContext | None = None) -> dict[str, Any]:
     """Run ``spec``: train (learners), evaluate with ``envs.evaluate``, return the record.
+
+    A learner trains through its zoo entry (:class:`~sb3_d3ql.experiments.zoo_run.ZooRun`) in
+    ``context.models`` (default: a new temporary folder); a model already there is reused.
 
     The record holds the spec's fields, ``setting``, ``key``, the metrics of
     :meth:`envs.EvaluationResult.as_dict` (plus algorithm extras such as ``exact_gain``),
@@ -305,7 +433,7 @@ def execute(spec: RunSpec) -> dict[str, Any]:
     """
     algorithm = get_algorithm(spec.algorithm)
     start = time.perf_counter()
-    policy, config, extra, curve = algorithm.run(spec)
+    policy, config, extra, curve = algorithm.run(spec, context or RunContext())
     result = evaluate(policy, config, n_slots=spec.eval_slots, seed=spec.seed + EVAL_SEED_OFFSET)
     trace = policy_trace(policy, config, spec.trace_slots, spec.seed) if spec.trace_slots else []
     metrics = {k: v for k, v in result.as_dict().items() if k not in ("n_envs", "seed", "n_slots")}

@@ -1,0 +1,79 @@
+"""The reproduce runners train every learner through its zoo entry (one runner)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import envs
+from sb3_d3ql import D3QL, LearningCurveCallback
+from sb3_d3ql.experiments import runners
+from sb3_d3ql.experiments.runners import RunContext, RunSpec, execute
+
+#: A tiny budget for the decision-level entry (the shipped values otherwise).
+TINY_HP = (("buffer_size", 2000), ("learning_starts", 50), ("target_update_interval", 50))
+
+
+def test_a_sweep_run_trains_the_zoo_entry_on_its_own_setting(tmp_path):
+    spec = RunSpec("t_b", "d3ql", 0, sweep="t_b", value=45.0, budget=800, eval_slots=300,
+                   hyperparameters=TINY_HP)  # fmt: skip
+    run = runners._zoo_run(spec, "d3ql", RunContext(tmp_path))
+    entry_kwargs = runners.zoo.entry("d3ql", runners.ZOO_ENV_ID)["env_kwargs"]
+    assert run.hyperparams["env_kwargs"] == {**entry_kwargs, "t_b": 45}
+    assert run.max_slots == 800 and run.n_timesteps is None
+    nora = runners._zoo_run(spec, "d3ql", RunContext(tmp_path), allow_return=False)
+    assert nora.hyperparams["env_kwargs"]["allow_return"] is False
+    assert nora.folder != run.folder
+    # A per-slot entry has no slot budget: its budget is its model steps.
+    qlearning = runners._zoo_run(spec, "qlearning", RunContext(tmp_path))
+    assert qlearning.n_timesteps == 800 and qlearning.max_slots is None
+
+    record = execute(spec, RunContext(tmp_path))
+    assert record["zoo_algo"] == "d3ql" and 800 <= record["training_slots"] < 800 + 200
+    assert record["model_steps"] < record["training_slots"]  # decisions, not slots
+    model = D3QL.load(run.model_path)
+    # The saved model replays 15-m decisions of the setting it learned.
+    replay = model.decision_format["replay_kwargs"]
+    assert replay["segment"] == 15 and replay["config"]["t_b"] == 45
+
+
+def test_the_curve_counts_training_slots_on_a_decision_env():
+    env = envs.wrappers.make_decision_env(max_episode_steps=100)
+    model = D3QL("MlpPolicy", env, learning_starts=10**6, seed=0)
+    curve = LearningCurveCallback(envs.UAVConfig.source(), eval_freq=200, n_slots=50,
+                                  unit="slots")  # fmt: skip
+    model.learn(600, callback=curve)
+    assert curve.slots[0] == 0 and curve.steps[0] == 0
+    # One evaluation at each 200-slot mark, passed by less than one decision.
+    marks = np.array(curve.slots[1:])
+    assert len(marks) >= 3
+    assert np.all(marks >= 200 * np.arange(1, len(marks) + 1))
+    assert np.all(np.diff(marks) > 0)
+    assert curve.slots[-1] > curve.steps[-1]  # several slots per decision
+    with pytest.raises(ValueError, match="unit must be one of"):
+        LearningCurveCallback(envs.UAVConfig.source(), eval_freq=1, unit="decisions")
+
+
+def test_d3ql_tl_transfers_from_the_d3ql_run_of_its_setting_and_reuses_it(tmp_path):
+    context = RunContext(tmp_path)
+    tl = RunSpec("t_b", "d3ql_tl", 0, sweep="t_b", value=20.0, budget=400, eval_slots=200,
+                 hyperparameters=TINY_HP, source_budget=600)  # fmt: skip
+    record = execute(tl, context)
+    source = runners.tl_source(tl)
+    assert record["source_key"] == source.key and source.budget == 600
+    assert 400 <= record["training_slots"] < 600  # the target's own slots
+    # The sweep's D3QL run of that seed is the source: it is loaded, not trained again.
+    d3ql = execute(source, context)
+    assert d3ql["train_seconds"] is None and record["train_seconds"] > 0  # nan -> None
+    # The target's buffer starts with the source's experiences near the station.
+    target = runners._zoo_run(
+        runners.dataclasses.replace(tl, seed=tl.seed + runners.TL_SEED_OFFSET), "d3ql", context
+    )
+    from stable_baselines3.common.save_util import load_from_pkl
+
+    buffer = load_from_pkl(target.run_folder / "replay_buffer.pkl")
+    station = np.asarray(envs.UAVConfig.source().station) / envs.UAVConfig.source().area_size
+    first = buffer.observations[0, 0, :2]
+    assert np.hypot(*(first - station)) * envs.UAVConfig.source().area_size <= runners.TL_RADIUS
+    assert isinstance(gym.make(envs.DECISION_ENV_ID), gym.Env)
