@@ -12,8 +12,9 @@ from sb3_d3ql.cli import COMMANDS
 from sb3_d3ql.cli import main as cli_main
 from sb3_d3ql.experiments import grid, reproduce, runners
 from sb3_d3ql.experiments.presets import PRESETS, SWEEP_AXES, Preset, get_preset, sweep_config
-from sb3_d3ql.experiments.reproduce import COLUMNS, build_grid, run_experiment
+from sb3_d3ql.experiments.reproduce import build_grid, run_experiment
 from sb3_d3ql.experiments.runners import ALGORITHMS, RunSpec, execute
+from sb3_d3ql.experiments.tables import COLUMNS
 
 PNG = b"\x89PNG\r\n\x1a\n"
 TINY = Preset(
@@ -187,22 +188,20 @@ def test_cli_has_reproduce_and_rejects_bad_input(tmp_path, capsys):
     assert (tmp_path / "discount.png").read_bytes().startswith(PNG)
 
 
-def test_transfer_delegates_both_scenarios_to_the_transfer_runner(tmp_path, monkeypatch):
+def test_transfer_runs_both_scenarios_of_the_transfer_module(tmp_path, monkeypatch):
     import sb3_d3ql.experiments.transfer as transfer
 
     calls = []
-    monkeypatch.setattr(transfer, "main", lambda argv: calls.append(argv) or 0)
-    result = run_experiment("transfer", TINY.replace(transfer_args=("--quick",)), tmp_path,
-                            n_jobs=2)  # fmt: skip
-    assert [argv[argv.index("--scenario") + 1] for argv in calls] == ["1", "2"]
-    for argv in calls:
-        assert argv[0] == "--quick"
-        assert argv[argv.index("--out") + 1] == str(tmp_path / "transfer")
-        assert argv[argv.index("--jobs") + 1] == "2"
-    assert result["files"] == [tmp_path / "transfer"]
-    monkeypatch.setattr(transfer, "main", lambda argv: 1)
-    with pytest.raises(RuntimeError, match="exited with 1"):
-        run_experiment("transfer", TINY, tmp_path)
+
+    def fake(scenario, preset, out, storage, n_jobs, progress, report_only):
+        calls.append((scenario, out, n_jobs, report_only))
+        return {"records": {f"k{scenario}": {}}, "pending": [], "files": [out / f"{scenario}"]}
+
+    monkeypatch.setattr(transfer, "run_scenario", fake)
+    result = run_experiment("transfer", TINY, tmp_path, n_jobs=2, report_only=True)
+    assert calls == [(1, tmp_path, 2, True), (2, tmp_path, 2, True)]
+    assert sorted(result["records"]) == ["k1", "k2"]
+    assert result["files"] == [tmp_path / "1", tmp_path / "2"]
 
 
 def test_report_only_runs_nothing_and_lists_what_is_pending(tmp_path, monkeypatch):

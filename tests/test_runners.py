@@ -67,9 +67,7 @@ def test_d3ql_tl_transfers_from_the_d3ql_run_of_its_setting_and_reuses_it(tmp_pa
     d3ql = execute(source, context)
     assert d3ql["train_seconds"] is None and record["train_seconds"] > 0  # nan -> None
     # The target's buffer starts with the source's experiences near the station.
-    target = runners._zoo_run(
-        runners.dataclasses.replace(tl, seed=tl.seed + runners.TL_SEED_OFFSET), "d3ql", context
-    )
+    target = runners._zoo_run(tl, "d3ql", context)
     from stable_baselines3.common.save_util import load_from_pkl
 
     buffer = load_from_pkl(target.run_folder / "replay_buffer.pkl")

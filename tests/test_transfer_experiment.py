@@ -1,41 +1,85 @@
-"""End to end: ``sb3-d3ql transfer --quick`` writes its curves, plot and metric table."""
+"""Fig. 11 (``sb3-d3ql transfer``): every scheme is a grid run of the zoo entry, from the
+Fig. 6a D3QL run of the same seed on M_S; the metrics compare each scheme with D3QL."""
 
 from __future__ import annotations
 
-import csv
+import math
 
+import pandas as pd
+import pytest
+
+import envs
 from sb3_d3ql.cli import main
-from sb3_d3ql.experiments.transfer import SCENARIOS, d3ql_hyperparameters
+from sb3_d3ql.experiments import runners, transfer
+from sb3_d3ql.experiments.presets import PRESETS
+from sb3_d3ql.experiments.reproduce import run_experiment
+
+QUICK = PRESETS["quick"]
 
 
-def test_quick_scenario_2_writes_its_files(tmp_path):
-    out = tmp_path / "tl"
-    assert (
-        main(["transfer", "--scenario", "2", "--quick", "--out", str(out), "--gamma", "0.8"]) == 0
-    )
-    with (out / "scenario2_curves.csv").open() as f:
-        rows = list(csv.DictReader(f))
-    names = {r["variant"] for r in rows}
-    assert names == {"no transfer", "ET-100", "PT", "hybrid-100"}  # quick: a tenth of 1000
-    assert (out / "scenario2_curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    table = (out / "scenario2_metrics.md").read_text()
-    assert all(f"| {name} |" in table for name in names)
-    # Policy transfer starts from the source's greedy policy: PT and hybrid share step 0.
-    start = {r["variant"]: r["average_reward"] for r in rows if r["timesteps"] == "0"}
-    assert start["PT"] == start["hybrid-100"]
-    source_files = sorted(p.name for p in out.glob("source_seed0*"))
-    assert source_files == [
-        "source_seed0.json",
-        "source_seed0.zip",
-        "source_seed0_eval.json",
-        "source_seed0_experiences.npz",
+def test_quick_scenario_2_reuses_the_fig_6a_source_and_writes_its_files(tmp_path, monkeypatch):
+    run_experiment("convergence", QUICK, tmp_path, algorithms=["d3ql"], progress=False)
+    trained = []
+    real = runners.train
+
+    def train(run):
+        if not run.model_path.is_file():
+            trained.append(run.folder)
+        return real(run)
+
+    monkeypatch.setattr(runners, "train", train)
+    assert main(["transfer", "--scenario", "2", "--out", str(tmp_path), "--no-progress"]) == 0
+    runs = pd.read_csv(tmp_path / "transfer2.csv")
+    assert len(runs) == len(transfer.SCHEMES) * len(QUICK.seeds)
+    assert set(runs["setting"]) == {"M_T2"} and set(runs["scenario"]) == {"M_T2"}
+    # The source (Fig. 6a's D3QL on M_S, seed 0) is loaded, not trained: one training per scheme.
+    assert len(trained) == len(set(trained)) == len(transfer.SCHEMES)
+    curves = pd.read_csv(tmp_path / "transfer2_curves.csv")
+    start = curves[curves["point"] == 0].set_index("algorithm")["average_reward"]
+    # PT and hybrid start from the source's Q-network: the source's greedy policy on M_T2.
+    source = runners.load_model("d3ql", next(tmp_path.glob("models/*/d3ql/*/*.zip")))
+    spec = transfer.build_grid(2, QUICK)["PT"][0]
+    target = envs.UAVConfig.scenario("M_T2")
+    seed = spec.seed + runners.EVAL_SEED_OFFSET
+    expected = envs.evaluate(source, target, QUICK.curve_eval_slots, seed=seed).average_reward
+    assert start["PT"] == pytest.approx(expected) and start["hybrid-50"] == pytest.approx(expected)
+    assert (tmp_path / "fig11_transfer2.png").read_bytes()[:4] == b"\x89PNG"
+    table = (tmp_path / "transfer2.md").read_text()
+    assert all(f"| {name} | 1 |" in table for name, _, _ in transfer.SCHEMES)
+    # A rerun recomputes nothing.
+    trained.clear()
+    assert main(["transfer", "--scenario", "2", "--out", str(tmp_path), "--no-progress"]) == 0
+    assert trained == []
+
+
+def test_scheme_metrics_compare_each_seed_with_d3ql_of_that_seed():
+    def record(scheme, seed, values):
+        return {
+            "scheme": scheme,
+            "seed": seed,
+            "curve": [[100 * i, v] for i, v in enumerate(values)],
+        }
+
+    records = [
+        record("D3QL", 0, [0.1, 0.2, 0.3, 0.4, 0.5]),
+        record("D3QL", 1, [0.0, 0.0, 0.1, 0.1, 0.1]),
+        record("PT", 0, [0.5, 0.5, 0.6, 0.6, 0.6]),
+        record("PT", 1, [0.2, 0.3, 0.3, 0.3, 0.3]),
     ]
+    metrics = transfer.scheme_metrics(records, optimum=0.6).set_index(["scheme", "seed"])
+    assert metrics.loc[("PT", 0), "jump_start"] == pytest.approx(0.4)
+    assert metrics.loc[("PT", 1), "jump_start"] == pytest.approx(0.2)
+    assert metrics.loc[("PT", 0), "asymptotic_gain"] == pytest.approx(0.6 - 0.4)
+    assert metrics.loc[("PT", 0), "final_ratio"] == pytest.approx(1.0)
+    # Threshold 0.9 x 0.6 = 0.54: PT seed 0 reaches it at 200 slots, D3QL never.
+    assert metrics.loc[("PT", 0), "slots_to_threshold"] == 200
+    assert math.isinf(metrics.loc[("D3QL", 0), "slots_to_threshold"])
+    table = transfer.markdown(1, metrics.reset_index(), 0.6, [])
+    assert "| PT | 2 |" in table and "1/2 reach it, median 200" in table
 
 
-def test_hyperparameters_default_to_the_paper_and_accept_overrides():
-    defaults = d3ql_hyperparameters()
-    params = d3ql_hyperparameters({"gamma": 0.5, "batch_size": None})
-    assert defaults["gamma"] != 0.5 and params["gamma"] == 0.5  # an override applies
-    assert params.get("batch_size") == defaults.get("batch_size")  # None keeps the default
-    assert d3ql_hyperparameters({"batch_size": 64})["batch_size"] == 64
-    assert set(SCENARIOS) == {1, 2}
+def test_bad_scenarios_are_refused():
+    with pytest.raises(ValueError, match=r"scenario must be one of \[1, 2\]"):
+        transfer.build_grid(3, QUICK)
+    with pytest.raises(SystemExit):
+        main(["transfer", "--scenario", "3"])

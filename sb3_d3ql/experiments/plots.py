@@ -75,7 +75,12 @@ def t_quantile(dof: pd.Series) -> np.ndarray:
     return np.where(dof > 30, 1.96, table[np.clip(dof, 1, 30) - 1])
 
 
-def plot_convergence(curves: pd.DataFrame, runs: pd.DataFrame, path: Path) -> Path:
+def plot_convergence(
+    curves: pd.DataFrame,
+    runs: pd.DataFrame,
+    path: Path,
+    title: str = "Fig. 6a: convergence on $M_S$",
+) -> Path:
     """Fig. 6a: average reward vs training slots, mean and 95% confidence band over seeds
     (Student t), with the exact optimum, the exact NoRA optimum and the best fixed speed as
     horizontal lines.
@@ -106,7 +111,7 @@ def plot_convergence(curves: pd.DataFrame, runs: pd.DataFrame, path: Path) -> Pa
     _reference_lines(ax, runs)
     ax.set_xlabel("training slots")
     ax.set_ylabel(METRICS["average_reward"])
-    ax.set_title("Fig. 6a: convergence on $M_S$ (mean, 95% band over seeds)")
+    ax.set_title(f"{title} (mean, 95% band over seeds)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
     return save(fig, path)

@@ -76,8 +76,11 @@ class Preset:
     :param sweep_seeds: seeds of the sweeps' learner runs (default ``seeds``).
     :param hyperparameters: per-algorithm overrides of the learners' hyperparameters
         (e.g. a shorter ``learning_starts`` for a tiny budget).
-    :param transfer_args: extra arguments of ``sb3-d3ql transfer`` (Fig. 11); the seeds and
-        the output directory are added.
+    :param transfer_train_steps: training slots of each learner of Fig. 11 on its target
+        (the paper: 5e4); the source is the Fig. 6a D3QL run of ``train_steps`` slots.
+    :param transfer_curve_points: evaluations along each Fig. 11 curve, slot 0 included.
+    :param experience_scale: factor of the paper's experience counts in Fig. 11 (a small
+        source gathers few experiences near the station).
     """
 
     name: str
@@ -93,10 +96,19 @@ class Preset:
     sweep_tl_train_steps: int | None = None
     sweep_seeds: tuple[int, ...] | None = None
     hyperparameters: dict[str, dict[str, Any]] = field(default_factory=dict)
-    transfer_args: tuple[str, ...] = ()
+    transfer_train_steps: int = 50_000
+    transfer_curve_points: int = 11
+    experience_scale: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("train_steps", "eval_slots", "curve_points", "curve_eval_slots"):
+        for name in (
+            "train_steps",
+            "eval_slots",
+            "curve_points",
+            "curve_eval_slots",
+            "transfer_train_steps",
+            "transfer_curve_points",
+        ):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"Preset.{name} must be an integer >= 1, got {value!r}")
@@ -148,7 +160,9 @@ PRESETS: dict[str, Preset] = {
         hyperparameters={
             "d3ql": {"learning_starts": 500, "target_update_interval": 500, "buffer_size": 10_000},
         },
-        transfer_args=("--quick",),
+        transfer_train_steps=600,
+        transfer_curve_points=3,
+        experience_scale=0.01,
     ),
     # Seeds 10-14 were never used to choose a hyperparameter (the zoo entries were chosen on
     # seeds 0-4). D3QL-TL learns the sweeps for 7.5e4 slots, the budget after which the

@@ -12,7 +12,8 @@ figure and ``OUT/<name>.md``, a summary table):
   and the exact optimum;
 - ``discount``: the exact gamma-discounted optimum scored by average reward, against the
   average-reward optimum and the lowest speed (why gamma = 0.9 cannot reach the optimum);
-- ``transfer`` (Fig. 11): delegates to ``sb3-d3ql transfer``;
+- ``transfer`` (Fig. 11): both scenarios of ``sb3-d3ql transfer``
+  (:mod:`sb3_d3ql.experiments.transfer`);
 - ``all``: every one of them.
 
 Runs are the points of an Optuna grid (:mod:`sb3_d3ql.experiments.grid`): reruns skip the
@@ -30,7 +31,6 @@ from typing import Any
 
 import pandas as pd
 
-from sb3_d3ql.common.files import atomic_write_text
 from sb3_d3ql.experiments import plots, transfer
 from sb3_d3ql.experiments.grid import collect, default_storage, run_grid
 from sb3_d3ql.experiments.presets import PRESETS, SWEEP_AXES, Preset, get_preset
@@ -41,6 +41,7 @@ from sb3_d3ql.experiments.runners import (
     RunSpec,
     get_algorithm,
 )
+from sb3_d3ql.experiments.tables import runs_table, save_csv, summary_table, write_text
 
 #: Discount factors of the ``discount`` experiment (the paper uses 0.9).
 DISCOUNTS = (0.9, 0.95, 0.99, 0.995, 0.999)
@@ -49,13 +50,6 @@ SWEEP_LEARNERS = ("d3ql", "d3ql_tl")
 #: Exact references of the convergence plot and the sweeps.
 OPTIMA = ("optimum", "optimum_nora")
 EXPERIMENTS = ("convergence", "policy", *SWEEP_AXES, "discount", "transfer")
-#: Columns of the per-run CSV files, in order.
-COLUMNS = (
-    "experiment", "setting", "sweep", "value", "algorithm", "seed",
-    "average_reward", "throughput", "energy_per_slot", "voluntary_returns", "forced_returns",
-    "mean_energy_at_return", "exact_gain", "budget", "training_slots", "eval_slots",
-    "train_seconds", "wall_time_s", "key",
-)  # fmt: skip
 
 
 # ---------------------------------------------------------------------- grids
@@ -75,7 +69,7 @@ def _convergence_run(preset: Preset, algorithm: str, seed: int) -> RunSpec:
 def build_grid(
     experiment: str, preset: Preset, algorithms: Sequence[str] | None = None
 ) -> list[RunSpec]:
-    """The runs of one experiment (``transfer`` has none here: it is delegated).
+    """The runs of one experiment (``transfer``: :func:`.transfer.build_grid`).
 
     :param algorithms: restrict to these algorithm names (default: the experiment's own);
         ``ValueError`` naming the accepted ones for a name not in :data:`ALGORITHMS`.
@@ -128,51 +122,6 @@ def build_grid(
 
 
 # ---------------------------------------------------------------------- outputs
-def write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (:func:`~sb3_d3ql.common.files.atomic_write_text`)."""
-    atomic_write_text(path, text)
-
-
-def runs_table(records: Sequence[dict[str, Any]]) -> pd.DataFrame:
-    """One row per run with :data:`COLUMNS` (missing metrics are empty)."""
-    frame = pd.DataFrame([{c: r.get(c) for c in COLUMNS} for r in records], columns=COLUMNS)
-    return frame.sort_values(["sweep", "value", "algorithm", "seed"], na_position="first",
-                             kind="stable").reset_index(drop=True)  # fmt: skip
-
-
-def summary_table(runs: pd.DataFrame) -> str:
-    """Markdown table: mean (min-max over seeds) of each metric per setting and algorithm;
-    ``exact gain`` is the solver's exact average reward per slot of the policy (solver rows)."""
-    lines = [
-        "| setting | algorithm | runs | avg reward/slot | throughput (pkt/slot) | "
-        "energy (units/slot) | returns (vol./forced) | budget (slots) | exact gain |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    runs = runs.copy()
-    runs["_order"] = runs["value"].fillna(-1.0)
-    for (_, setting, algorithm), g in runs.groupby(["_order", "setting", "algorithm"], sort=True):
-
-        def cell(metric: str, g: pd.DataFrame = g) -> str:
-            values = g[metric].astype(float)
-            if len(values) == 1:
-                return f"{values.iloc[0]:.4f}"
-            return f"{values.mean():.4f} ({values.min():.3f}..{values.max():.3f})"
-
-        gains = g["exact_gain"].dropna().astype(float)
-        gain = f"{gains.mean():.4f}" if len(gains) else ""
-        lines.append(
-            f"| {setting} | {plots.label(algorithm)} | {len(g)} | {cell('average_reward')} | "
-            f"{cell('throughput')} | {cell('energy_per_slot')} | "
-            f"{g['voluntary_returns'].mean():.0f}/{g['forced_returns'].mean():.0f} | "
-            f"{int(g['budget'].max())} | {gain} |"
-        )
-    return "\n".join(lines) + "\n"
-
-
-def _save_csv(frame: pd.DataFrame, path: Path) -> None:
-    write_text(path, frame.to_csv(index=False))
-
-
 def write_outputs(
     experiment: str, records: Sequence[dict[str, Any]], out: Path, notes: Sequence[str] = ()
 ) -> list[Path]:
@@ -180,7 +129,7 @@ def write_outputs(
     out = Path(out)
     runs = runs_table(records)
     written = [out / f"{experiment}.csv"]
-    _save_csv(runs, written[0])
+    save_csv(runs, written[0])
     if experiment == "convergence":
         curves = pd.DataFrame(
             [{"algorithm": r["algorithm"], "seed": r["seed"], "point": point, "slots": slots,
@@ -188,7 +137,7 @@ def write_outputs(
              for r in records for point, (slots, reward) in enumerate(r.get("curve") or [])],
             columns=["algorithm", "seed", "point", "slots", "average_reward", "key"],
         )  # fmt: skip
-        _save_csv(curves, out / "convergence_curves.csv")
+        save_csv(curves, out / "convergence_curves.csv")
         written.append(out / "convergence_curves.csv")
         if len(curves) or len(runs):
             written.append(plots.plot_convergence(curves, runs, out / "fig6a_convergence.png"))
@@ -196,7 +145,7 @@ def write_outputs(
         trace = pd.DataFrame(
             [{"algorithm": r["algorithm"], **row} for r in records for row in r.get("trace") or []]
         )
-        _save_csv(trace, out / "policy_trace.csv")
+        save_csv(trace, out / "policy_trace.csv")
         written.append(out / "policy_trace.csv")
         if len(trace):
             written.append(plots.plot_policy(trace, out / "fig6b_policy.png"))
@@ -233,9 +182,7 @@ def run_experiment(
     """
     out = Path(out)
     if experiment == "transfer":
-        if report_only:
-            return {"records": {}, "pending": [], "files": []}
-        return _transfer(preset, out, n_jobs)
+        return _transfer(preset, out, storage, n_jobs, progress, report_only)
     specs = build_grid(experiment, preset, algorithms)
     if report_only:
         records = collect(specs, out, storage or default_storage(out), experiment)
@@ -252,16 +199,24 @@ def run_experiment(
     return {"records": records, "pending": pending, "files": files}
 
 
-def _transfer(preset: Preset, out: Path, n_jobs: int = 1) -> dict[str, Any]:
-    """Fig. 11: ``sb3-d3ql transfer`` for both scenarios, into ``OUT/transfer``."""
-    target = Path(out) / "transfer"
-    for scenario in (1, 2):
-        argv = [*preset.transfer_args, "--scenario", str(scenario), "--out", str(target),
-                "--seeds", *map(str, preset.seeds), "--jobs", str(n_jobs)]  # fmt: skip
-        code = transfer.main(argv)
-        if code:
-            raise RuntimeError(f"sb3-d3ql transfer {' '.join(argv)} exited with {code}")
-    return {"records": {}, "pending": [], "files": [target]}
+def _transfer(
+    preset: Preset,
+    out: Path,
+    storage: str | None,
+    n_jobs: int,
+    progress: bool,
+    report_only: bool,
+) -> dict[str, Any]:
+    """Fig. 11: both scenarios of :mod:`sb3_d3ql.experiments.transfer`, in ``out``."""
+    results = [
+        transfer.run_scenario(k, preset, out, storage, n_jobs, progress, report_only)
+        for k in sorted(transfer.SCENARIOS)
+    ]
+    return {
+        "records": {k: v for r in results for k, v in r["records"].items()},
+        "pending": [k for r in results for k in r["pending"]],
+        "files": [f for r in results for f in r["files"]],
+    }
 
 
 def main(argv: list[str]) -> int:

@@ -48,15 +48,17 @@ EVAL_SEED_OFFSET = 10_000
 ZOO_ENV_ID = "UAVDataCollection-v0"
 #: Radius (metres) around the station of the experiences D3QL-TL transfers.
 TL_RADIUS = 20.0
-#: D3QL-TL's learner seed is offset from its source's (the D3QL run of the same seed).
-TL_SEED_OFFSET = 100
+#: Zoo overrides of every transfer learner: it trains from its first step (Algorithm 2 of the
+#: paper), on the transferred experiences or from the transferred Q-network.
+TL_OVERRIDES: dict[str, Any] = {"learning_starts": 0}
 
 
 @dataclass(frozen=True)
 class RunSpec:
     """One point of a grid; everything that changes the result is part of :attr:`key`.
 
-    :param experiment: ``"convergence"``, ``"policy"``, a sweep name or ``"discount"``.
+    :param experiment: ``"convergence"``, ``"policy"``, a sweep name, ``"discount"`` or
+        ``"transfer1"``/``"transfer2"``.
     :param algorithm: a key of :data:`ALGORITHMS`.
     :param seed: training seed (the evaluation episode uses ``seed + EVAL_SEED_OFFSET``).
     :param sweep: the swept parameter (``"t_b"``, ``"v_r"``, ``"p3"``, ``"E"``) or ``None``
@@ -68,8 +70,10 @@ class RunSpec:
     :param curve_eval_slots: slots of each learning-curve evaluation.
     :param trace_slots: slots of the recorded energy trace (0: none).
     :param hyperparameters: overrides of the learner's zoo entry, as sorted items.
-    :param source_budget: D3QL-TL only: training slots of its source, the D3QL run of the
-        same setting and seed (``0``: ``budget``).
+    :param source_budget: transfer learners only: training slots of the source, a D3QL run
+        of the same seed (D3QL-TL: of the same setting; ``tl_*``: of ``M_S``). ``0``: ``budget``.
+    :param scenario: the scenario swept or learned (``"M_S"``, ``"M_T1"``, ``"M_T2"``).
+    :param n_experiences: ``tl_experience``/``tl_hybrid``: experiences transferred.
     """
 
     experiment: str
@@ -84,15 +88,18 @@ class RunSpec:
     trace_slots: int = 0
     hyperparameters: tuple[tuple[str, Any], ...] = ()
     source_budget: int = 0
+    scenario: str = "M_S"
+    n_experiences: int = 0
 
     @property
     def setting(self) -> str:
-        """Human-readable setting, e.g. ``"M_S"``, ``"t_b=5"``, ``"gamma=0.9"``."""
+        """Human-readable setting, e.g. ``"M_S"``, ``"t_b=5"``, ``"gamma=0.9"``, ``"M_T1"``."""
+        prefix = "" if self.scenario == "M_S" else self.scenario
         if self.sweep is not None:
-            return f"{self.sweep}={self.value:g}"
+            return f"{prefix}{':' if prefix else ''}{self.sweep}={self.value:g}"
         if self.value is not None:
             return f"gamma={self.value:g}"
-        return "M_S"
+        return prefix or "M_S"
 
     @property
     def key(self) -> str:
@@ -105,28 +112,28 @@ class RunSpec:
             parts.append(f"trace{self.trace_slots}")
         if self.hyperparameters:
             parts.append("hp" + ",".join(f"{k}={v}" for k, v in self.hyperparameters))
-        if self.source_budget:
-            parts.append(f"source{self.source_budget}")
-        return "|".join(parts)
+        return "|".join(parts + self._transfer_parts())
 
     @property
     def train_key(self) -> str:
         """Identity of the training: :attr:`key` without the experiment and the evaluation
-        fields, so runs that differ only in how they are scored share one trained model."""
+        fields (a learning curve is evaluated on other envs and does not change training), so
+        runs that differ only in how they are scored share one trained model."""
         parts = [self.setting, self.algorithm, f"seed{self.seed}", f"slots{self.budget}"]
-        if self.curve_points:
-            parts.append(f"curve{self.curve_points}x{self.curve_eval_slots}")
         if self.hyperparameters:
             parts.append("hp" + ",".join(f"{k}={v}" for k, v in self.hyperparameters))
-        if self.source_budget:
-            parts.append(f"source{self.source_budget}")
-        return "|".join(parts)
+        return "|".join(parts + self._transfer_parts())
+
+    def _transfer_parts(self) -> list[str]:
+        parts = [f"source{self.source_budget}"] if self.source_budget else []
+        return parts + ([f"n{self.n_experiences}"] if self.n_experiences else [])
 
     def config(self) -> UAVConfig:
-        """The scenario of this run (``M_S`` or a sweep point)."""
+        """The scenario of this run (:attr:`scenario`, at a sweep point if any)."""
+        base = UAVConfig.scenario(self.scenario)
         if self.sweep is None:
-            return UAVConfig.source()
-        return sweep_config(self.sweep, float(self.value))
+            return base
+        return sweep_config(self.sweep, float(self.value), base)
 
     def config_overrides(self) -> dict[str, Any]:
         """The fields in which :meth:`config` differs from ``M_S`` (env kwargs of the zoo id)."""
@@ -240,23 +247,26 @@ def _entry_callbacks(algo: str) -> list[Any]:
 
 def _curve_callback(spec: RunSpec, config: UAVConfig, folder: Path) -> LearningCurveCallback:
     """``LearningCurveCallback`` with ``spec.curve_points`` evaluations, every
-    ``budget / (curve_points - 1)`` training slots from slot 0; the curve is kept in
-    ``folder/curve.csv``."""
+    ``budget / (curve_points - 1)`` training slots from slot 0, kept in a CSV in ``folder``."""
     every = max(1, spec.budget // max(1, spec.curve_points - 1))
     return LearningCurveCallback(
         config,
         eval_freq=every,
         n_slots=spec.curve_eval_slots,
         seed=spec.seed + EVAL_SEED_OFFSET,
-        log_path=folder / "curve.csv",
+        log_path=_curve_path(spec, folder),
         unit="slots",
     )
 
 
-def _read_curve(folder: Path) -> list[list[float]]:
-    """``[[training slots, average reward per slot], ...]`` from ``folder/curve.csv``."""
-    path = folder / "curve.csv"
-    if not path.is_file():
+def _curve_path(spec: RunSpec, folder: Path) -> Path:
+    return folder / f"curve{spec.curve_points}x{spec.curve_eval_slots}.csv"
+
+
+def _read_curve(spec: RunSpec, folder: Path) -> list[list[float]]:
+    """``[[training slots, average reward per slot], ...]`` of the spec's learning curve."""
+    path = _curve_path(spec, folder)
+    if not spec.curve_points or not path.is_file():
         return []
     with open(path, newline="") as f:
         return [[int(r["slots"]), float(r["average_reward"])] for r in csv.DictReader(f)]
@@ -300,21 +310,29 @@ class Trained:
 
 
 def _train(
-    spec: RunSpec, algo: str, context: RunContext, allow_return: bool = True, *callbacks: Any
+    spec: RunSpec,
+    algo: str,
+    context: RunContext,
+    allow_return: bool = True,
+    callbacks: tuple[Any, ...] = (),
+    overrides: dict[str, Any] | None = None,
 ) -> Trained:
     """Train the zoo run of ``spec`` (unless its model exists), with ``callbacks`` before the
-    entry's and a learning curve after them."""
+    entry's and a learning curve after them; ``overrides`` are more zoo hyperparameters."""
     config = spec.config().replace(allow_return=allow_return)
-    run = _zoo_run(spec, algo, context, allow_return)
+    run = _zoo_run(spec, algo, context, allow_return, **(overrides or {}))
     chain = [*callbacks, *_entry_callbacks(algo), SlotCounter(run.folder / "training_slots.txt")]
     if spec.curve_points > 0:
         chain.append(_curve_callback(spec, config, run.folder))
     run = dataclasses.replace(run, hyperparams={**run.hyperparams, "callback": chain})
     with _locked(run.folder), contextlib.redirect_stdout(io.StringIO()):
+        if spec.curve_points and not _curve_path(spec, run.folder).is_file():
+            # Trained before without this curve: train again (the same model) to record it.
+            run.model_path.unlink(missing_ok=True)
         started, trained = time.perf_counter(), not run.model_path.is_file()
         path = train(run)
         seconds = time.perf_counter() - started if trained else math.nan
-    return Trained(load_model(algo, path), run, _read_curve(run.folder), seconds)
+    return Trained(load_model(algo, path), run, _read_curve(spec, run.folder), seconds)
 
 
 def _learner(algo: str, allow_return: bool = True) -> Callable[[RunSpec, RunContext], Result]:
@@ -336,20 +354,47 @@ def _d3ql_tl(spec: RunSpec, context: RunContext) -> Result:
     """D3QL-TL as in the paper's Section V-A: experience transfer of the experiences that D3QL
     gathered within :data:`TL_RADIUS` metres of the station while learning the same setting
     (the D3QL run of :func:`tl_source`, trained first if it has no model yet) into a new D3QL
-    (seed + :data:`TL_SEED_OFFSET`), which then learns for ``budget`` slots; the budget and
-    the curve are the new learner's."""
-    config = spec.config()
-    source_spec = tl_source(spec)
-    source = _train(source_spec, "d3ql", context).run
-    transfer = TransferCallback(
-        mode="experience",
-        experiences=str(source.run_folder / "replay_buffer.pkl"),
-        selector=NearStationSelector.from_config(config, TL_RADIUS),
-        seed=spec.seed + TL_SEED_OFFSET,
+    of the same seed (:data:`TL_OVERRIDES`), which then learns for ``budget`` slots; the
+    budget and the curve are the new learner's."""
+    return _transfer_run(spec, context, tl_source(spec), "experience")
+
+
+def transfer_source(spec: RunSpec) -> RunSpec:
+    """The source of a ``tl_*`` spec (Fig. 11): the D3QL run on ``M_S`` of the same seed for
+    ``source_budget`` slots (the model of Fig. 6a's D3QL run of that seed, if it exists)."""
+    return RunSpec(
+        "convergence",
+        "d3ql",
+        spec.seed,
+        budget=spec.source_budget or spec.budget,
+        hyperparameters=spec.hyperparameters,
     )
-    target = dataclasses.replace(spec, seed=spec.seed + TL_SEED_OFFSET)
-    trained = _train(target, "d3ql", context, True, transfer)
-    return trained.model, config, {"source_key": source_spec.key, **trained.record()}, trained.curve
+
+
+def _scheme(mode: str) -> Callable[[RunSpec, RunContext], Result]:
+    def run(spec: RunSpec, context: RunContext) -> Result:
+        return _transfer_run(spec, context, transfer_source(spec), mode)
+
+    return run
+
+
+def _transfer_run(spec: RunSpec, context: RunContext, source_spec: RunSpec, mode: str) -> Result:
+    """Train ``source_spec`` (unless done), then a new D3QL on ``spec``'s setting that starts
+    with a transfer of ``mode`` from it (experiences within :data:`TL_RADIUS` m of the
+    station, ``spec.n_experiences`` of them if set, else all). The new D3QL has the seed of
+    D3QL from scratch (the same initial network and packet arrivals): only the transfer
+    differs."""
+    source = _train(source_spec, "d3ql", context).run
+    kwargs: dict[str, Any] = {"mode": mode, "seed": spec.seed}
+    if mode != "experience":
+        kwargs["source"] = str(source.model_path)
+    if mode != "policy":
+        kwargs["experiences"] = str(source.run_folder / "replay_buffer.pkl")
+        kwargs["n_experiences"] = spec.n_experiences or None
+        kwargs["selector"] = NearStationSelector.from_config(source_spec.config(), TL_RADIUS)
+    trained = _train(spec, "d3ql", context, True, (TransferCallback(**kwargs),), TL_OVERRIDES)
+    extra = {"source_key": source_spec.key, **trained.record()}
+    return trained.model, spec.config(), extra, trained.curve
 
 
 #: The algorithm table (CSV ``algorithm`` names). Add an entry to plug in a new algorithm.
@@ -373,6 +418,9 @@ ALGORITHMS: dict[str, Algorithm] = {
         Algorithm("d3ql", "D3QL", _learner("d3ql"), learner=True),
         Algorithm("d3ql_nora", "D3QL-NoRA", _learner("d3ql", allow_return=False), learner=True),
         Algorithm("d3ql_tl", "D3QL-TL", _d3ql_tl, learner=True),
+        Algorithm("tl_experience", "ET", _scheme("experience"), learner=True),
+        Algorithm("tl_policy", "PT", _scheme("policy"), learner=True),
+        Algorithm("tl_hybrid", "hybrid", _scheme("hybrid"), learner=True),
     )
 }
 FIXED_SPEEDS = ("lowest", "middle", "highest")
@@ -442,9 +490,11 @@ def execute(spec: RunSpec, context: RunContext | None = None) -> dict[str, Any]:
         "key": spec.key,
         "experiment": spec.experiment,
         "setting": spec.setting,
+        "scenario": spec.scenario,
         "sweep": spec.sweep,
         "value": spec.value,
         "algorithm": spec.algorithm,
+        "n_experiences": spec.n_experiences,
         "seed": spec.seed,
         "budget": spec.budget,
         "eval_slots": spec.eval_slots,

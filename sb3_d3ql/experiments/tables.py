@@ -1,0 +1,66 @@
+"""The tables of the evaluation: one row per run (CSV) and the Markdown summary per setting."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from sb3_d3ql.common.files import atomic_write_text
+from sb3_d3ql.experiments import plots
+
+#: Columns of the per-run CSV files, in order.
+COLUMNS = (
+    "experiment", "setting", "scenario", "sweep", "value", "algorithm", "n_experiences", "seed",
+    "average_reward", "throughput", "energy_per_slot", "voluntary_returns", "forced_returns",
+    "mean_energy_at_return", "exact_gain", "budget", "training_slots", "eval_slots",
+    "train_seconds", "wall_time_s", "key",
+)  # fmt: skip
+
+
+def write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (:func:`~sb3_d3ql.common.files.atomic_write_text`)."""
+    atomic_write_text(path, text)
+
+
+def runs_table(records: Sequence[dict[str, Any]]) -> pd.DataFrame:
+    """One row per run with :data:`COLUMNS` (missing metrics are empty)."""
+    frame = pd.DataFrame([{c: r.get(c) for c in COLUMNS} for r in records], columns=COLUMNS)
+    return frame.sort_values(["sweep", "value", "algorithm", "seed"], na_position="first",
+                             kind="stable").reset_index(drop=True)  # fmt: skip
+
+
+def summary_table(runs: pd.DataFrame) -> str:
+    """Markdown table: mean (min-max over seeds) of each metric per setting and algorithm;
+    ``exact gain`` is the solver's exact average reward per slot of the policy (solver rows)."""
+    lines = [
+        "| setting | algorithm | runs | avg reward/slot | throughput (pkt/slot) | "
+        "energy (units/slot) | returns (vol./forced) | budget (slots) | exact gain |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    runs = runs.copy()
+    runs["_order"] = runs["value"].fillna(-1.0)
+    for (_, setting, algorithm), g in runs.groupby(["_order", "setting", "algorithm"], sort=True):
+
+        def cell(metric: str, g: pd.DataFrame = g) -> str:
+            values = g[metric].astype(float)
+            if len(values) == 1:
+                return f"{values.iloc[0]:.4f}"
+            return f"{values.mean():.4f} ({values.min():.3f}..{values.max():.3f})"
+
+        gains = g["exact_gain"].dropna().astype(float)
+        gain = f"{gains.mean():.4f}" if len(gains) else ""
+        lines.append(
+            f"| {setting} | {plots.label(algorithm)} | {len(g)} | {cell('average_reward')} | "
+            f"{cell('throughput')} | {cell('energy_per_slot')} | "
+            f"{g['voluntary_returns'].mean():.0f}/{g['forced_returns'].mean():.0f} | "
+            f"{int(g['budget'].max())} | {gain} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def save_csv(frame: pd.DataFrame, path: Path) -> None:
+    """Write ``frame`` as CSV (no index) to ``path`` atomically."""
+    write_text(path, frame.to_csv(index=False))
