@@ -4,8 +4,9 @@ Each trial samples D3QL's settings around the shipped entry (:func:`sample`), tr
 one runner (:mod:`sb3_d3ql.experiments.zoo_run`, one torch thread) on each ``--seeds`` seed for
 ``--max-slots`` training slots, scores the final model per slot over ``--eval-slots`` slots from
 ``s = 0, e = E``, and returns the mean ratio to ``envs.solve``'s gain over the seeds. After each
-seed the running mean is reported to the pruner (Optuna's ``MedianPruner``), so a trial whose
-first seed is well below the other trials' stops there. TPE sampler; the study lives in an
+seed the running mean is reported to the pruner (Optuna's ``PercentilePruner``: a trial whose
+first seed is in the bottom ``--prune-percentile`` percent of the other trials' stops there;
+50 is the median pruner). TPE sampler; the study lives in an
 Optuna storage (default: SQLite in ``--out``), so it resumes, and ``--workers`` processes share
 it. The best trial's overrides are printed in the zoo's YAML terms.
 
@@ -172,7 +173,9 @@ def work(args: argparse.Namespace, n_trials: int) -> None:
         study_name=args.study_name,
         storage=args.storage,
         sampler=optuna.samplers.TPESampler(n_startup_trials=10, multivariate=True),
-        pruner=optuna.pruners.MedianPruner(n_startup_trials=10, n_warmup_steps=0),
+        pruner=optuna.pruners.PercentilePruner(
+            args.prune_percentile, n_startup_trials=10, n_warmup_steps=0
+        ),
     )
     optimum = envs.solve(envs.UAVConfig.source()).gain
 
@@ -197,12 +200,23 @@ def main() -> None:
     parser.add_argument("--storage", default=None, help="default: sqlite:///<out>/study.db")
     parser.add_argument("--study-name", default="d3ql_uav_ratio")
     parser.add_argument("--import-csv", type=Path, default=None, help="start from a trials.csv")
+    parser.add_argument(
+        "--prune-percentile",
+        type=float,
+        default=25.0,
+        help="prune a trial whose first seed is below this percentile of the others (0-100)",
+    )
     args = parser.parse_args()
+    if not 0.0 <= args.prune_percentile <= 100.0:
+        parser.error(f"--prune-percentile must be in [0, 100], got {args.prune_percentile}")
     args.out.mkdir(parents=True, exist_ok=True)
     args.storage = args.storage or f"sqlite:///{(args.out / 'study.db').resolve()}"
     study = optuna.create_study(
         study_name=args.study_name, storage=args.storage, direction="maximize", load_if_exists=True
     )
+    # One tune.py drives a study at a time: trials left RUNNING were interrupted.
+    for trial in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+        study._storage.set_trial_state_values(trial._trial_id, optuna.trial.TrialState.FAIL)
     if not study.trials and args.import_csv is not None:
         print(f"imported {import_csv(study, args.import_csv, args.seeds)} trials")
     elif not study.trials:
