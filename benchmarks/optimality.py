@@ -322,11 +322,12 @@ def main() -> None:
 
 def entry_budget(env_id: str) -> int:
     """The slot budget of the shipped D3QL entry (its StopTrainingOnSlotBudget)."""
+    from sb3_d3ql import zoo
+
     entry = zoo_entry("d3ql", env_id)
-    callbacks = entry.get("callback") or []
-    for callback in callbacks if isinstance(callbacks, list) else [callbacks]:
-        if isinstance(callback, dict) and "sb3_d3ql.callbacks.StopTrainingOnSlotBudget" in callback:
-            return int(callback["sb3_d3ql.callbacks.StopTrainingOnSlotBudget"]["max_slots"])
+    budget = zoo.slot_budget(entry)
+    if budget is not None:
+        return budget
     return int(entry["n_timesteps"])
 
 

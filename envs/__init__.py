@@ -19,6 +19,7 @@ from gymnasium.envs.registration import register, registry
 from envs.baselines import FixedSpeedPolicy, fixed_speed_policies
 from envs.config import SCENARIOS, UAVConfig
 from envs.evaluation import EvaluationResult, evaluate
+from envs.selection import NearStationSelector
 from envs.solver import SolverResult, solve
 from envs.uav_env import RETURN, UAVDataCollectionEnv
 
@@ -54,6 +55,7 @@ __all__ = [
     "SCENARIOS",
     "EvaluationResult",
     "FixedSpeedPolicy",
+    "NearStationSelector",
     "SolverResult",
     "UAVConfig",
     "UAVDataCollectionEnv",

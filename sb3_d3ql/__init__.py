@@ -2,20 +2,20 @@
 
 __version__ = "0.1.0"
 
-from sb3_d3ql.callbacks import (  # noqa: F401
+from envs.selection import NearStationSelector  # noqa: F401
+from sb3_d3ql.common import PrioritizedReplayBuffer, SemiMDPReplayBuffer  # noqa: F401
+from sb3_d3ql.common.callbacks import (  # noqa: F401
     SlotProgressBar,
     StopTrainingOnSlotBudget,
     UAVMetricsCallback,
 )
-from sb3_d3ql.common import PrioritizedReplayBuffer, SemiMDPReplayBuffer  # noqa: F401
+from sb3_d3ql.common.learning_curve import LearningCurveCallback  # noqa: F401
 from sb3_d3ql.d3ql import D3QL, DuelingDQNPolicy, DuelingQNetwork  # noqa: F401
-from sb3_d3ql.learning_curve import LearningCurveCallback  # noqa: F401
 from sb3_d3ql.qlearning import QLearning  # noqa: F401
 from sb3_d3ql.transfer import (  # noqa: F401
     Experiences,
     ExperienceSelector,
     LearningCurve,
-    NearStationSelector,
     PredicateSelector,
     TransferCallback,
     TransferGain,

@@ -7,12 +7,21 @@ import sys
 
 #: subcommand -> ("module:function", one-line help). Each function takes ``argv`` (a list).
 COMMANDS: dict[str, tuple[str, str]] = {
-    "evaluate": ("sb3_d3ql.compare:evaluate_main", "train, solve, compare every policy (main job)"),
-    "baselines": ("sb3_d3ql.compare:baselines_main", "fixed-speed baselines on a scenario"),
+    "evaluate": (
+        "sb3_d3ql.experiments.compare:evaluate_main",
+        "train, solve, compare every policy (main job)",
+    ),
+    "baselines": (
+        "sb3_d3ql.experiments.compare:baselines_main",
+        "fixed-speed baselines on a scenario",
+    ),
     "transfer": ("sb3_d3ql.experiments.transfer:main", "transfer-learning scenarios 1 and 2"),
-    "train": ("sb3_d3ql.train:main", "rl-zoo3 train (and -optimize) with d3ql and the UAV envs"),
+    "train": (
+        "sb3_d3ql.zoo.train:main",
+        "rl-zoo3 train (and -optimize) with d3ql and the UAV envs",
+    ),
     "reproduce": ("sb3_d3ql.experiments.reproduce:main", "Section V figures as CSV/PNG/Markdown"),
-    "enjoy": ("sb3_d3ql.enjoy:main", "rl-zoo3 enjoy with d3ql and the UAV envs"),
+    "enjoy": ("sb3_d3ql.zoo.enjoy:main", "rl-zoo3 enjoy with d3ql and the UAV envs"),
     "solve": ("envs.solver:main", "exact optimum of a scenario by dynamic programming"),
 }
 

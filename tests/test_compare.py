@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from envs import evaluate, fixed_speed_policies
-from sb3_d3ql.compare import HEADER, table_row
+from sb3_d3ql.experiments.compare import HEADER, table_row
 from sb3_d3ql.zoo import per_slot_hyperparams
 
 
@@ -34,7 +34,7 @@ def test_table_row_reports_the_ratio_to_the_optimum():
 def test_evaluate_prints_every_policy_against_the_exact_optimum(tmp_path, capsys):
     from envs import UAVDataCollectionEnv
     from sb3_d3ql import D3QL
-    from sb3_d3ql.compare import evaluate_main
+    from sb3_d3ql.experiments.compare import evaluate_main
 
     D3QL("MlpPolicy", UAVDataCollectionEnv(), learning_starts=0).learn(50).save(tmp_path / "m")
     assert (

@@ -10,7 +10,7 @@ from envs import UAVDataCollectionEnv
 from envs.wrappers import DecisionWrapper
 from sb3_d3ql import D3QL
 from sb3_d3ql.common.buffers import SemiMDPReplayBuffer
-from sb3_d3ql.exploration import WeightedDiscrete
+from sb3_d3ql.common.exploration import WeightedDiscrete
 
 
 def test_semi_mdp_uses_the_duration_buffer_with_the_algorithms_gamma():

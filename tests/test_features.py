@@ -9,7 +9,7 @@ import torch as th
 
 from envs import UAVDataCollectionEnv
 from sb3_d3ql import D3QL
-from sb3_d3ql.features import RBFFeaturesExtractor
+from sb3_d3ql.common.features import RBFFeaturesExtractor
 
 
 def test_encoding_shape_and_peaks():

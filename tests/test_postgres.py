@@ -38,7 +38,7 @@ def test_two_workers_share_one_study(tmp_path):
     )
     name = f"test_two_workers_{uuid.uuid4().hex[:12]}"
     command = [
-        sys.executable, "-m", "sb3_d3ql.train",
+        sys.executable, "-m", "sb3_d3ql.zoo.train",
         "--algo", "d3ql", "--env", "UAVDataCollection-v0", "-optimize", "--conf-file", str(conf),
         "--storage", URL, "--study-name", name, "--n-trials", str(N_TRIALS),
         "-n", "200", "--n-evaluations", "1", "--eval-episodes", "1",

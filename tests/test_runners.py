@@ -75,3 +75,18 @@ def test_d3ql_tl_transfers_from_the_d3ql_run_of_its_setting_and_reuses_it(tmp_pa
     first = buffer.observations[0, 0, :2]
     assert np.hypot(*(first - station)) * envs.UAVConfig.source().area_size <= runners.TL_RADIUS
     assert isinstance(gym.make(envs.DECISION_ENV_ID), gym.Env)
+
+
+def test_a_changed_zoo_entry_makes_new_learner_runs(tmp_path, monkeypatch):
+    import shutil
+
+    configs = tmp_path / "configs"
+    shutil.copytree(runners.zoo.config_dir(), configs)
+    monkeypatch.setenv(runners.zoo.CONFIG_DIR_ENV, str(configs))
+    d3ql, fixed = RunSpec("convergence", "d3ql", 0, budget=100), RunSpec("convergence", "lowest")
+    keys = (d3ql.key, d3ql.train_key, fixed.key)
+    text = (configs / "d3ql.yml").read_text()
+    assert "learning_rate: !!float 2.877e-4" in text
+    (configs / "d3ql.yml").write_text(text.replace("2.877e-4", "3e-4", 1))
+    assert d3ql.key != keys[0] and d3ql.train_key != keys[1]
+    assert fixed.key == keys[2]  # a fixed speed does not train

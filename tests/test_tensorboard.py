@@ -7,7 +7,7 @@ import pytest
 import yaml
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from sb3_d3ql.train import main
+from sb3_d3ql.zoo.train import main
 
 SB3_TAGS = {
     "rollout/ep_rew_mean",
@@ -36,7 +36,7 @@ def test_training_writes_sb3_and_uav_scalars(tmp_path, monkeypatch):
             {
                 "UAVDataCollection-v0": {
                     "env_wrapper": "sb3_d3ql.zoo.PerSlotEpisodeStatistics",
-                    "callback": "sb3_d3ql.callbacks.UAVMetricsCallback",
+                    "callback": "sb3_d3ql.common.callbacks.UAVMetricsCallback",
                     "n_timesteps": 2000,
                     "policy": "MlpPolicy",
                     "learning_starts": 200,
@@ -50,7 +50,7 @@ def test_training_writes_sb3_and_uav_scalars(tmp_path, monkeypatch):
     (tmp_path / "d3ql.yml").write_text(
         "UAVDataCollection-v0:\n"
         "  env_wrapper: sb3_d3ql.zoo.PerSlotEpisodeStatistics\n"
-        "  callback: sb3_d3ql.callbacks.UAVMetricsCallback\n"
+        "  callback: sb3_d3ql.common.callbacks.UAVMetricsCallback\n"
         "  n_timesteps: 2000\n  policy: MlpPolicy\n  gamma: 0.99\n  train_freq: 4\n"
     )
     # One dump per 1000-slot episode (--log-interval 1): steps 1000 and 2000

@@ -15,7 +15,7 @@ import pytest
 import yaml
 from optuna.trial import TrialState
 
-from sb3_d3ql import tuning
+from sb3_d3ql.zoo import tuning
 
 #: A tiny trial: 200 training steps, one evaluation of one 200-slot episode, no pruning.
 TINY_TRIAL = (
@@ -40,7 +40,7 @@ def train(*args: str, cwd, **kwargs) -> subprocess.Popen:
     conf = Path(cwd) / "tiny_d3ql.yml"
     conf.write_text(yaml.safe_dump(CONF))
     return subprocess.Popen(
-        [sys.executable, "-m", "sb3_d3ql.train", "--conf-file", str(conf), *args],
+        [sys.executable, "-m", "sb3_d3ql.zoo.train", "--conf-file", str(conf), *args],
         cwd=cwd,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,

@@ -16,9 +16,10 @@ import yaml
 from stable_baselines3.common.monitor import Monitor
 
 import envs
-from sb3_d3ql import D3QL, tuning, zoo
+from sb3_d3ql import D3QL, zoo
 from sb3_d3ql.qlearning import QLearning
-from sb3_d3ql.train import UAV_EVAL_SLOTS, zoo_argv
+from sb3_d3ql.zoo import tuning
+from sb3_d3ql.zoo.train import UAV_EVAL_SLOTS, zoo_argv
 
 UAV_IDS = tuple(envs.ENV_IDS)
 CONFIGS = {"d3ql": "D3QL", "dqn": "DQN", "qrdqn": "QRDQN", "qlearning": "QLearning"}
@@ -289,7 +290,7 @@ def test_transfer_callback_declared_in_yaml_makes_a_d3ql_tl_run(tmp_path, monkey
     """A D3QL-TL run is one config entry: ``sb3_d3ql.TransferCallback`` under ``callback:``."""
     from stable_baselines3.common.save_util import load_from_pkl
 
-    from sb3_d3ql.train import main
+    from sb3_d3ql.zoo.train import main
 
     monkeypatch.chdir(tmp_path)
     quiet = ["--eval-freq", "-1", "--verbose", "0", "--seed", "0", "--save-replay-buffer"]
@@ -300,7 +301,7 @@ def test_transfer_callback_declared_in_yaml_makes_a_d3ql_tl_run(tmp_path, monkey
     # Experience transfer needs 1-step transitions in the target buffer
     target = {**entries["UAVDataCollectionTrajectory-v0"], "n_steps": 1}
     target["callback"] = [
-        "sb3_d3ql.callbacks.UAVMetricsCallback",
+        "sb3_d3ql.common.callbacks.UAVMetricsCallback",
         {
             "sb3_d3ql.TransferCallback": {
                 "source": str(source / "UAVDataCollection-v0.zip"),

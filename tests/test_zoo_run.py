@@ -39,7 +39,7 @@ def test_a_run_trains_within_its_slot_budget_and_is_scored_per_slot(tmp_path):
         hyperparams={
             "learning_starts": 50,
             "gradient_steps": 1,
-            "callback": ["sb3_d3ql.callbacks.UAVMetricsCallback", callback],
+            "callback": ["sb3_d3ql.common.callbacks.UAVMetricsCallback", callback],
         },
     )
     record = execute(run)

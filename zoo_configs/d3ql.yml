@@ -15,8 +15,8 @@ UAVDataCollection-v0: &uav
         reward_offset: 0.4086
     - sb3_d3ql.zoo.PerSlotEpisodeStatistics
   callback:
-    - sb3_d3ql.callbacks.UAVMetricsCallback
-    - sb3_d3ql.callbacks.StopTrainingOnSlotBudget:
+    - sb3_d3ql.common.callbacks.UAVMetricsCallback
+    - sb3_d3ql.common.callbacks.StopTrainingOnSlotBudget:
         max_slots: 150000
   n_timesteps: !!float 2e4
   policy: MlpPolicy

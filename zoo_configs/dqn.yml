@@ -2,7 +2,7 @@
 #   --n-trials 8 -n 20000 --n-evaluations 2 --n-startup-trials 4 --num-threads 1 --seed 0 --no-optim-plots
 UAVDataCollection-v0: &uav
   env_wrapper: sb3_d3ql.zoo.PerSlotEpisodeStatistics
-  callback: sb3_d3ql.callbacks.UAVMetricsCallback
+  callback: sb3_d3ql.common.callbacks.UAVMetricsCallback
   n_timesteps: !!float 1.5e5
   policy: MlpPolicy
   learning_rate: !!float 6.25e-4

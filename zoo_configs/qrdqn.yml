@@ -1,7 +1,7 @@
 # Not tuned: the tuned DQN values (zoo_configs/dqn.yml) with 25 quantiles.
 UAVDataCollection-v0: &uav
   env_wrapper: sb3_d3ql.zoo.PerSlotEpisodeStatistics
-  callback: sb3_d3ql.callbacks.UAVMetricsCallback
+  callback: sb3_d3ql.common.callbacks.UAVMetricsCallback
   n_timesteps: !!float 1.5e5
   policy: MlpPolicy
   learning_rate: !!float 6.25e-4

@@ -23,10 +23,10 @@ from stable_baselines3.dqn.policies import DQNPolicy
 from torch.nn import functional as F
 
 from sb3_d3ql.common.buffers import SemiMDPReplayBuffer
+from sb3_d3ql.common.exploration import WeightedDiscrete
 from sb3_d3ql.common.imports import import_object
 from sb3_d3ql.common.prioritized import PrioritizedReplayBuffer
 from sb3_d3ql.d3ql.policies import CnnPolicy, MlpPolicy, MultiInputPolicy
-from sb3_d3ql.exploration import WeightedDiscrete
 
 SelfD3QL = TypeVar("SelfD3QL", bound="D3QL")
 

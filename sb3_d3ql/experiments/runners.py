@@ -28,14 +28,21 @@ from typing import Any
 
 import numpy as np
 
-from envs import UAVConfig, UAVDataCollectionEnv, evaluate, fixed_speed_policies, solve
+from envs import (
+    NearStationSelector,
+    UAVConfig,
+    UAVDataCollectionEnv,
+    evaluate,
+    fixed_speed_policies,
+    solve,
+)
 from envs.solver import build_transition_table, policy_gain
 from sb3_d3ql import zoo
-from sb3_d3ql.callbacks import SlotCounter
+from sb3_d3ql.common.callbacks import SlotCounter
+from sb3_d3ql.common.learning_curve import LearningCurveCallback
 from sb3_d3ql.experiments.presets import sweep_config
 from sb3_d3ql.experiments.zoo_run import ZooRun, load_model, train
-from sb3_d3ql.learning_curve import LearningCurveCallback
-from sb3_d3ql.transfer import NearStationSelector, TransferCallback
+from sb3_d3ql.transfer import TransferCallback
 
 #: What an algorithm's run returns: the policy, the config it is scored on, extra record
 #: fields and its learning curve (``[[training slots, average reward per slot], ...]``).
@@ -112,7 +119,7 @@ class RunSpec:
             parts.append(f"trace{self.trace_slots}")
         if self.hyperparameters:
             parts.append("hp" + ",".join(f"{k}={v}" for k, v in self.hyperparameters))
-        return "|".join(parts + self._transfer_parts())
+        return "|".join(parts + self._transfer_parts() + self._entry_parts())
 
     @property
     def train_key(self) -> str:
@@ -122,7 +129,14 @@ class RunSpec:
         parts = [self.setting, self.algorithm, f"seed{self.seed}", f"slots{self.budget}"]
         if self.hyperparameters:
             parts.append("hp" + ",".join(f"{k}={v}" for k, v in self.hyperparameters))
-        return "|".join(parts + self._transfer_parts())
+        return "|".join(parts + self._transfer_parts() + self._entry_parts())
+
+    def _entry_parts(self) -> list[str]:
+        """``zoo<digest>`` of the learner's zoo entry (a changed entry makes a new run)."""
+        algorithm = ALGORITHMS.get(self.algorithm)
+        if algorithm is None or algorithm.zoo_algo is None:
+            return []
+        return [f"zoo{zoo.entry_digest(algorithm.zoo_algo, ZOO_ENV_ID)}"]
 
     def _transfer_parts(self) -> list[str]:
         parts = [f"source{self.source_budget}"] if self.source_budget else []
@@ -149,12 +163,14 @@ class Algorithm:
     :param name: key (CSV ``algorithm`` column); :param label: legend label.
     :param run: ``run(spec, context) -> (policy, config evaluated on, extra metrics, curve)``.
     :param learner: whether it trains (spends ``budget``).
+    :param zoo_algo: the zoo algorithm a learner trains (its entry is part of the run keys).
     """
 
     name: str
     label: str
     run: Callable[[RunSpec, RunContext], Result]
     learner: bool = False
+    zoo_algo: str | None = None
 
 
 # ---------------------------------------------------------------------- non-learners
@@ -210,7 +226,7 @@ def _zoo_run(
     hyperparams: dict[str, Any] = dict(spec.hyperparameters)
     hyperparams["env_kwargs"] = {**entry.get("env_kwargs", {}), **overrides}
     hyperparams.update(extra)
-    budget = _has_slot_budget(entry)
+    budget = zoo.slot_budget(entry) is not None
     key = spec.train_key if allow_return else f"{spec.train_key}|nora"
     folder = _models_dir(context) / hashlib.sha1(key.encode()).hexdigest()[:16]
     return ZooRun(
@@ -225,13 +241,6 @@ def _zoo_run(
         save_replay_buffer=algo == "d3ql",
         progress=context.progress,
     )
-
-
-def _has_slot_budget(entry: dict[str, Any]) -> bool:
-    callbacks = entry.get("callback") or []
-    callbacks = callbacks if isinstance(callbacks, list) else [callbacks]
-    names = [next(iter(c)) if isinstance(c, dict) else c for c in callbacks]
-    return any(str(n).endswith("StopTrainingOnSlotBudget") for n in names)
 
 
 def _models_dir(context: RunContext) -> Path:
@@ -413,14 +422,14 @@ ALGORITHMS: dict[str, Algorithm] = {
         Algorithm(
             "optimum_discounted", "exact optimum (discounted, gamma)", _optimum("discounted")
         ),
-        Algorithm("q_learning", "Q-learning", _learner("qlearning"), learner=True),
-        Algorithm("dqn", "DQN (SB3)", _learner("dqn"), learner=True),
-        Algorithm("d3ql", "D3QL", _learner("d3ql"), learner=True),
-        Algorithm("d3ql_nora", "D3QL-NoRA", _learner("d3ql", allow_return=False), learner=True),
-        Algorithm("d3ql_tl", "D3QL-TL", _d3ql_tl, learner=True),
-        Algorithm("tl_experience", "ET", _scheme("experience"), learner=True),
-        Algorithm("tl_policy", "PT", _scheme("policy"), learner=True),
-        Algorithm("tl_hybrid", "hybrid", _scheme("hybrid"), learner=True),
+        Algorithm("q_learning", "Q-learning", _learner("qlearning"), True, "qlearning"),
+        Algorithm("dqn", "DQN (SB3)", _learner("dqn"), True, "dqn"),
+        Algorithm("d3ql", "D3QL", _learner("d3ql"), True, "d3ql"),
+        Algorithm("d3ql_nora", "D3QL-NoRA", _learner("d3ql", allow_return=False), True, "d3ql"),
+        Algorithm("d3ql_tl", "D3QL-TL", _d3ql_tl, True, "d3ql"),
+        Algorithm("tl_experience", "ET", _scheme("experience"), True, "d3ql"),
+        Algorithm("tl_policy", "PT", _scheme("policy"), True, "d3ql"),
+        Algorithm("tl_hybrid", "hybrid", _scheme("hybrid"), True, "d3ql"),
     )
 }
 FIXED_SPEEDS = ("lowest", "middle", "highest")

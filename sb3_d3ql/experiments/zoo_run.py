@@ -116,7 +116,7 @@ def load_model(algo: str, path: Path) -> Any:
 
 def train(run: ZooRun) -> Path:
     """Train ``run`` unless its model exists; return the model's path."""
-    from sb3_d3ql.train import main as train_main
+    from sb3_d3ql.zoo.train import main as train_main
 
     if not run.model_path.is_file():
         if run.run_folder.exists():

@@ -3,8 +3,8 @@
 - :class:`TransferCallback`: experience, policy or hybrid transfer at the start of training;
 - :func:`load_experiences` / :func:`export_experiences`: one loader for every experience
   format, and the documented ``.npz`` experience file;
-- selectors (:class:`NearStationSelector`, :class:`PredicateSelector`,
-  :class:`UniformSelector`) choosing which experiences to transfer;
+- selectors (:class:`PredicateSelector`, :class:`UniformSelector`; the UAV domain's
+  ``envs.selection.NearStationSelector``) choosing which experiences to transfer;
 - the TL metrics :func:`jump_start`, :func:`asymptotic_gain`, :func:`time_to_threshold`.
 """
 
@@ -26,7 +26,6 @@ from sb3_d3ql.transfer.metrics import (
 from sb3_d3ql.transfer.policy import transfer_policy
 from sb3_d3ql.transfer.selection import (
     ExperienceSelector,
-    NearStationSelector,
     PredicateSelector,
     UniformSelector,
     select_experiences,
@@ -37,7 +36,6 @@ __all__ = [
     "ExperienceSelector",
     "Experiences",
     "LearningCurve",
-    "NearStationSelector",
     "PredicateSelector",
     "TransferCallback",
     "TransferGain",

@@ -5,10 +5,10 @@ A selector decides which experiences are *eligible* (:meth:`ExperienceSelector.m
 (seeded) and returns their indices in the source's time order.
 
 - :class:`UniformSelector`: every experience is eligible (plain uniform sampling);
-- :class:`NearStationSelector`: the paper's choice, experiences gathered within ``radius``
-  metres of the charging station (read from the observation ``(x/area_size, y/area_size,
-  e/E)``; replenishing observations ``(-1, -1, -1)`` are never near the station);
-- :class:`PredicateSelector`: any user rule, a vectorised predicate on the experiences.
+- :class:`PredicateSelector`: any user rule, a vectorised predicate on the experiences;
+- any object with the same ``mask`` and ``describe`` methods, e.g. the UAV domain's
+  :class:`envs.selection.NearStationSelector` (the paper's choice: experiences gathered near
+  the charging station).
 """
 
 from __future__ import annotations
@@ -44,55 +44,6 @@ class UniformSelector(ExperienceSelector):
 
 
 @dataclass(frozen=True)
-class NearStationSelector(ExperienceSelector):
-    """Experiences whose state ``s`` is within ``radius`` metres of the charging station.
-
-    The UAV position is read from the observation: ``x = obs[0] * area_size``,
-    ``y = obs[1] * area_size`` (metres); replenishing observations (all ``-1``) are excluded.
-
-    :param radius: maximum distance to the station, metres (> 0).
-    :param station: ``(x, y)`` of the station, metres.
-    :param area_size: the observation's position scale, metres (``UAVConfig.area_size``).
-    """
-
-    radius: float
-    station: tuple[float, float] = (0.0, 0.0)
-    area_size: float = 100.0
-
-    def __post_init__(self) -> None:
-        if not np.isfinite(self.radius) or self.radius <= 0:
-            raise ValueError(f"radius must be a positive number of metres, got {self.radius!r}")
-        if not np.isfinite(self.area_size) or self.area_size <= 0:
-            raise ValueError(
-                f"area_size must be a positive number of metres, got {self.area_size!r}"
-            )
-
-    @classmethod
-    def from_config(cls, config, radius: float) -> NearStationSelector:
-        """The selector for a :class:`envs.UAVConfig` (its ``station`` and ``area_size``)."""
-        return cls(radius=radius, station=tuple(config.station), area_size=config.area_size)
-
-    def distance(self, experiences: Experiences) -> np.ndarray:
-        """Distance (metres) of each experience's ``s`` to the station, shape ``(n,)``."""
-        obs = experiences.observations.reshape(len(experiences), -1)
-        if obs.shape[1] < 2:
-            raise ValueError(
-                "NearStationSelector needs observations whose first two entries are "
-                f"(x/area_size, y/area_size); got observations of shape {obs.shape[1:]}"
-            )
-        xy = obs[:, :2].astype(np.float64) * self.area_size
-        return np.hypot(xy[:, 0] - self.station[0], xy[:, 1] - self.station[1])
-
-    def mask(self, experiences: Experiences) -> np.ndarray:
-        obs = experiences.observations.reshape(len(experiences), -1)
-        replenishing = np.all(obs == -1.0, axis=1)
-        return (self.distance(experiences) <= self.radius) & ~replenishing
-
-    def describe(self) -> str:
-        return f"within {self.radius:g} m of the station {self.station}"
-
-
-@dataclass(frozen=True)
 class PredicateSelector(ExperienceSelector):
     """Experiences for which ``predicate(experiences)`` (a bool array ``(n,)``) is ``True``."""
 
@@ -113,10 +64,13 @@ class PredicateSelector(ExperienceSelector):
 
 
 def as_selector(selector: ExperienceSelector | Predicate | None) -> ExperienceSelector:
-    """``None`` -> :class:`UniformSelector`; a callable -> :class:`PredicateSelector`."""
+    """``None`` -> :class:`UniformSelector`; a callable -> :class:`PredicateSelector`; an
+    :class:`ExperienceSelector`, or any object with its ``mask`` and ``describe`` methods, as is."""
     if selector is None:
         return UniformSelector()
-    if isinstance(selector, ExperienceSelector):
+    if isinstance(selector, ExperienceSelector) or (
+        callable(getattr(selector, "mask", None)) and callable(getattr(selector, "describe", None))
+    ):
         return selector
     if callable(selector):
         return PredicateSelector(selector, name=getattr(selector, "__name__", "predicate"))

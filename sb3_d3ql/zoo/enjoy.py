@@ -1,4 +1,4 @@
-"""``sb3-d3ql enjoy`` / ``python -m sb3_d3ql.enjoy``: rl-zoo3's own enjoy script, with D3QL.
+"""``sb3-d3ql enjoy`` / ``python -m sb3_d3ql.zoo.enjoy``: rl-zoo3's own enjoy script, with D3QL.
 
 ``rl_zoo3.enjoy.enjoy()`` itself, called after :func:`sb3_d3ql.zoo.register`; every rl-zoo3
 flag keeps its meaning (``python -m rl_zoo3.enjoy -h``). One default differs: ``--folder``

@@ -1,4 +1,4 @@
-"""``sb3-d3ql train`` / ``python -m sb3_d3ql.train``: rl-zoo3's own train script, with D3QL.
+"""``sb3-d3ql train`` / ``python -m sb3_d3ql.zoo.train``: rl-zoo3's own train script, with D3QL.
 
 This is ``rl_zoo3.train.train()`` itself, called after :func:`sb3_d3ql.zoo.register` and with a
 few defaults added to the command line; every rl-zoo3 flag keeps its meaning
@@ -20,10 +20,10 @@ way every other evaluation of this package scores it.
 
 Own flags (removed before the zoo parses the rest), for RDB storages with ``-optimize``:
 ``--heartbeat-interval SECONDS`` (default 60), ``--grace-period SECONDS`` (default twice the
-interval), ``--max-retry N`` (default 3): see :func:`sb3_d3ql.tuning.make_storage`;
+interval), ``--max-retry N`` (default 3): see :func:`sb3_d3ql.zoo.tuning.make_storage`;
 ``--max-slots N``: the training budget in slots instead of the entry's
 ``StopTrainingOnSlotBudget``; ``--no-progress``: no progress bar (by default training shows
-one, :class:`sb3_d3ql.callbacks.SlotProgressBar`: slots done of the budget and the last
+one, :class:`sb3_d3ql.common.callbacks.SlotProgressBar`: slots done of the budget and the last
 evaluation).
 """
 
@@ -33,7 +33,8 @@ import argparse
 import sys
 from typing import Any
 
-from sb3_d3ql import tuning, zoo
+from sb3_d3ql import zoo
+from sb3_d3ql.zoo import tuning
 
 #: Slots of the one evaluation episode of a UAV env (the objective's "long evaluation").
 UAV_EVAL_SLOTS = 10_000
@@ -103,12 +104,12 @@ def experiment_manager_class(
         YAML), whose values may be Python objects (e.g. a ``callback`` list holding a
         ``TransferCallback``), which a command line cannot carry.
     :param max_slots: the budget of the entry's ``StopTrainingOnSlotBudget`` (added if absent).
-    :param progress: add a :class:`~sb3_d3ql.callbacks.SlotProgressBar`.
+    :param progress: add a :class:`~sb3_d3ql.common.callbacks.SlotProgressBar`.
     """
     from rl_zoo3.exp_manager import ExperimentManager
     from rl_zoo3.utils import get_wrapper_class
 
-    from sb3_d3ql.callbacks import SlotProgressBar, StopTrainingOnSlotBudget
+    from sb3_d3ql.common.callbacks import SlotProgressBar, StopTrainingOnSlotBudget
 
     class PerSlotEvaluationExperimentManager(ExperimentManager):
         def __init__(self, *args: Any, **kwargs: Any) -> None:

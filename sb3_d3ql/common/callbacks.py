@@ -138,8 +138,9 @@ class StopTrainingOnSlotBudget(BaseCallback):
     slot. Training stops at the first step that reaches the budget (the decision in progress
     is completed, so the count may pass ``max_slots`` by less than one decision per env).
 
-    With rl-zoo3: ``callback: [{sb3_d3ql.callbacks.StopTrainingOnSlotBudget: {max_slots: 300000}}]``
-    in the hyperparameter entry, and ``n_timesteps`` at least as many model steps as needed.
+    With rl-zoo3, in the hyperparameter entry:
+    ``callback: [{sb3_d3ql.common.callbacks.StopTrainingOnSlotBudget: {max_slots: 300000}}]``,
+    and ``n_timesteps`` at least as many model steps as needed.
 
     :param max_slots: Budget in time slots, an integer >= 1.
     :param verbose: Verbosity level: 0 for no output, 1 to print when the budget stops training.

@@ -14,6 +14,9 @@ metric: see its docstring and ``docs/zoo.md``.
 
 from __future__ import annotations
 
+import functools
+import hashlib
+import json
 import os
 from importlib import resources
 from pathlib import Path
@@ -47,7 +50,7 @@ def config_dir() -> Path:
     installed = resources.files("sb3_d3ql").joinpath("zoo_configs")
     if isinstance(installed, Path) and installed.is_dir():
         return installed
-    checkout = Path(__file__).resolve().parent.parent / "zoo_configs"
+    checkout = Path(__file__).resolve().parents[2] / "zoo_configs"
     if checkout.is_dir():
         return checkout
     return Path(str(installed))
@@ -80,6 +83,35 @@ def entry(algo: str, env_id: str) -> dict[str, Any]:
         return (yaml.safe_load(f) or {})[env_id]
 
 
+def entry_digest(algo: str, env_id: str) -> str:
+    """A short hash of the entry of ``env_id`` in ``<algo>.yml`` (its values, order-free): runs
+    keyed with it are redone when the entry changes."""
+    path = default_config(algo, env_id)
+    if path is None:
+        raise KeyError(f"zoo_configs/{algo}.yml has no entry for {env_id!r}")
+    return _digest(str(path), path.stat().st_mtime_ns, env_id)
+
+
+@functools.lru_cache(maxsize=64)
+def _digest(path: str, mtime_ns: int, env_id: str) -> str:
+    with open(path) as f:
+        values = (yaml.safe_load(f) or {})[env_id]
+    text = json.dumps(values, sort_keys=True, default=str)
+    return hashlib.sha1(text.encode()).hexdigest()[:8]
+
+
+def slot_budget(entry: dict[str, Any]) -> int | None:
+    """The ``max_slots`` of the ``StopTrainingOnSlotBudget`` in a zoo entry's ``callback`` list
+    (``None``: the entry has none, its budget is ``n_timesteps`` model steps)."""
+    callbacks = entry.get("callback") or []
+    for callback in callbacks if isinstance(callbacks, list) else [callbacks]:
+        if isinstance(callback, dict):
+            name, kwargs = next(iter(callback.items()))
+            if str(name).rpartition(".")[2] == "StopTrainingOnSlotBudget":
+                return int(kwargs["max_slots"])
+    return None
+
+
 def uav_env_ids() -> tuple[str, ...]:
     """The registered UAV Gymnasium ids (importing :mod:`envs` registers them)."""
     import envs
@@ -99,9 +131,9 @@ def register() -> None:
 
     - ``rl_zoo3.ALGOS["d3ql"] = sb3_d3ql.D3QL``, ``ALGOS["qlearning"] = sb3_d3ql.QLearning``
       (tabular; its constructor has the zoo's ``policy, env, ..., seed, verbose, device``);
-    - ``HYPERPARAMS_SAMPLER["d3ql"] = sb3_d3ql.tuning.sample_d3ql_params`` and
-      ``HYPERPARAMS_CONVERTER["d3ql"] = sb3_d3ql.tuning.convert_d3ql_params``, the same for
-      ``"qlearning"`` (:func:`~sb3_d3ql.tuning.sample_qlearning_params`);
+    - ``HYPERPARAMS_SAMPLER["d3ql"] = sb3_d3ql.zoo.tuning.sample_d3ql_params`` and
+      ``HYPERPARAMS_CONVERTER["d3ql"] = sb3_d3ql.zoo.tuning.convert_d3ql_params``, the same for
+      ``"qlearning"`` (:func:`~sb3_d3ql.zoo.tuning.sample_qlearning_params`);
     - ``import envs`` (the UAV ids), so ``--gym-packages envs`` is optional.
 
     Existing entries of rl-zoo3 (``dqn``, ``qrdqn``, ...) are left untouched.
@@ -110,7 +142,7 @@ def register() -> None:
     from rl_zoo3.utils import ALGOS
 
     import envs  # noqa: F401  (registers the UAV Gymnasium ids)
-    from sb3_d3ql import tuning
+    from sb3_d3ql.zoo import tuning
 
     for name, target in ZOO_ALGOS.items():
         ALGOS[name] = import_object(target)

@@ -19,7 +19,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from envs import EvaluationResult, UAVConfig, evaluate
-from sb3_d3ql.callbacks import step_slots
+from sb3_d3ql.common.callbacks import step_slots
 from sb3_d3ql.common.files import atomic_write_bytes
 from sb3_d3ql.transfer.metrics import LearningCurve
 
