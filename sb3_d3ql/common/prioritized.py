@@ -68,8 +68,15 @@ class SumTree:
         """Set leaves ``indices`` to ``values`` (for repeated indices, the last value wins)."""
         nodes = self._size - 1 + np.asarray(indices, dtype=np.int64).reshape(-1)
         self.nodes[nodes] = np.asarray(values, dtype=np.float64).reshape(-1)
+        if len(nodes) == 1:  # one new transition per step: plain Python is faster
+            tree, node = self.nodes, int(nodes[0])
+            while node > 0:
+                node = (node - 1) // 2
+                tree[node] = tree[2 * node + 1] + tree[2 * node + 2]
+            return
         while nodes[0] > 0:
-            nodes = np.unique((nodes - 1) // 2)
+            # Repeated parents get the same sum from the same children: no need to dedupe.
+            nodes = (nodes - 1) // 2
             self.nodes[nodes] = self.nodes[2 * nodes + 1] + self.nodes[2 * nodes + 2]
 
     def find(self, prefix: np.ndarray) -> np.ndarray:
