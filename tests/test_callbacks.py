@@ -184,3 +184,5 @@ def test_slot_progress_bar_counts_slots_of_the_budget_and_shows_the_evaluation(c
     assert model.num_timesteps < bar.slots / 3
     err = capsys.readouterr().err
     assert f"last evaluation {evaluation.last_mean_reward:.4f}" in err
+    # The last decision passes the budget; the bar ends full, at the budget.
+    assert budget.slots > 2_000 and "2000/2000" in err and f"{budget.slots}slot" not in err

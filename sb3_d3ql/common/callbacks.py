@@ -218,7 +218,9 @@ class SlotProgressBar(BaseCallback):
     def _on_step(self) -> bool:
         slots = step_slots(self.locals.get("infos", ()))
         self.slots += slots
-        self._bar.update(slots)
+        # The last decision may pass the budget; the bar stops at it (tqdm drops its total
+        # once the count exceeds it).
+        self._bar.update(max(0, min(slots, self.total - self._bar.n)))
         if self._evaluation is not None:
             reward = self._evaluation.last_mean_reward
             if np.isfinite(reward) and reward != self._shown:
