@@ -14,7 +14,7 @@ from sb3_d3ql.experiments import grid, reproduce, runners
 from sb3_d3ql.experiments.presets import PRESETS, SWEEP_AXES, Preset, get_preset, sweep_config
 from sb3_d3ql.experiments.reproduce import build_grid, run_experiment
 from sb3_d3ql.experiments.runners import ALGORITHMS, RunSpec, execute
-from sb3_d3ql.experiments.tables import COLUMNS
+from sb3_d3ql.experiments.tables import COLUMNS, policy_table
 
 PNG = b"\x89PNG\r\n\x1a\n"
 TINY = Preset(
@@ -172,6 +172,16 @@ def test_policy_trace_of_the_optimum_returns_near_the_station():
     distance = UAVConfig.source().model.distance
     assert all(distance[s] <= 5.0 for s in returns["position"])
     assert (trace.loc[trace["energy"] < 0, "speed"] == 0).all()
+    # Fig. 6b's table: the speed per zone and the first returns, read from the trace.
+    table = policy_table(trace.assign(algorithm="optimum"))
+    row = next(line for line in table.splitlines() if line.startswith("| exact optimum"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    flying = trace[trace["speed"] > 0]
+    for zone in range(4):
+        speeds = flying.loc[flying["zone"] == zone, "speed"]
+        assert cells[1 + zone].split(", ")[0] == str(int(speeds.mode().iloc[0]))
+    first = returns.iloc[0]
+    assert f"slot {first.slot} at {first.position} m, energy {first.energy} (chosen)" in cells[5]
 
 
 def test_cli_has_reproduce_and_rejects_bad_input(tmp_path, capsys):

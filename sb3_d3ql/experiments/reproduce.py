@@ -41,7 +41,13 @@ from sb3_d3ql.experiments.runners import (
     RunSpec,
     get_algorithm,
 )
-from sb3_d3ql.experiments.tables import runs_table, save_csv, summary_table, write_text
+from sb3_d3ql.experiments.tables import (
+    policy_table,
+    runs_table,
+    save_csv,
+    summary_table,
+    write_text,
+)
 
 #: Discount factors of the ``discount`` experiment (the paper uses 0.9).
 DISCOUNTS = (0.9, 0.95, 0.99, 0.995, 0.999)
@@ -130,6 +136,7 @@ def write_outputs(
     runs = runs_table(records)
     written = [out / f"{experiment}.csv"]
     save_csv(runs, written[0])
+    extra = ""
     if experiment == "convergence":
         curves = pd.DataFrame(
             [{"algorithm": r["algorithm"], "seed": r["seed"], "point": point, "slots": slots,
@@ -149,6 +156,7 @@ def write_outputs(
         written.append(out / "policy_trace.csv")
         if len(trace):
             written.append(plots.plot_policy(trace, out / "fig6b_policy.png"))
+            extra = "\n" + policy_table(trace)
     elif experiment in SWEEP_AXES and len(runs):
         figure = SWEEP_AXES[experiment][0].replace(". ", "").lower()
         written.append(plots.plot_sweep(runs, experiment, out / f"{figure}_{experiment}.png"))
@@ -156,7 +164,7 @@ def write_outputs(
         written.append(plots.plot_discount(runs, out / "discount.png"))
     text = [f"# {experiment}\n"]
     text += [f"- {note}\n" for note in notes]
-    text += ["\n", summary_table(runs) if len(runs) else "(no runs)\n"]
+    text += ["\n", summary_table(runs) if len(runs) else "(no runs)\n", extra]
     write_text(out / f"{experiment}.md", "".join(text))
     written.append(out / f"{experiment}.md")
     return written

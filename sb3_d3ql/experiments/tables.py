@@ -64,3 +64,32 @@ def summary_table(runs: pd.DataFrame) -> str:
 def save_csv(frame: pd.DataFrame, path: Path) -> None:
     """Write ``frame`` as CSV (no index) to ``path`` atomically."""
     write_text(path, frame.to_csv(index=False))
+
+
+def policy_table(trace: pd.DataFrame) -> str:
+    """Markdown: per traced policy, the speed it flies in each zone (m/slot, the most frequent
+    while flying; several: all of them, most frequent first) and its first returns (slot,
+    position in m along the loop, energy left, chosen or forced).
+
+    :param trace: rows of :func:`~sb3_d3ql.experiments.runners.policy_trace` with a column
+        ``algorithm``.
+    """
+    zones = sorted(z for z in trace["zone"].unique() if z >= 0)
+    lines = [
+        "| policy | " + " | ".join(f"speed in zone {z + 1}" for z in zones) + " | returns |",
+        "|---|" + "---|" * len(zones) + "---|",
+    ]
+    for algorithm, g in trace.groupby("algorithm", sort=False):
+        flying = g[g["speed"] > 0]
+        cells = []
+        for z in zones:
+            counts = flying.loc[flying["zone"] == z, "speed"].value_counts()
+            cells.append(", ".join(str(int(v)) for v in counts.index) or "-")
+        returns = g[g["voluntary_return"] | g["forced_return"]].head(3)
+        text = "; ".join(
+            f"slot {int(r.slot)} at {int(r.position)} m, energy {int(r.energy)}"
+            f" ({'chosen' if r.voluntary_return else 'forced'})"
+            for r in returns.itertuples()
+        )
+        lines.append(f"| {plots.label(algorithm)} | " + " | ".join(cells) + f" | {text or '-'} |")
+    return "\n".join(lines) + "\n"
