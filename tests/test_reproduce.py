@@ -229,3 +229,24 @@ def test_report_only_runs_nothing_and_lists_what_is_pending(tmp_path, monkeypatc
     again = run_experiment("E", TINY, tmp_path, report_only=True, **kwargs)
     assert again["pending"] == [] and again["records"].keys() == done["records"].keys()
     assert len(pd.read_csv(tmp_path / "E.csv")) == len(TINY.sweeps["E"])
+
+
+def test_the_sweep_summary_gives_each_learners_ratio_and_names_the_failures():
+    from sb3_d3ql.experiments.tables import ratio_table
+
+    rows = [
+        ("t_b=5", 5.0, "optimum", 0, 0.60, 0.50),
+        ("t_b=5", 5.0, "d3ql", 0, 0.48, None),
+        ("t_b=5", 5.0, "d3ql", 1, 0.40, None),
+        ("t_b=50", 50.0, "optimum", 0, 0.30, 0.25),
+        ("t_b=50", 50.0, "d3ql", 0, 0.25, None),
+        ("t_b=50", 50.0, "d3ql", 1, 0.24, None),
+    ]
+    runs = pd.DataFrame(
+        rows, columns=["setting", "value", "algorithm", "seed", "average_reward", "exact_gain"]
+    )
+    table = ratio_table(runs, ["d3ql", "d3ql_tl"])
+    assert "| t_b=5 | 0.5000 | 0.880 (0.800..0.960, n=2) **<0.9** |" in table
+    assert "| t_b=50 | 0.2500 | 0.980 (0.960..1.000, n=2) |" in table
+    assert "Median ratio below 0.9: D3QL at t_b=5 (0.880)." in table
+    assert "D3QL-TL" not in table  # no runs: no column

@@ -43,6 +43,7 @@ from sb3_d3ql.experiments.runners import (
 )
 from sb3_d3ql.experiments.tables import (
     policy_table,
+    ratio_table,
     runs_table,
     save_csv,
     summary_table,
@@ -160,6 +161,7 @@ def write_outputs(
     elif experiment in SWEEP_AXES and len(runs):
         figure = SWEEP_AXES[experiment][0].replace(". ", "").lower()
         written.append(plots.plot_sweep(runs, experiment, out / f"{figure}_{experiment}.png"))
+        extra = "\n## Ratio to the exact optimum\n\n" + ratio_table(runs, SWEEP_LEARNERS)
     elif experiment == "discount" and len(runs):
         written.append(plots.plot_discount(runs, out / "discount.png"))
     text = [f"# {experiment}\n"]

@@ -93,3 +93,46 @@ def policy_table(trace: pd.DataFrame) -> str:
         )
         lines.append(f"| {plots.label(algorithm)} | " + " | ".join(cells) + f" | {text or '-'} |")
     return "\n".join(lines) + "\n"
+
+
+#: A learner below this ratio to the exact optimum fails a setting (named in the summaries).
+FAIL_RATIO = 0.9
+
+
+def ratio_table(runs: pd.DataFrame, learners: Sequence[str]) -> str:
+    """Markdown: each learner's ratio to the exact optimum (its average reward per slot over
+    the solver's exact gain at the same setting) per setting: median (min..max over seeds), the
+    settings whose median is below :data:`FAIL_RATIO` marked, and a list of them.
+
+    :param runs: :func:`runs_table` rows of one experiment, the ``optimum`` rows included.
+    """
+    optimum = runs[runs["algorithm"] == "optimum"].groupby("setting")["exact_gain"].first()
+    present = [a for a in learners if a in set(runs["algorithm"])]
+    if optimum.empty or not present:
+        return ""
+    header = "| setting | exact optimum | " + " | ".join(plots.label(a) for a in present) + " |"
+    lines = [header, "|---|---|" + "---|" * len(present)]
+    failing: list[str] = []
+    order = runs.drop_duplicates("setting").sort_values("value", kind="stable")["setting"]
+    for setting in order:
+        if setting not in optimum.index:
+            continue
+        cells = []
+        for algorithm in present:
+            g = runs[(runs["setting"] == setting) & (runs["algorithm"] == algorithm)]
+            ratios = g["average_reward"].astype(float) / float(optimum[setting])
+            if ratios.empty:
+                cells.append("-")
+                continue
+            median = float(ratios.median())
+            mark = " **<0.9**" if median < FAIL_RATIO else ""
+            if median < FAIL_RATIO:
+                failing.append(f"{plots.label(algorithm)} at {setting} ({median:.3f})")
+            cells.append(
+                f"{median:.3f} ({ratios.min():.3f}..{ratios.max():.3f}, n={len(ratios)}){mark}"
+            )
+        lines.append(f"| {setting} | {float(optimum[setting]):.4f} | " + " | ".join(cells) + " |")
+    below = "; ".join(failing) if failing else "none"
+    lines.append("")
+    lines.append(f"Median ratio below {FAIL_RATIO:g}: {below}.")
+    return "\n".join(lines) + "\n"
