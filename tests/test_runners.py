@@ -90,3 +90,11 @@ def test_a_changed_zoo_entry_makes_new_learner_runs(tmp_path, monkeypatch):
     (configs / "d3ql.yml").write_text(text.replace("2.877e-4", "3e-4", 1))
     assert d3ql.key != keys[0] and d3ql.train_key != keys[1]
     assert fixed.key == keys[2]  # a fixed speed does not train
+
+
+def test_a_run_shows_the_slot_progress_bar_only_when_asked(tmp_path, capsys):
+    spec = RunSpec("convergence", "d3ql", 0, budget=500, eval_slots=100, hyperparameters=TINY_HP)
+    execute(spec, RunContext(tmp_path / "quiet"))
+    assert "slot" not in capsys.readouterr().err
+    execute(spec, RunContext(tmp_path / "shown", progress=True))
+    assert "500/500" in capsys.readouterr().err
