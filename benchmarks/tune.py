@@ -5,8 +5,8 @@ one runner (:mod:`sb3_d3ql.experiments.zoo_run`, one torch thread) on each ``--s
 ``--max-slots`` training slots, scores the final model per slot over ``--eval-slots`` slots from
 ``s = 0, e = E``, and returns the mean ratio to ``envs.solve``'s gain over the seeds. After each
 seed the running mean is reported to the pruner (Optuna's ``PercentilePruner``: a trial whose
-first seed is in the bottom ``--prune-percentile`` percent of the other trials' stops there;
-50 is the median pruner). TPE sampler; the study lives in an
+first seed is not in the top ``--prune-percentile`` percent of the complete trials' first seeds
+stops there; 50 is the median pruner). TPE sampler; the study lives in an
 Optuna storage (default: SQLite in ``--out``), so it resumes, and ``--workers`` processes share
 it. The best trial's overrides are printed in the zoo's YAML terms.
 
@@ -203,8 +203,9 @@ def main() -> None:
     parser.add_argument(
         "--prune-percentile",
         type=float,
-        default=25.0,
-        help="prune a trial whose first seed is below this percentile of the others (0-100)",
+        default=75.0,
+        help="keep a trial whose first seed is in this top percentage of the complete trials' "
+        "(0-100; 50: the median pruner)",
     )
     args = parser.parse_args()
     if not 0.0 <= args.prune_percentile <= 100.0:
