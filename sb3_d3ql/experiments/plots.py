@@ -109,6 +109,15 @@ def plot_convergence(
             low, high = reward["mean"] - half, reward["mean"] + half
             ax.fill_between(slots, low, high, color=colour, alpha=0.15)
     _reference_lines(ax, runs)
+    # The y range of the mean curves and the reference lines (a wide band with few seeds must
+    # not squash the curves).
+    lines = [line.get_ydata() for line in ax.get_lines()]
+    values = np.concatenate([np.asarray(y, dtype=float).ravel() for y in lines])
+    values = values[np.isfinite(values)]
+    if values.size:
+        low, high = values.min(), values.max()
+        margin = 0.1 * max(high - low, 0.1)
+        ax.set_ylim(low - margin, high + margin)
     ax.set_xlabel("training slots")
     ax.set_ylabel(METRICS["average_reward"])
     ax.set_title(f"{title} (mean, 95% band over seeds)")
@@ -121,7 +130,10 @@ def _reference_lines(ax: plt.Axes, runs: pd.DataFrame) -> None:
     references = (("optimum", "black", "--"), ("optimum_nora", "tab:brown", "-."))
     for algorithm, colour, style in references:
         if algorithm in set(runs["algorithm"]):
-            value = runs.loc[runs["algorithm"] == algorithm, "average_reward"].mean()
+            rows = runs.loc[runs["algorithm"] == algorithm]
+            # The exact gain where the solver gives it, else the sampled average reward.
+            exact = rows["exact_gain"].dropna() if "exact_gain" in rows else rows.iloc[:0, 0]
+            value = float(exact.mean()) if len(exact) else float(rows["average_reward"].mean())
             ax.axhline(
                 value, color=colour, linestyle=style, label=f"{label(algorithm)} ({value:.3f})"
             )
