@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -144,11 +145,11 @@ def test_every_algorithm_of_an_experiment_is_run(tmp_path, monkeypatch):
     assert rewards["lowest"] == rewards["lowest_again"]
 
 
-def test_learner_run_records_its_curve_and_a_consistent_trace():
+def test_learner_run_records_its_curve_and_a_consistent_trace(tmp_path):
     spec = RunSpec("convergence", "d3ql", 0, budget=600, eval_slots=500, curve_points=3,
                    curve_eval_slots=100, trace_slots=80,
                    hyperparameters=(("buffer_size", 2000), ("learning_starts", 100)))  # fmt: skip
-    record = execute(spec)
+    record = execute(spec, runners.RunContext(tmp_path))
     slots = [slot for slot, _ in record["curve"]]
     # Every 300 training slots from slot 0; a decision of the zoo entry may pass a mark.
     longest = 15 * 3 + spec.config().t_b  # a 15-m decision at the lowest speed, or a return
@@ -162,6 +163,18 @@ def test_learner_run_records_its_curve_and_a_consistent_trace():
     for now, nxt in itertools.pairwise(trace):
         if now["speed"] and nxt["energy"] >= 0:
             assert nxt["energy"] == max(now["energy"] - cost[now["speed"]], 0)
+
+
+def test_the_trace_threads_the_policys_state_as_the_evaluation_does():
+    class Held:
+        """Speed 1 on the first slot of an episode, then speed 2 (its state says so)."""
+
+        def predict(self, obs, state=None, episode_start=None, deterministic=False):
+            fresh = state is None or bool(np.asarray(episode_start).any())
+            return np.array([1 if fresh else 2]), ("held",)
+
+    trace = runners.policy_trace(Held(), UAVConfig.source(), 5, seed=0)
+    assert [row["action"] for row in trace] == [1, 2, 2, 2, 2]
 
 
 def test_policy_trace_of_the_optimum_returns_near_the_station():

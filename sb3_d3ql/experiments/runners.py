@@ -456,9 +456,16 @@ def policy_trace(policy: Any, config: UAVConfig, n_slots: int, seed: int) -> lis
     obs, _ = env.reset(seed=seed)
     first_speed = int(config.allow_return)
     rows = []
+    # SB3's recurrent-policy protocol, as envs.evaluate: a model trained on decisions replays
+    # them through its state.
+    state, episode_start = None, np.ones(1, dtype=bool)
     for slot in range(n_slots):
         s, e, slots_left = env.state
-        action = int(np.asarray(policy.predict(obs[None], deterministic=True)[0]).reshape(-1)[0])
+        action_array, state = policy.predict(
+            obs[None], state=state, episode_start=episode_start, deterministic=True
+        )
+        episode_start = np.zeros(1, dtype=bool)
+        action = int(np.asarray(action_array).reshape(-1)[0])
         obs, reward, _, _, info = env.step(action)
         away = slots_left > 0
         flying = not away and e > 0 and action >= first_speed
