@@ -90,8 +90,9 @@ def plot_convergence(
     :param runs: one row per run (``algorithm, average_reward``) for the reference lines.
     """
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    for algorithm, group in curves.groupby("algorithm", sort=False):
-        colour, marker, _ = STYLES.get(algorithm, ("tab:cyan", "o", "-"))
+    for index, (algorithm, group) in enumerate(curves.groupby("algorithm", sort=False)):
+        # Fig. 11's schemes have no style of their own: one colour each from the cycle.
+        colour, marker, _ = STYLES.get(algorithm, (f"C{index % 10}", "o", "-"))
         by_point = group.groupby("point")
         slots = by_point["slots"].mean()
         reward = by_point["average_reward"].agg(["mean", "std", "count"])
