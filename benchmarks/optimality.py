@@ -103,8 +103,9 @@ def make_run(
     d3ql = algo in ("d3ql", "d3ql-tl")
     hyperparams: dict[str, Any] = dict(args.params) if d3ql else {}
     if algo == "d3ql-tl":
-        callbacks = zoo_entry("d3ql", env_id).get("callback") or []
-        callbacks = callbacks if isinstance(callbacks, list) else [callbacks]
+        from sb3_d3ql import zoo
+
+        callbacks = zoo.entry_callbacks(zoo_entry("d3ql", env_id))
         hyperparams["callback"] = [transfer_callback(args, seed), *callbacks]
     return ZooRun(
         algo=ZOO_ALGO[algo],

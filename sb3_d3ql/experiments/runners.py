@@ -226,6 +226,8 @@ def _zoo_run(
     hyperparams: dict[str, Any] = dict(spec.hyperparameters)
     hyperparams["env_kwargs"] = {**entry.get("env_kwargs", {}), **overrides}
     hyperparams.update(extra)
+    # The entry's callbacks, then the caller's (a ``callback`` in ``extra`` replaces them).
+    hyperparams.setdefault("callback", zoo.entry_callbacks(entry))
     budget = zoo.slot_budget(entry) is not None
     key = spec.train_key if allow_return else f"{spec.train_key}|nora"
     folder = _models_dir(context) / hashlib.sha1(key.encode()).hexdigest()[:16]
@@ -247,11 +249,6 @@ def _models_dir(context: RunContext) -> Path:
     if context.models is None:
         context.models = Path(tempfile.mkdtemp(prefix="sb3-d3ql-runs-"))
     return Path(context.models)
-
-
-def _entry_callbacks(algo: str) -> list[Any]:
-    callbacks = zoo.entry(algo, ZOO_ENV_ID).get("callback") or []
-    return list(callbacks) if isinstance(callbacks, list) else [callbacks]
 
 
 def _curve_callback(spec: RunSpec, config: UAVConfig, folder: Path) -> LearningCurveCallback:
@@ -330,7 +327,11 @@ def _train(
     entry's and a learning curve after them; ``overrides`` are more zoo hyperparameters."""
     config = spec.config().replace(allow_return=allow_return)
     run = _zoo_run(spec, algo, context, allow_return, **(overrides or {}))
-    chain = [*callbacks, *_entry_callbacks(algo), SlotCounter(run.folder / "training_slots.txt")]
+    chain = [
+        *callbacks,
+        *run.hyperparams["callback"],
+        SlotCounter(run.folder / "training_slots.txt"),
+    ]
     if spec.curve_points > 0:
         chain.append(_curve_callback(spec, config, run.folder))
     run = dataclasses.replace(run, hyperparams={**run.hyperparams, "callback": chain})

@@ -100,11 +100,16 @@ def _digest(path: str, mtime_ns: int, env_id: str) -> str:
     return hashlib.sha1(text.encode()).hexdigest()[:8]
 
 
+def entry_callbacks(entry: dict[str, Any]) -> list[Any]:
+    """A zoo entry's ``callback`` value as a list (rl-zoo3 takes one item or a list)."""
+    callbacks = entry.get("callback") or []
+    return list(callbacks) if isinstance(callbacks, list) else [callbacks]
+
+
 def slot_budget(entry: dict[str, Any]) -> int | None:
     """The ``max_slots`` of the ``StopTrainingOnSlotBudget`` in a zoo entry's ``callback`` list
     (``None``: the entry has none, its budget is ``n_timesteps`` model steps)."""
-    callbacks = entry.get("callback") or []
-    for callback in callbacks if isinstance(callbacks, list) else [callbacks]:
+    for callback in entry_callbacks(entry):
         if isinstance(callback, dict):
             name, kwargs = next(iter(callback.items()))
             if str(name).rpartition(".")[2] == "StopTrainingOnSlotBudget":
