@@ -273,6 +273,13 @@ def run_grid(
     try:
         if n_jobs == 1:
             _run_here(name, storage, specs, out, bar, progress)
+            # A point given up while another process ran it may still have no result (that
+            # process stopped too): re-enqueue such points and run them here.
+            for _ in range(MAX_RETRY):
+                done = collect(specs, out, storage, experiment)
+                if len(done) == len(specs) or not _enqueue_lost(study, specs, set(done)):
+                    break
+                _run_here(name, storage, specs, out, bar, progress)
         else:
             context = multiprocessing.get_context("spawn")
             workers = [
