@@ -64,8 +64,11 @@ def test_d3ql_tl_transfers_from_the_d3ql_run_of_its_setting_and_reuses_it(tmp_pa
     assert record["source_key"] == source.key and source.budget == 600
     assert 400 <= record["training_slots"] < 600  # the target's own slots
     # The sweep's D3QL run of that seed is the source: it is loaded, not trained again.
+    source_model = runners._zoo_run(source, "d3ql", context).model_path
+    saved = source_model.stat().st_mtime_ns
     d3ql = execute(source, context)
-    assert d3ql["train_seconds"] is None and record["train_seconds"] > 0  # nan -> None
+    assert source_model.stat().st_mtime_ns == saved
+    assert d3ql["train_seconds"] > 0 and record["train_seconds"] > 0
     # The target's buffer starts with the source's experiences near the station.
     target = runners._zoo_run(tl, "d3ql", context)
     from stable_baselines3.common.save_util import load_from_pkl

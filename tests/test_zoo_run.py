@@ -55,10 +55,15 @@ def test_a_run_trains_within_its_slot_budget_and_is_scored_per_slot(tmp_path):
     assert record["average_reward"] == expected.average_reward
     assert record["forced_returns"] == expected.forced_returns and record["train_seconds"] > 0
     assert record["peak_memory_mib"] > 50
-    # A finished run is not trained again, and scores the same.
+    # A finished run is not trained again, scores the same and reports its training's time.
+    saved = run.model_path.stat().st_mtime_ns
     again = execute(run)
-    assert math.isnan(again["train_seconds"])
+    assert run.model_path.stat().st_mtime_ns == saved
+    assert again["train_seconds"] == record["train_seconds"]
     assert again["average_reward"] == record["average_reward"]
+    # A model trained elsewhere (no recorded time) reports nan.
+    (run.run_folder / "train_seconds.txt").unlink()
+    assert math.isnan(execute(run)["train_seconds"])
 
 
 def test_runs_in_child_processes_give_the_records_of_this_process(tmp_path):

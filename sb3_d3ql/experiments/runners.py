@@ -41,7 +41,7 @@ from sb3_d3ql import zoo
 from sb3_d3ql.common.callbacks import SlotCounter
 from sb3_d3ql.common.learning_curve import LearningCurveCallback
 from sb3_d3ql.experiments.presets import sweep_config
-from sb3_d3ql.experiments.zoo_run import ZooRun, load_model, train
+from sb3_d3ql.experiments.zoo_run import ZooRun, load_model, train, train_seconds
 from sb3_d3ql.transfer import TransferCallback
 
 #: What an algorithm's run returns: the policy, the config it is scored on, extra record
@@ -297,8 +297,8 @@ def _locked(folder: Path) -> Iterator[None]:
 
 @dataclass(frozen=True)
 class Trained:
-    """A learner's trained model, its zoo run, its learning curve and the training's wall time
-    (seconds; ``nan`` when the model was trained before and loaded)."""
+    """A learner's trained model, its zoo run, its learning curve and the wall time (seconds)
+    of the training that saved the model (``nan`` if unknown)."""
 
     model: Any
     run: ZooRun
@@ -339,10 +339,8 @@ def _train(
         if spec.curve_points and not _curve_path(spec, run.folder).is_file():
             # Trained before without this curve: train again (the same model) to record it.
             run.model_path.unlink(missing_ok=True)
-        started, trained = time.perf_counter(), not run.model_path.is_file()
         path = train(run)
-        seconds = time.perf_counter() - started if trained else math.nan
-    return Trained(load_model(algo, path), run, _read_curve(spec, run.folder), seconds)
+    return Trained(load_model(algo, path), run, _read_curve(spec, run.folder), train_seconds(run))
 
 
 def _learner(algo: str, allow_return: bool = True) -> Callable[[RunSpec, RunContext], Result]:

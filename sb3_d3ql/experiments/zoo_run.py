@@ -27,6 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from sb3_d3ql.common.files import atomic_write_text
+
 
 def algorithms() -> dict[str, Any]:
     """The algorithms this project has zoo configs for (``zoo_configs/<algo>.yml``), each with
@@ -115,7 +117,10 @@ def load_model(algo: str, path: Path) -> Any:
 
 
 def train(run: ZooRun) -> Path:
-    """Train ``run`` unless its model exists; return the model's path."""
+    """Train ``run`` unless its model exists; return the model's path.
+
+    The training's wall time (seconds) is kept beside the model (:func:`train_seconds`).
+    """
     from sb3_d3ql.zoo.train import main as train_main
 
     if not run.model_path.is_file():
@@ -124,10 +129,27 @@ def train(run: ZooRun) -> Path:
             import shutil
 
             shutil.rmtree(run.run_folder)
+        started = time.perf_counter()
         train_main(run.argv(), hyperparams=run.hyperparams or None)
+        if run.model_path.is_file():
+            seconds = time.perf_counter() - started
+            atomic_write_text(_seconds_path(run), f"{seconds!r}\n")
     if not run.model_path.is_file():
         raise FileNotFoundError(f"training {run.algo} on {run.env_id} saved no {run.model_path}")
     return run.model_path
+
+
+def _seconds_path(run: ZooRun) -> Path:
+    return run.run_folder / "train_seconds.txt"
+
+
+def train_seconds(run: ZooRun) -> float:
+    """The wall time (seconds) of the training that saved ``run``'s model; ``nan`` if that was
+    not recorded (a model trained elsewhere, or none yet)."""
+    try:
+        return float(_seconds_path(run).read_text())
+    except (FileNotFoundError, ValueError):
+        return float("nan")
 
 
 def training_slots(run_folder: Path) -> int:
@@ -148,21 +170,18 @@ def execute(run: ZooRun) -> dict[str, Any]:
     Keys: the run's identity (``algo``, ``env_id``, ``seed``), ``average_reward``,
     ``throughput``, ``energy_per_slot``, ``voluntary_returns``, ``forced_returns`` of the final
     model over ``eval_slots`` slots, ``model_steps``, ``train_seconds`` (wall time of the
-    training, ``nan`` when it was not trained now), ``peak_memory_mib`` (this process's).
+    training that saved the model, :func:`train_seconds`), ``peak_memory_mib`` (this
+    process's).
     """
     import envs
 
-    started = time.perf_counter()
-    trained = not run.model_path.is_file()
-    path = train(run)
-    seconds = time.perf_counter() - started if trained else float("nan")
-    model = load_model(run.algo, path)
+    model = load_model(run.algo, train(run))
     record: dict[str, Any] = {
         "algo": run.algo,
         "env_id": run.env_id,
         "seed": run.seed,
         "model_steps": int(model.num_timesteps),
-        "train_seconds": seconds,
+        "train_seconds": train_seconds(run),
     }
     if run.eval_slots:
         config = envs.UAVConfig.scenario(envs.ENV_IDS[run.env_id])
