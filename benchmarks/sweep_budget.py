@@ -16,10 +16,10 @@ slowly). D3QL-TL takes its experiences from the sweep's D3QL run of its setting 
 The runs share ``OUT/runs`` and ``OUT/models`` with ``sb3-d3ql reproduce`` (``--out
 docs/results`` reuses the sweep's D3QL sources and exact optima); a rerun recomputes nothing.
 Writes ``OUT/<sweep>_budget.csv`` (one row per run and curve point: ``sweep, value,
-algorithm, seed, budget, slots, average_reward, ratio``; the final evaluation has
+algorithm, seed, budget, point, slots, average_reward, ratio``; the final evaluation has
 ``slots = -1``; the rows of other runs, from earlier invocations, are kept) and prints, per
 setting and learner, the median ratio to the exact optimum over the seeds at each curve point
-and at the end.
+(at the seeds' mean slots) and at the end.
 
 Run: ``python benchmarks/sweep_budget.py --sweep t_b --values 40 50 --algorithms d3ql
 --budget 300000 --seeds 10 11 --jobs 2 --out docs/results``.
@@ -94,13 +94,14 @@ def rows(
             continue
         gain = gains[float(spec.value)]
         points = [*record["curve"], [-1, record["average_reward"]]]
-        for slots, reward in points:
+        for point, (slots, reward) in enumerate(points):
             yield {
                 "sweep": spec.sweep,
                 "value": spec.value,
                 "algorithm": spec.algorithm,
                 "seed": spec.seed,
                 "budget": spec.budget,
+                "point": point,
                 "slots": int(slots),
                 "average_reward": float(reward),
                 "ratio": float(reward) / gain,
@@ -160,11 +161,12 @@ def main() -> None:
     for value in args.values:
         for algorithm in args.algorithms:
             mine = [r for r in table if r["value"] == value and r["algorithm"] == algorithm]
-            marks = sorted({r["slots"] for r in mine}, key=lambda s: (s < 0, s))
             cells = []
-            for mark in marks:
-                ratio = statistics.median(r["ratio"] for r in mine if r["slots"] == mark)
-                cells.append(f"{'end' if mark < 0 else mark}: {ratio:.3f}")
+            for point in sorted({r["point"] for r in mine}):
+                at = [r for r in mine if r["point"] == point]
+                ratio = statistics.median(r["ratio"] for r in at)
+                slots = statistics.mean(r["slots"] for r in at)
+                cells.append(f"{'end' if slots < 0 else f'{slots:.0f}'}: {ratio:.3f}")
             print(f"{args.sweep}={value:g} {algorithm}: " + ", ".join(cells))
 
 
