@@ -43,6 +43,7 @@ from envs import ENV_IDS, UAVConfig, solve
 from sb3_d3ql.common.files import atomic_write_text
 from sb3_d3ql.experiments.zoo_run import ZooRun, load_model, run_many
 from sb3_d3ql.zoo import entry as zoo_entry
+from sb3_d3ql.zoo import entry_callbacks
 
 #: The paper's training budget (slots): also reported, from the zoo's periodic evaluations.
 PAPER_BUDGET = 150_000
@@ -103,9 +104,7 @@ def make_run(
     d3ql = algo in ("d3ql", "d3ql-tl")
     hyperparams: dict[str, Any] = dict(args.params) if d3ql else {}
     if algo == "d3ql-tl":
-        from sb3_d3ql import zoo
-
-        callbacks = zoo.entry_callbacks(zoo_entry("d3ql", env_id))
+        callbacks = entry_callbacks(zoo_entry("d3ql", env_id))
         hyperparams["callback"] = [transfer_callback(args, seed), *callbacks]
     return ZooRun(
         algo=ZOO_ALGO[algo],

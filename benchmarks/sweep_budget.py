@@ -28,22 +28,23 @@ Run: ``python benchmarks/sweep_budget.py --sweep t_b --values 40 50 --algorithms
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import statistics
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import pandas as pd
+
 from sb3_d3ql import zoo
-from sb3_d3ql.common.files import atomic_write_text
 from sb3_d3ql.experiments.grid import run_grid
 from sb3_d3ql.experiments.presets import SWEEP_AXES, get_preset
+from sb3_d3ql.experiments.reproduce import SWEEP_LEARNERS, build_grid
 from sb3_d3ql.experiments.runners import ZOO_ENV_ID, RunSpec
+from sb3_d3ql.experiments.tables import save_csv
 
+PAPER = get_preset("paper")
 #: The sweep budget of D3QL (slots) and the D3QL-TL source's.
-SWEEP_BUDGET = 150_000
-LEARNERS = ("d3ql", "d3ql_tl")
+SWEEP_BUDGET = PAPER.sweep_steps
 
 
 def overrides(algorithm: str, budget: int) -> tuple[tuple[str, Any], ...]:
@@ -59,11 +60,15 @@ def overrides(algorithm: str, budget: int) -> tuple[tuple[str, Any], ...]:
 
 
 def build(args: argparse.Namespace) -> tuple[list[RunSpec], list[RunSpec]]:
-    """The learner runs and the exact optima of the chosen settings."""
-    learners, optima = [], []
+    """The learner runs and the exact optima (the sweep's own runs) of the chosen settings."""
+    values = {float(v) for v in args.values}
+    optima = [s for s in build_grid(args.sweep, PAPER, ["optimum"]) if s.value in values]
+    missing = values - {s.value for s in optima}
+    if missing:
+        accepted = [s.value for s in build_grid(args.sweep, PAPER, ["optimum"])]
+        raise ValueError(f"--values {sorted(missing)} are not {args.sweep} settings: {accepted}")
+    learners = []
     for value in args.values:
-        optima.append(RunSpec(args.sweep, "optimum", args.seeds[0], sweep=args.sweep,
-                              value=float(value), eval_slots=args.eval_slots))  # fmt: skip
         for algorithm in args.algorithms:
             tl = algorithm == "d3ql_tl"
             for seed in args.seeds:
@@ -108,36 +113,28 @@ def rows(
             }
 
 
-def merged_csv(path: Path, table: list[dict[str, Any]]) -> str:
-    """The CSV text of ``table`` after the rows of ``path`` from other runs (other settings,
-    learners, seeds or budgets: earlier invocations)."""
-
-    def run(row: dict[str, Any]) -> tuple[float, str, int, int]:
-        return float(row["value"]), row["algorithm"], int(row["seed"]), int(row["budget"])
-
-    mine = {run(r) for r in table}
-    kept = []
-    if path.is_file():
-        with open(path, newline="") as f:
-            kept = [r for r in csv.DictReader(f) if run(r) not in mine]
-    text = io.StringIO()
-    writer = csv.DictWriter(text, fieldnames=list(table[0]))
-    writer.writeheader()
-    writer.writerows([*kept, *table])
-    return text.getvalue()
+def merged_csv(path: Path, table: list[dict[str, Any]]) -> pd.DataFrame:
+    """``table`` after the rows of ``path`` from other runs (other settings, learners, seeds or
+    budgets: earlier invocations)."""
+    frame = pd.DataFrame(table)
+    if not path.is_file():
+        return frame
+    run = ["value", "algorithm", "seed", "budget"]
+    earlier = pd.read_csv(path)
+    kept = earlier[~earlier.set_index(run).index.isin(frame.set_index(run).index)]
+    return pd.concat([kept, frame], ignore_index=True)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sweep", required=True, choices=SWEEP_AXES)
     parser.add_argument("--values", nargs="+", type=float, required=True)
-    parser.add_argument("--algorithms", nargs="+", choices=LEARNERS, default=["d3ql"])
+    parser.add_argument("--algorithms", nargs="+", choices=SWEEP_LEARNERS, default=["d3ql"])
     parser.add_argument("--budget", type=int, default=300_000, help="training slots")
     parser.add_argument("--seeds", nargs="+", type=int, default=[10, 11])
-    paper = get_preset("paper")
-    parser.add_argument("--eval-slots", type=int, default=paper.eval_slots)
+    parser.add_argument("--eval-slots", type=int, default=PAPER.eval_slots)
     parser.add_argument("--curve-points", type=int, default=7)
-    parser.add_argument("--curve-eval-slots", type=int, default=paper.curve_eval_slots)
+    parser.add_argument("--curve-eval-slots", type=int, default=PAPER.curve_eval_slots)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("runs/sweep_budget"))
     parser.add_argument("--no-progress", dest="progress", action="store_false")
@@ -146,7 +143,10 @@ def main() -> None:
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
 
-    learners, optima = build(args)
+    try:
+        learners, optima = build(args)
+    except ValueError as error:
+        parser.error(str(error))
     exact = run_grid(optima, args.out, args.sweep, n_jobs=1, progress=False)
     gains = {float(s.value): float(exact[s.key]["exact_gain"]) for s in optima}
     records = run_grid(
@@ -156,7 +156,7 @@ def main() -> None:
     if not table:
         raise SystemExit("no learner run has a result yet")
     path = args.out / f"{args.sweep}_budget.csv"
-    atomic_write_text(path, merged_csv(path, table))
+    save_csv(merged_csv(path, table), path)
     print(f"wrote {path}")
     for value in args.values:
         for algorithm in args.algorithms:

@@ -292,7 +292,8 @@ def run_grid(
                 w.start()
             while any(w.is_alive() for w in workers):
                 time.sleep(1.0)
-                _update(bar, len(collect(specs, out)))
+                if bar is not None:
+                    _update(bar, sum(_record_path(out, s.key).exists() for s in specs))
             failed = [w.exitcode for w in workers if w.exitcode]
             if failed:
                 raise RuntimeError(f"{len(failed)} worker(s) failed (exit codes {failed})")

@@ -133,7 +133,7 @@ def _reference_lines(ax: plt.Axes, runs: pd.DataFrame) -> None:
         if algorithm in set(runs["algorithm"]):
             rows = runs.loc[runs["algorithm"] == algorithm]
             # The exact gain where the solver gives it, else the sampled average reward.
-            exact = rows["exact_gain"].dropna() if "exact_gain" in rows else rows.iloc[:0, 0]
+            exact = rows.get("exact_gain", pd.Series(dtype=float)).dropna()
             value = float(exact.mean()) if len(exact) else float(rows["average_reward"].mean())
             ax.axhline(
                 value, color=colour, linestyle=style, label=f"{label(algorithm)} ({value:.3f})"
