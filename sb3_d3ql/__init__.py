@@ -1,8 +1,7 @@
 """sb3-d3ql: D3QL and transfer learning for Stable-Baselines3 (see the README)."""
 
-__version__ = "0.1.0"
-
 from envs.selection import NearStationSelector  # noqa: F401
+from sb3_d3ql.cli import version as _installed_version
 from sb3_d3ql.common import PrioritizedReplayBuffer, SemiMDPReplayBuffer  # noqa: F401
 from sb3_d3ql.common.callbacks import (  # noqa: F401
     SlotProgressBar,
@@ -26,3 +25,6 @@ from sb3_d3ql.transfer import (  # noqa: F401
     load_experiences,
     time_to_threshold,
 )
+
+#: The installed distribution's version (``pyproject.toml``'s, read from the package metadata).
+__version__ = _installed_version()

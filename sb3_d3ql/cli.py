@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import sys
+from importlib import metadata
 
 #: subcommand -> ("module:function", one-line help). Each function takes ``argv`` (a list).
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -26,11 +27,22 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+def version() -> str:
+    """The installed version of the distribution ``sb3-d3ql`` (its package metadata)."""
+    try:
+        return metadata.version("sb3-d3ql")
+    except metadata.PackageNotFoundError:  # a source tree on sys.path, not installed
+        return "unknown"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script ``sb3-d3ql``."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in ("-V", "--version"):
+        print(f"sb3-d3ql {version()}")
+        return 0
     if not argv or argv[0] in ("-h", "--help"):
-        print("usage: sb3-d3ql COMMAND [ARGS...]\n\ncommands:")
+        print("usage: sb3-d3ql COMMAND [ARGS...] | --version\n\ncommands:")
         for name, (_, help_) in COMMANDS.items():
             print(f"  {name:<12} {help_}")
         return 0 if argv else 2

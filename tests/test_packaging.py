@@ -4,13 +4,17 @@ The wheel is built without build isolation and without an index (no network), fr
 the working tree: setuptools builds in the source tree and never empties ``build/lib``, so the
 files of an earlier build (``sb3_d3ql/zoo_configs/*.yml`` among them) would slip into the wheel
 and hide a broken mapping in ``pyproject.toml``; the copy also keeps ``build/`` and the
-``*.egg-info`` out of the shared checkout.
+``*.egg-info`` out of the shared checkout. The copy's version gets the local label
+:data:`TEST_LABEL`, so that a version printed from anywhere but the package metadata shows.
 """
 
 from __future__ import annotations
 
+import email
+import importlib.metadata
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -20,7 +24,7 @@ from pathlib import Path
 import pytest
 
 import sb3_d3ql
-from sb3_d3ql import zoo
+from sb3_d3ql import cli, zoo
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG_FILES = ("d3ql.yml", "dqn.yml", "qlearning.yml", "qrdqn.yml")
@@ -43,6 +47,8 @@ NOT_SOURCES = shutil.ignore_patterns(
     "*.db",
     "*.log",
 )
+#: Local version label of the wheel built from the copy (``0.1.0`` -> ``0.1.0+packagingtest``).
+TEST_LABEL = "packagingtest"
 PIP = [sys.executable, "-m", "pip", "--disable-pip-version-check", "--no-input"]
 
 
@@ -57,6 +63,17 @@ def built(tmp_path_factory) -> tuple[Path, Path]:
     tmp = tmp_path_factory.mktemp("packaging")
     src = tmp / "src"
     shutil.copytree(ROOT, src, ignore=NOT_SOURCES, symlinks=True)
+    pyproject = src / "pyproject.toml"
+    text, n = re.subn(
+        r'^version = "([^"]+)"$',
+        rf'version = "\1+{TEST_LABEL}"',
+        pyproject.read_text(),
+        count=1,
+        flags=re.M,
+    )
+    assert n == 1, "no version line in pyproject.toml"
+    pyproject.unlink()  # the copy may be a hard link; write a file of its own
+    pyproject.write_text(text)
     dist = tmp / "dist"
     _pip(
         "wheel", "--no-deps", "--no-build-isolation", "--no-index", "-q", "-w", str(dist), str(src)
@@ -130,3 +147,81 @@ def test_config_dir_override(monkeypatch, tmp_path):
     monkeypatch.setenv(zoo.CONFIG_DIR_ENV, str(tmp_path))
     assert zoo.config_dir() == tmp_path
     assert zoo.default_config("d3ql", "UAVDataCollection-v0") is None  # no d3ql.yml there
+
+
+def _project() -> dict:
+    """``pyproject.toml``'s ``[project]`` table (``tomllib``: Python 3.11+)."""
+    tomllib = pytest.importorskip("tomllib")
+    with open(ROOT / "pyproject.toml", "rb") as f:
+        return tomllib.load(f)["project"]
+
+
+def _wheel_metadata(wheel: Path) -> email.message.Message:
+    with zipfile.ZipFile(wheel) as archive:
+        (name,) = [n for n in archive.namelist() if n.endswith(".dist-info/METADATA")]
+        return email.message_from_bytes(archive.read(name))
+
+
+def test_wheel_metadata_names_authors_classifiers_and_keywords(built):
+    """What ``pip show`` and an index page read: author, classifiers, keywords."""
+    _, wheel = built
+    project = _project()
+    meta = _wheel_metadata(wheel)
+    assert meta["Version"] == f"{project['version']}+{TEST_LABEL}"
+    authors = [a["name"] for a in project.get("authors", [])]
+    assert authors, "pyproject.toml names no authors"
+    assert meta["Author"] == ", ".join(authors)
+    classifiers = project.get("classifiers", [])
+    assert sorted(meta.get_all("Classifier") or []) == sorted(classifiers)
+    keywords = project.get("keywords", [])
+    assert keywords, "pyproject.toml has no keywords"
+    assert meta["Keywords"] is not None
+    assert meta["Keywords"].split(",") == keywords
+    # The classifiers agree with the rest of the metadata
+    assert f"License :: OSI Approved :: {project['license']['text']} License" in classifiers
+    assert "Topic :: Scientific/Engineering :: Artificial Intelligence" in classifiers
+    minimum = tuple(
+        int(p) for p in re.fullmatch(r">=(\d+)\.(\d+)", project["requires-python"]).groups()
+    )
+    versions = [
+        tuple(int(p) for p in c.rsplit(" :: ", 1)[1].split("."))
+        for c in classifiers
+        if re.fullmatch(r"Programming Language :: Python :: 3\.\d+", c)
+    ]
+    assert versions, "no Python version classifier"
+    assert min(versions) == minimum, f"requires-python {minimum} but classifiers {versions}"
+    assert sys.version_info[:2] in versions, f"the tested Python {sys.version_info[:2]}"
+
+
+def test_installed_wheel_prints_its_metadata_version(built, tmp_path):
+    """``sb3-d3ql --version`` and ``sb3_d3ql.__version__`` of an installed wheel are the version
+    of its metadata (the copy's labelled one, which no source file holds)."""
+    _, wheel = built
+    target = tmp_path / "site"
+    _pip("install", "--no-deps", "--no-index", "-q", "--target", str(target), str(wheel))
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["PYTHONPATH"] = str(target)
+    run = tmp_path / "run"
+    run.mkdir()
+    probe = "import sb3_d3ql, sys; from sb3_d3ql.cli import main; main(['--version'])\n"
+    probe += "print(sb3_d3ql.__version__, sb3_d3ql.__file__)"
+    done = subprocess.run(
+        [sys.executable, "-c", probe], cwd=run, env=env, capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    expected = f"{_project()['version']}+{TEST_LABEL}"
+    printed, module = done.stdout.strip().splitlines()[-2:]
+    assert printed == f"sb3-d3ql {expected}"
+    version, package = module.split(" ", 1)
+    assert Path(package).resolve().is_relative_to(target.resolve())
+    assert version == expected
+
+
+def test_version_option(capsys):
+    installed = importlib.metadata.version("sb3-d3ql")
+    for flag in ("--version", "-V"):
+        assert cli.main([flag]) == 0
+        assert capsys.readouterr().out == f"sb3-d3ql {installed}\n"
+    assert sb3_d3ql.__version__ == installed
+    assert cli.main(["--help"]) == 0
+    assert "--version" in capsys.readouterr().out
