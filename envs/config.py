@@ -45,8 +45,10 @@ class UAVConfig:
         they must sum to ``L``.
     :param p: packet arrival probability of each zone (one per zone), in [0, 1].
     :param station: position ``(x, y)`` of the charging station, metres.
-    :param speeds: speed of each level ``k = 1..A``, m/slot (positive integers).
-    :param costs: energy cost ``m_k`` of each speed level, units/slot (positive integers).
+    :param speeds: speed of each level ``k = 1..A``, m/slot: integers in ``[1, L]``, strictly
+        increasing (level 1 is the slowest).
+    :param costs: energy cost ``m_k`` of each speed level, units/slot: integers >= 1, one per
+        speed, non-decreasing (a faster level never costs less per slot).
     :param E: battery capacity, energy units (integer >= 1).
     :param t_b: battery replacement time at the station, slots (integer >= 0).
     :param v_r: return (and way back) speed, m/slot (> 0).
@@ -149,12 +151,28 @@ class UAVConfig:
                 f"UAVConfig.speeds and UAVConfig.costs must have the same length, got "
                 f"{len(self.speeds)} speeds {self.speeds} and {len(self.costs)} costs {self.costs}"
             )
+        loop = self.loop_length
         for i, v in enumerate(self.speeds):
-            if v < 1:
-                raise ValueError(f"UAVConfig.speeds[{i}] must be an integer >= 1 m/slot, got {v}")
+            if not 1 <= v <= loop:
+                raise ValueError(
+                    f"UAVConfig.speeds[{i}] must be an integer >= 1 and <= the loop length "
+                    f"L = {loop} (m/slot), got {v}"
+                )
+            if i and v <= self.speeds[i - 1]:
+                raise ValueError(
+                    f"UAVConfig.speeds must be strictly increasing (level 1 the slowest): "
+                    f"speeds[{i}] must be > speeds[{i - 1}] = {self.speeds[i - 1]} m/slot, "
+                    f"got {v} in {self.speeds}"
+                )
         for i, m in enumerate(self.costs):
             if m < 1:
                 raise ValueError(f"UAVConfig.costs[{i}] must be an integer >= 1 unit, got {m}")
+            if i and m < self.costs[i - 1]:
+                raise ValueError(
+                    f"UAVConfig.costs must not decrease with the speed level (a faster speed "
+                    f"must not cost less per slot): costs[{i}] must be >= costs[{i - 1}] = "
+                    f"{self.costs[i - 1]} units/slot, got {m} in {self.costs}"
+                )
         if self.E < 1:
             raise ValueError(f"UAVConfig.E must be an integer >= 1, got {self.E}")
         if self.t_b < 0:

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import math
+import numbers
 import operator
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -16,6 +19,15 @@ from envs.rendering import render_frame
 RETURN = 0
 #: Observation of the replenishing state: the paper's special state ``(-1, -1, -1)``.
 REPLENISHING_OBS = np.full(3, -1.0, dtype=np.float32)
+#: The keys ``reset(options=...)`` accepts.
+RESET_OPTIONS = ("state",)
+
+
+def _is_whole(value: Any) -> bool:
+    """Whether ``value`` is a real number (not a bool) with an integer value (``5``, ``5.0``)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        return False
+    return math.isfinite(value) and float(value).is_integer()
 
 
 class UAVDataCollectionEnv(gym.Env):
@@ -105,12 +117,14 @@ class UAVDataCollectionEnv(gym.Env):
         """Start at ``s = 0`` with ``e = E``; ``seed`` seeds the packet arrivals.
 
         ``options={"state": (s, e)}`` starts in another working state instead (``s`` in
-        ``[0, L)`` metres, ``e`` in ``[0, E]`` units), for tests and analysis; with
-        ``random_start`` the state is drawn at random.
+        ``[0, L)`` metres, ``e`` in ``[0, E]`` units, both integers), for tests and analysis;
+        with ``random_start`` the state is drawn at random. ``"state"`` is the only option key
+        (:data:`RESET_OPTIONS`); any other key, or a state of another form, is a ``ValueError``.
         """
+        start = self._start_option(options)
         super().reset(seed=seed)
-        if options and "state" in options:
-            s, e = options["state"]
+        if start is not None:
+            s, e = start
         elif self.random_start:
             s, e = (
                 int(self.np_random.integers(self._L)),
@@ -118,13 +132,43 @@ class UAVDataCollectionEnv(gym.Env):
             )
         else:
             s, e = 0, self.config.E
-        if not (0 <= s < self._L and 0 <= e <= self.config.E) or s != int(s) or e != int(e):
-            raise ValueError(
-                f"options['state'] must be integers (s, e) with s in [0, {self._L - 1}] and "
-                f"e in [0, {self.config.E}], got {(s, e)!r}"
-            )
-        self._s, self._e, self._slots_left = int(s), int(e), 0
+        self._s, self._e, self._slots_left = s, e, 0
         return self._obs(), self._info(0, 0, False, False, -1)
+
+    def _start_option(self, options: dict[str, Any] | None) -> tuple[int, int] | None:
+        """The validated ``options["state"]`` as ``(s, e)``, or ``None`` if not given."""
+        if options is None:
+            return None
+        if not isinstance(options, Mapping):
+            raise ValueError(
+                f"options must be None or a dict with keys among {list(RESET_OPTIONS)}, "
+                f"got {type(options).__name__}"
+            )
+        unknown = [key for key in options if key not in RESET_OPTIONS]
+        if unknown:
+            raise ValueError(
+                f"unknown reset option(s) {unknown}; accepted keys: {list(RESET_OPTIONS)} "
+                f'("state": (s, e), the working state to start in)'
+            )
+        if "state" not in options:
+            return None
+        state = options["state"]
+        form = (
+            f"options['state'] must be integers (s, e) with s in [0, {self._L - 1}] and "
+            f"e in [0, {self.config.E}] (metres, energy units), got {state!r}"
+        )
+        if isinstance(state, (str, bytes, Mapping)):
+            raise ValueError(form)
+        try:
+            s, e = state
+        except (TypeError, ValueError):
+            raise ValueError(form) from None
+        if not (_is_whole(s) and _is_whole(e)):
+            raise ValueError(form)
+        s, e = int(s), int(e)
+        if not (0 <= s < self._L and 0 <= e <= self.config.E):
+            raise ValueError(form)
+        return s, e
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Advance one slot (1 s). See the class docstring for the rules."""

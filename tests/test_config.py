@@ -50,6 +50,25 @@ def test_lists_are_stored_as_tuples_and_configs_hash():
         ({"speeds": (1, 3)}, r"speeds and UAVConfig.costs must have the same length"),
         ({"speeds": (0, 3, 5)}, r"speeds\[0\] must be an integer >= 1"),
         ({"costs": (2, -3, 4)}, r"costs\[1\] must be an integer >= 1"),
+        (
+            {"speeds": (1, 5, 3)},
+            r"speeds must be strictly increasing .*speeds\[2\] must be > speeds\[1\] = 5 m/slot, "
+            r"got 3",
+        ),
+        ({"speeds": (1, 3, 3)}, r"speeds\[2\] must be > speeds\[1\] = 3 m/slot, got 3"),
+        (
+            {"costs": (2, 4, 3)},
+            r"costs must not decrease .*costs\[2\] must be >= costs\[1\] = 4 units/slot, got 3",
+        ),
+        (
+            {"speeds": (1, 3, 241)},
+            r"speeds\[2\] must be an integer >= 1 and <= the loop length L = 240 \(m/slot\), "
+            r"got 241",
+        ),
+        (
+            {"waypoints": ((0, 0), (2, 0)), "zone_lengths": (4,), "p": (0.5,)},
+            r"speeds\[2\] must be an integer >= 1 and <= the loop length L = 4 \(m/slot\), got 5",
+        ),
         ({"E": 0}, r"E must be an integer >= 1, got 0"),
         ({"E": 10.5}, r"E must be an integer, got 10.5"),
         ({"t_b": -1}, r"t_b must be an integer >= 0"),
@@ -78,3 +97,10 @@ def test_a_loop_of_two_waypoints_is_a_segment_flown_both_ways():
     cfg = UAVConfig(waypoints=((0, 0), (5, 0)), zone_lengths=(5, 5), p=(0.5, 0.0))
     assert cfg.loop_length == 10
     assert cfg.model.xy[7].tolist() == [3.0, 0.0] and cfg.model.zone.tolist() == [0] * 5 + [1] * 5
+
+
+def test_the_speed_and_cost_bounds_are_inclusive_where_the_model_allows():
+    # One lap per slot is the fastest speed; equal costs for two levels are allowed.
+    cfg = UAVConfig(speeds=(1, 3, 240), costs=(2, 2, 4))
+    assert cfg.speeds == (1, 3, 240) and cfg.costs == (2, 2, 4)
+    assert cfg.model.speeds.tolist() == [1, 3, 240]

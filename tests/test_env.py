@@ -228,6 +228,44 @@ def test_reset_puts_uav_at_start_with_full_battery():
     assert info["position"] == 0 and info["energy"] == 300
 
 
+def test_reset_options_other_than_state_are_refused_naming_the_accepted_key():
+    env = make()
+    for options in ({"start": (5, 7)}, {"state": (5, 7), "energy": 3}):
+        with pytest.raises(
+            ValueError,
+            match=r"unknown reset option\(s\) \['(start|energy)'\]; accepted keys: "
+            r"\['state'\]",
+        ):
+            env.reset(options=options)
+    with pytest.raises(ValueError, match=r"options must be None or a dict with keys among"):
+        env.reset(options=[("state", (5, 7))])
+    env.reset(options={})  # no option: the usual start
+    assert env.state == (0, 300, 0)
+
+
+@pytest.mark.parametrize(
+    "state",
+    [5, (5,), (5, 7, 0), "57", (5.5, 7), (True, 7), (5, float("nan")), None, {"s": 5, "e": 7}],
+)
+def test_a_malformed_start_state_names_the_expected_form_and_ranges(state):
+    env = make()
+    with pytest.raises(
+        ValueError,
+        match=r"options\['state'\] must be integers \(s, e\) with s in \[0, 239\] and e in "
+        r"\[0, 300\] \(metres, energy units\), got ",
+    ):
+        env.reset(options={"state": state})
+
+
+@pytest.mark.parametrize("state", [(5, 7), [5, 7.0], np.array([5, 7]), (np.int64(5), np.int32(7))])
+def test_a_start_state_may_be_any_pair_of_whole_numbers(state):
+    env = make()
+    obs, info = env.reset(options={"state": state})
+    assert env.state == (5, 7, 0) and (info["position"], info["energy"]) == (5, 7)
+    assert type(env.state[0]) is int and type(env.state[1]) is int
+    np.testing.assert_allclose(obs, [0.05, 0.0, 7 / 300], rtol=1e-6)
+
+
 def trajectory(env: gym.Env, seed: int, n: int = 400) -> tuple[np.ndarray, np.ndarray]:
     obs, _ = env.reset(seed=seed)
     actions = np.random.default_rng(123).integers(0, env.action_space.n, n)
