@@ -43,8 +43,9 @@ class UAVDataCollectionEnv(gym.Env):
     action ``k`` is speed level ``k + 1``. While replenishing every action is "idle".
 
     ## Rewards (per slot)
-    Flying at level ``k``: ``Omega + w1 d - w2 m_k`` (eq. 3) with ``d ~ Bernoulli(p_zone(s))``
-    packets. Returning with ``e > 0``: eq. 4 clipped at ``r_b_floor``. A depleted UAV is forced
+    Flying at level ``k``: ``Omega + w1 d - w2 m_k`` (eq. 3, read from
+    :meth:`envs.model.UAVModel.speed_reward`) with ``d ~ Bernoulli(p_zone(s))`` packets.
+    Returning with ``e > 0``: eq. 4 clipped at ``r_b_floor``. A depleted UAV is forced
     back with reward 0. Replenishing slots give 0.
 
     ## Episode
@@ -102,8 +103,10 @@ class UAVDataCollectionEnv(gym.Env):
         self._t_e = model.t_e.tolist()
         self._speeds = model.speeds.tolist()
         self._costs = model.costs.tolist()
-        self._fly_reward = [cfg.omega - cfg.w2 * m for m in self._costs]
-        self._w1 = cfg.w1
+        # Eq. 3 from the model (its single home), by speed level and packet count d in {0, 1}.
+        self._fly_reward = [
+            [float(model.speed_reward(k, d)) for d in (0, 1)] for k in range(cfg.n_speeds)
+        ]
         self._inv_E = 1.0 / cfg.E
         # State: position s, energy e, replenishing slots still to come (0 = working).
         self._s = 0
@@ -201,7 +204,7 @@ class UAVDataCollectionEnv(gym.Env):
             k = a - self._first_speed_action
             packets = int(self.np_random.random() < self._p[self._s])
             energy_used = self._costs[k]
-            reward = self._fly_reward[k] + self._w1 * packets
+            reward = self._fly_reward[k][packets]
             self._s = (self._s + self._speeds[k]) % self._L
             self._e = max(self._e - energy_used, 0)
         info = self._info(packets, energy_used, voluntary, forced, energy_at_return)

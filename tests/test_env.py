@@ -12,6 +12,8 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import envs
 from envs import RETURN, UAVConfig, UAVDataCollectionEnv
+from envs.config import as_config
+from envs.model import UAVModel
 
 SLOW, MID, FAST = 1, 2, 3
 
@@ -134,6 +136,32 @@ def test_flying_reward_is_eq3(level, p):
     assert info["packets"] == int(p) and info["energy_used"] == m
     assert reward == pytest.approx(cfg.omega + cfg.w1 * p - cfg.w2 * m)
     assert env.state == (v, cfg.E - m, 0)
+
+
+@pytest.mark.parametrize("config", ["M_S", "M_T1", UAVConfig(w1=0.7, w2=0.1, omega=0.3)])
+def test_flying_rewards_equal_the_models_eq3_exactly(config):
+    # The solver's table reads eq. 3 from the model: the env's rewards must be the same floats.
+    for p in (0.0, 1.0):
+        env = UAVDataCollectionEnv(config, p=(p,) * len(as_config(config).p))
+        env.reset(seed=0)
+        for level in range(1, env.config.n_speeds + 1):
+            _, reward, _, _, info = env.step(level)
+            assert info["packets"] == int(p)
+            assert reward == float(env.model.speed_reward(level - 1, info["packets"]))
+
+
+def test_the_env_takes_eq3_from_the_model(monkeypatch):
+    # The model is the single home of eq. 3: another formula there is the env's reward too.
+    def speed_reward(self, level, packets):
+        return 10.0 * (np.asarray(level) + 1) + 100.0 * np.asarray(packets)
+
+    monkeypatch.setattr(UAVModel, "speed_reward", speed_reward)
+    env = make(p=(0.0, 1.0, 0.0, 0.0), E=1000)
+    rewards = [env.step(level)[1] for level in (SLOW, MID, FAST)]  # s = 0, 1, 4: zone 1
+    assert rewards == [10.0, 20.0, 30.0]
+    for _ in range(11):
+        env.step(FAST)  # s = 64: zone 2, where a packet arrives every slot
+    assert env.step(MID)[1] == 120.0
 
 
 def test_zone_of_a_slot_is_the_zone_at_its_start():
