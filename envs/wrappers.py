@@ -9,8 +9,10 @@
 - a return decision, and a forced return at an empty battery, span the whole replenishment,
   so the next observation is the resumed working state ``(x, y, 1)``, never the aliased
   ``(-1, -1, -1)`` whose true value depends on a countdown the agent cannot see. A time
-  limit that falls inside a replacement still truncates the step, after the replacement
-  (those idle slots run on the unwrapped env, past the limit, and count in ``info["slots"]``).
+  limit (gymnasium ``TimeLimit``) below the wrapper that would fall inside a replacement is
+  moved to the replacement's last slot for that episode: the step is truncated there, on the
+  working state the UAV resumes in, and every slot runs through the wrappers below (SB3's
+  ``Monitor`` counts each one; its episode is then longer than the limit by those idle slots).
 
 Each step's ``info["slots"]`` says how many slots it took and ``info["slot_reward_sum"]`` the
 plain sum of their rewards; the reward returned is the sum of the slots' rewards (less
@@ -27,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import operator
 from typing import Any
 
 import gymnasium as gym
@@ -63,8 +66,11 @@ def _plain(data: dict[str, Any]) -> dict[str, Any]:
 class DecisionWrapper(gym.Wrapper):
     """Hold speeds for ``hold`` slots (or ``segment`` metres); one decision per replenishment.
 
-    :param env: a UAV env (possibly wrapped, e.g. by ``gym.make``'s time limit; a truncation
-        inside a decision ends it).
+    :param env: a UAV env (possibly wrapped, e.g. by ``gym.make``'s time limit and SB3's
+        ``Monitor``). A truncation inside a speed decision ends it; a ``TimeLimit`` among these
+        wrappers that would cut a replacement truncates at the replacement's last slot instead
+        (the wrapper raises that limit's step count until then and restores it at the cut or
+        the next ``reset``). A truncation from another wrapper ends the step where it falls.
     :param hold: slots a speed decision lasts (>= 1).
     :param segment: metres a speed decision lasts (>= 1), instead of ``hold``.
     :param gamma: per-slot discount applied to rewards inside a decision, in (0, 1]; the
@@ -96,6 +102,16 @@ class DecisionWrapper(gym.Wrapper):
         if not np.isfinite(reward_offset):
             raise ValueError(f"reward_offset must be a finite number, got {reward_offset!r}")
         self.reward_offset = float(reward_offset)
+        self._limits = _time_limits(env)
+        # (time limit, its own max_episode_steps) for each limit moved to a replacement's end.
+        self._moved: list[tuple[gym.wrappers.TimeLimit, int]] = []
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset the env below (a time limit moved in the last episode gets its own back)."""
+        self._restore_limits()
+        return self.env.reset(seed=seed, options=options)
 
     def set_decision_gamma(self, gamma: float) -> None:
         """Set the discount inside decisions (a learner's ``gamma``), in (0, 1]."""
@@ -134,10 +150,16 @@ class DecisionWrapper(gym.Wrapper):
                 "it), or give gamma"
             )
         uav: UAVDataCollectionEnv = self.env.unwrapped
+        try:
+            return_chosen = uav.config.allow_return and operator.index(action) == RETURN
+        except TypeError:
+            return_chosen = False  # not an action: the env's step says so
         total, discount, slots, metres, raw, energy_at_return = 0.0, 1.0, 0, 0, 0.0, -1
         sums = dict.fromkeys(SUMMED_KEYS, 0)
         flags = dict.fromkeys(ANY_KEYS, False)
         while True:
+            if self._limits and (not slots or not uav.replenishing):
+                self._move_limits_out_of_a_replacement(uav, return_chosen)
             s_before = uav.state[0]
             obs, reward, terminated, truncated, info = self.env.step(action)
             total += discount * (reward - self.reward_offset)
@@ -159,17 +181,8 @@ class DecisionWrapper(gym.Wrapper):
                 break
             if (metres >= self.segment) if self.segment else (slots >= self.hold):
                 break
-        if truncated and not terminated and uav.replenishing:
-            # A time limit fell inside a replacement: finish it on the unwrapped env (idle
-            # slots: no packets, no randomness), so that the cut ends on the working state
-            # the UAV resumes in, a state the learner sees, and stays a truncation.
-            while uav.replenishing:
-                obs, reward, _, _, last = uav.step(action)
-                total += discount * (reward - self.reward_offset)
-                raw += reward
-                discount *= self.gamma
-                slots += 1
-            info = {**info, **{k: last[k] for k in RESUMED_KEYS}}
+        if terminated or truncated:
+            self._restore_limits()
         info = {
             **info,
             **sums,
@@ -179,6 +192,40 @@ class DecisionWrapper(gym.Wrapper):
             "slot_reward_sum": raw,
         }
         return obs, total, terminated, truncated, info
+
+    def _move_limits_out_of_a_replacement(
+        self, uav: UAVDataCollectionEnv, return_chosen: bool
+    ) -> None:
+        """Before a slot: a time limit that would truncate inside the replacement this slot
+        starts (a chosen or forced return) or continues is moved to the replacement's last slot."""
+        s, e, slots_left = uav.state
+        if slots_left:
+            remaining = slots_left  # slots until the UAV works again, this one included
+        elif e == 0 or return_chosen:
+            remaining = int(uav.model.t_e[s])
+        else:
+            return
+        for limit in self._limits:
+            elapsed, cap = limit._elapsed_steps, limit._max_episode_steps
+            if elapsed is not None and elapsed < cap < elapsed + remaining:
+                self._moved.append((limit, cap))
+                limit._max_episode_steps = elapsed + remaining
+
+    def _restore_limits(self) -> None:
+        """Give every moved time limit its own ``max_episode_steps`` back."""
+        while self._moved:
+            limit, cap = self._moved.pop()
+            limit._max_episode_steps = cap
+
+
+def _time_limits(env: gym.Env) -> tuple[gym.wrappers.TimeLimit, ...]:
+    """The gymnasium ``TimeLimit`` wrappers between ``env`` and its unwrapped env."""
+    limits = []
+    while isinstance(env, gym.Wrapper):
+        if isinstance(env, gym.wrappers.TimeLimit):
+            limits.append(env)
+        env = env.env
+    return tuple(limits)
 
 
 class HoldPolicy:
@@ -264,7 +311,8 @@ def make_decision_env(
 
     :class:`DecisionWrapper` (15-m decisions, the learner's ``gamma``, offset 0.4086 per slot)
     over the per-slot env with exploring starts, cut after ``max_episode_steps`` slots (the
-    time limit counts slots, inside the wrapper). For training; evaluate the trained model on
+    time limit counts slots, inside the wrapper; a cut that would fall inside a battery
+    replacement comes at its last slot). For training; evaluate the trained model on
     the plain per-slot env (e.g. ``UAVDataCollection-v0``), where its ``predict`` replays the
     decisions. ``overrides`` are config fields (``t_b=20``).
     """

@@ -213,18 +213,76 @@ def test_a_time_limit_inside_a_replacement_ends_on_the_resumed_working_state():
     limited = Monitor(gym.make("UAVDataCollection-v0", max_episode_steps=8))
     env = DecisionWrapper(limited, hold=2, gamma=0.99, reward_offset=0.4)
     env.reset(seed=0)
-    env.step(1)
+    flown = env.step(1)[4]["slot_reward_sum"]
     obs, reward, terminated, truncated, info = env.step(RETURN)
     assert truncated and not terminated
     assert not (obs == -1).all() and obs[2] == 1.0  # the working state it resumes in
     np.testing.assert_allclose(obs, [0.02, 0.0, 1.0], rtol=1e-6)
     assert info["slots"] == 14 and not info["replenishing"] and info["energy"] == 300
     assert info["voluntary_return"]
-    assert "episode" in info  # the Monitor saw the cut
+    # The Monitor saw every slot, the cut at the end of the replacement.
+    assert info["episode"]["l"] == 2 + 14 == limited.get_total_steps()
     # The idle slots past the limit are charged the offset too (discounted by gamma).
     return_reward = env.unwrapped.model.return_reward(300 - 4, 2)
     expected = sum(0.99**i * ((return_reward if i == 0 else 0.0) - 0.4) for i in range(14))
     assert reward == pytest.approx(expected)
+    assert info["episode"]["r"] == pytest.approx(flown + return_reward)  # its slots' rewards
+    # The next episode is cut at the limit again: 4 decisions of 2 slots.
+    env.reset(seed=1)
+    cuts = [env.step(1)[3] for _ in range(4)]
+    assert cuts == [False, False, False, True] and limited.get_total_steps() == 16 + 8
+
+
+class ReturnEveryFourth:
+    """Fly at the highest speed and return every fourth decision (from anywhere on the loop)."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def __call__(self, obs: np.ndarray) -> int:
+        self.calls += 1
+        return RETURN if self.calls % 4 == 0 else 3
+
+
+@pytest.mark.parametrize("limit", [40, 97])
+def test_monitor_under_the_decision_wrapper_counts_every_slot_the_env_runs(monkeypatch, limit):
+    from stable_baselines3.common.monitor import Monitor
+
+    from sb3_d3ql.zoo import PerSlotEpisodeStatistics
+
+    # The rl-zoo3 training chain: gym.make(id, **env_kwargs) -> Monitor -> env_wrapper list.
+    made = gym.make("UAVDataCollection-v0", max_episode_steps=limit, random_start=True)
+    monitor = Monitor(made)
+    env = PerSlotEpisodeStatistics(
+        DecisionWrapper(monitor, segment=15, gamma=0.995, reward_offset=0.4086)
+    )
+    uav = env.unwrapped
+    ran = {"slots": 0}
+    step = uav.step
+
+    def counted(action):
+        ran["slots"] += 1
+        return step(action)
+
+    monkeypatch.setattr(uav, "step", counted)
+    policy, obs = ReturnEveryFourth(), env.reset(seed=0)[0]
+    episode_slots, episode_reward, episodes = 0, 0.0, []
+    for _ in range(400):
+        obs, _, terminated, truncated, info = env.step(policy(obs))
+        episode_slots += info["slots"]
+        episode_reward += info["slot_reward_sum"]
+        if terminated or truncated:
+            assert not (obs == -1).all()  # the cut ends on a working state
+            # The episode statistics cover the same slots and rewards as the decisions.
+            assert info["episode"]["l"] == episode_slots >= limit
+            assert info["episode"]["r"] == pytest.approx(episode_reward / episode_slots)
+            episodes.append(episode_slots)
+            episode_slots, episode_reward = 0, 0.0
+            obs, _ = env.reset()
+    assert len(episodes) > 10
+    assert any(length > limit for length in episodes)  # some cuts fell inside a replacement
+    assert monitor.get_total_steps() == ran["slots"] == sum(episodes) + episode_slots
+    assert sum(monitor.get_episode_lengths()) == sum(episodes)
 
 
 def test_semi_mdp_buffer_discounts_by_duration():
