@@ -10,9 +10,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
+
+import numpy as np
 
 from envs.model import UAVModel
 
@@ -99,8 +102,11 @@ class UAVConfig:
             ) from None
         set_(self, "waypoints", waypoints)
         station = _as_tuple(self.station, "station")
-        if len(station) != 2:
-            raise ValueError(f"UAVConfig.station must be an (x, y) pair, got {self.station!r}")
+        if len(station) != 2 or not all(_is_real(v) for v in station):
+            raise ValueError(
+                f"UAVConfig.station must be an (x, y) pair of numbers (metres), "
+                f"got {self.station!r}"
+            )
         set_(self, "station", (float(station[0]), float(station[1])))
         for name in ("zone_lengths", "speeds", "costs"):
             set_(
@@ -111,7 +117,11 @@ class UAVConfig:
                     for i, v in enumerate(_as_tuple(getattr(self, name), name))
                 ),
             )
-        set_(self, "p", tuple(float(v) for v in _as_tuple(self.p, "p")))
+        p = _as_tuple(self.p, "p")
+        for i, v in enumerate(p):
+            if not _is_real(v):
+                raise ValueError(f"UAVConfig.p[{i}] must be a number in [0, 1], got {v!r}")
+        set_(self, "p", tuple(float(v) for v in p))
         set_(self, "E", _check_int(self.E, "E"))
         set_(self, "t_b", _check_int(self.t_b, "t_b"))
         self._validate()
@@ -179,13 +189,15 @@ class UAVConfig:
             raise ValueError(f"UAVConfig.t_b must be an integer >= 0 slots, got {self.t_b}")
         for name in ("v_r", "area_size"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            if not (_is_real(value) and math.isfinite(value) and value > 0):
                 raise ValueError(f"UAVConfig.{name} must be a finite number > 0, got {value!r}")
         for name in ("omega", "w1", "w2", "c", "w3", "w4", "w5", "w6"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value)):
+            if not (_is_real(value) and math.isfinite(value)):
                 raise ValueError(f"UAVConfig.{name} must be a finite number, got {value!r}")
-        if self.r_b_floor is not None and not math.isfinite(self.r_b_floor):
+        if self.r_b_floor is not None and not (
+            _is_real(self.r_b_floor) and math.isfinite(self.r_b_floor)
+        ):
             raise ValueError(
                 f"UAVConfig.r_b_floor must be a finite number or None, got {self.r_b_floor!r}"
             )
@@ -259,6 +271,11 @@ class UAVConfig:
         except (KeyError, AttributeError):
             raise ValueError(f"unknown scenario {name!r}; accepted: {sorted(SCENARIOS)}") from None
         return factory(**overrides)
+
+
+def _is_real(value: Any) -> bool:
+    """Whether ``value`` is a real number (``int``, ``float``, numpy scalars), not a bool."""
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
 
 
 def _check_int(value: Any, name: str) -> int:

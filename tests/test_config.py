@@ -86,6 +86,11 @@ def test_lists_are_stored_as_tuples_and_configs_hash():
         ({"station": (0, 0, 0)}, r"station must be an \(x, y\) pair"),
         ({"allow_return": "no"}, r"allow_return must be True or False"),
         ({"r_b_floor": float("-inf")}, r"r_b_floor must be a finite number or None"),
+        ({"r_b_floor": "low"}, r"r_b_floor must be a finite number or None, got 'low'"),
+        ({"v_r": True}, r"v_r must be a finite number > 0, got True"),
+        ({"w1": "1"}, r"w1 must be a finite number, got '1'"),
+        ({"p": (None, 0.2, 0.3, 0.4)}, r"p\[0\] must be a number in \[0, 1\], got None"),
+        ({"station": (1, "a")}, r"station must be an \(x, y\) pair of numbers \(metres\)"),
     ],
 )
 def test_invalid_values_name_the_field_and_the_accepted_range(overrides, message):
