@@ -8,7 +8,7 @@ episodes of a separately seeded env. Prints a Markdown table of the mean evaluat
 
 Usage::
 
-    python benchmarks/cartpole.py [--seeds 0 1 2 3 4] [--timesteps N] [--jobs 2]
+    python benchmarks/cartpole.py [--seeds 0 1 2 3 4] [--timesteps N] [--n-jobs 2]
 
 ``--timesteps`` defaults to the file's ``n_timesteps`` (5e4).
 """
@@ -30,6 +30,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
 from sb3_d3ql import D3QL
+from sb3_d3ql.experiments.options import add_n_jobs
 
 ENV_ID = "CartPole-v1"
 ALGORITHMS = {"DQN": DQN, "D3QL": D3QL}
@@ -63,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--timesteps", type=int, default=None, help="default: rl-zoo3's")
     parser.add_argument("--eval-episodes", type=int, default=10)
-    parser.add_argument("--jobs", type=int, default=1, help="processes")
+    add_n_jobs(parser, default=1)
     args = parser.parse_args(argv)
     timesteps = args.timesteps or int(zoo_hyperparameters()["n_timesteps"])
     print(f"{ENV_ID}, rl-zoo3 DQN hyperparameters: {zoo_hyperparameters()}")
@@ -72,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     # interleaved: DQN and D3QL of each seed side by side
     jobs = [(name, seed) for seed in args.seeds for name in ALGORITHMS]
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+    with ProcessPoolExecutor(max_workers=args.n_jobs) as pool:
         futures = [pool.submit(run, n, s, timesteps, args.eval_episodes) for n, s in jobs]
         results = [f.result() for f in futures]
     returns: dict[str, dict[int, float]] = {name: {} for name in ALGORITHMS}

@@ -22,7 +22,7 @@ setting and learner, the median ratio to the exact optimum over the seeds at eac
 (at the seeds' mean slots) and at the end.
 
 Run: ``python benchmarks/sweep_budget.py --sweep t_b --values 40 50 --algorithms d3ql
---budget 300000 --seeds 10 11 --jobs 2 --out docs/results``.
+--budget 300000 --seeds 10 11 --n-jobs 2 --out docs/results``.
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ import pandas as pd
 
 from sb3_d3ql import zoo
 from sb3_d3ql.experiments.grid import run_grid
+from sb3_d3ql.experiments.options import add_n_jobs
 from sb3_d3ql.experiments.presets import SWEEP_AXES, get_preset
 from sb3_d3ql.experiments.reproduce import SWEEP_LEARNERS, build_grid
 from sb3_d3ql.experiments.runners import ZOO_ENV_ID, RunSpec
@@ -135,7 +136,7 @@ def main() -> None:
     parser.add_argument("--eval-slots", type=int, default=PAPER.eval_slots)
     parser.add_argument("--curve-points", type=int, default=7)
     parser.add_argument("--curve-eval-slots", type=int, default=PAPER.curve_eval_slots)
-    parser.add_argument("--jobs", type=int, default=2)
+    add_n_jobs(parser, default=2)
     parser.add_argument("--out", type=Path, default=Path("runs/sweep_budget"))
     parser.add_argument("--no-progress", dest="progress", action="store_false")
     args = parser.parse_args()
@@ -150,7 +151,7 @@ def main() -> None:
     exact = run_grid(optima, args.out, args.sweep, n_jobs=1, progress=False)
     gains = {float(s.value): float(exact[s.key]["exact_gain"]) for s in optima}
     records = run_grid(
-        learners, args.out, f"{args.sweep}_budget", n_jobs=args.jobs, progress=args.progress
+        learners, args.out, f"{args.sweep}_budget", n_jobs=args.n_jobs, progress=args.progress
     )
     table = list(rows(learners, records, gains))
     if not table:

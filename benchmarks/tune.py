@@ -1,16 +1,17 @@
 """An Optuna study of the D3QL UAV entry: the ratio to the exact optimum at a slot budget.
 
 Each trial samples D3QL's settings around the shipped entry (:func:`sample`), trains it with the
-one runner (:mod:`sb3_d3ql.experiments.zoo_run`, one torch thread) on each ``--seeds`` seed for
+one runner (:func:`sb3_d3ql.experiments.runners.execute` in a child process, one torch thread)
+on each ``--seeds`` seed for
 ``--max-slots`` training slots, scores the final model per slot over ``--eval-slots`` slots from
 ``s = 0, e = E``, and returns the mean ratio to ``envs.solve``'s gain over the seeds. After each
 seed the running mean is reported to the pruner (Optuna's ``PercentilePruner``: a trial whose
 first seed is not in the top ``--prune-percentile`` percent of the complete trials' first seeds
 stops there; 50 is the median pruner). TPE sampler; the study lives in an
-Optuna storage (default: SQLite in ``--out``), so it resumes, and ``--workers`` processes share
+Optuna storage (default: SQLite in ``--out``), so it resumes, and ``--n-jobs`` processes share
 it. The best trial's overrides are printed in the zoo's YAML terms.
 
-Run: ``python benchmarks/tune.py --trials 50 --workers 2 --seeds 0 1 --max-slots 150000
+Run: ``python benchmarks/tune.py --trials 50 --n-jobs 2 --seeds 0 1 --max-slots 150000
 --out runs/tune``. ``OUT/trials.csv`` (one row per trial: state, value, parameters, per-seed
 ratios and training seconds) is rewritten after every trial; ``--import-csv FILE`` starts an
 empty study from such a file (its finished trials, with their per-seed reports), so a study
@@ -28,7 +29,11 @@ from typing import Any
 import optuna
 
 import envs
-from sb3_d3ql.experiments.zoo_run import ZooRun, run_many
+from sb3_d3ql import zoo
+from sb3_d3ql.experiments import runners
+from sb3_d3ql.experiments.options import add_n_jobs
+from sb3_d3ql.experiments.presets import PAPER_BUDGET
+from sb3_d3ql.experiments.runners import RunContext, RunSpec
 
 ENV_ID = "UAVDataCollection-v0"
 #: The best setting of the 3-seed hand screen (docs/RESULTS.md), in :func:`sample`'s terms.
@@ -45,22 +50,24 @@ HAND_SETTING = {
 }
 
 
+def decision_wrappers(**kwargs: Any) -> list[Any]:
+    """The shipped entry's ``env_wrapper`` list with ``kwargs`` set on its decision wrapper."""
+    wrappers = []
+    for wrapper in zoo.entry("d3ql", ENV_ID)["env_wrapper"]:
+        if isinstance(wrapper, dict) and zoo.is_decision_wrapper(wrapper):
+            name, given = next(iter(wrapper.items()))
+            wrapper = {name: {**given, **kwargs}}
+        wrappers.append(wrapper)
+    return wrappers
+
+
 def sample(trial: optuna.Trial) -> dict[str, Any]:
     """Overrides of the D3QL entry (its decision wrapper carries the sampled gamma and offset)."""
     gamma = trial.suggest_categorical("gamma", [0.99, 0.995, 0.998, 0.999])
     offset = trial.suggest_float("reward_offset", 0.3, 0.6)
     return {
         "gamma": gamma,
-        "env_wrapper": [
-            {
-                "envs.wrappers.DecisionWrapper": {
-                    "segment": 15,
-                    "gamma": gamma,
-                    "reward_offset": offset,
-                }
-            },
-            "sb3_d3ql.zoo.PerSlotEpisodeStatistics",
-        ],
+        "env_wrapper": decision_wrappers(gamma=gamma, reward_offset=offset),
         "learning_rate": trial.suggest_float("learning_rate", 2e-4, 1.5e-3, log=True),
         "batch_size": trial.suggest_categorical("batch_size", [64, 128, 256]),
         "gradient_steps": trial.suggest_categorical("gradient_steps", [2, 3, 4]),
@@ -147,18 +154,12 @@ class Objective:
     def __call__(self, trial: optuna.Trial) -> float:
         overrides = sample(trial)
         ratios = []
+        context = RunContext(self.args.out / f"trial{trial.number}")
         for step, seed in enumerate(self.args.seeds):
-            run = ZooRun(
-                "d3ql",
-                ENV_ID,
-                seed,
-                self.args.out / f"trial{trial.number}_seed{seed}",
-                hyperparams=overrides,
-                max_slots=self.args.max_slots,
-                eval_slots=self.args.eval_slots,
-                progress=False,
-            )
-            (record,) = run_many([run])
+            spec = RunSpec("tune", "d3ql", seed, budget=self.args.max_slots,
+                           eval_slots=self.args.eval_slots,
+                           hyperparameters=tuple(sorted(overrides.items())))  # fmt: skip
+            (record,) = runners.execute_many([spec], context)
             ratios.append(record["average_reward"] / self.optimum)
             trial.set_user_attr(f"ratio_seed{seed}", ratios[-1])
             trial.set_user_attr(f"train_seconds_seed{seed}", record["train_seconds"])
@@ -192,9 +193,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=50, help="complete trials to reach")
     parser.add_argument("--max-trials", type=int, default=200, help="trials at most (pruned too)")
-    parser.add_argument("--workers", type=int, default=2)
+    add_n_jobs(parser, default=2, help="worker processes")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
-    parser.add_argument("--max-slots", type=int, default=150_000)
+    parser.add_argument("--max-slots", type=int, default=PAPER_BUDGET)
     parser.add_argument("--eval-slots", type=int, default=20_000)
     parser.add_argument("--out", type=Path, default=Path("runs/tune"))
     parser.add_argument("--storage", default=None, help="default: sqlite:///<out>/study.db")
@@ -222,10 +223,10 @@ def main() -> None:
         print(f"imported {import_csv(study, args.import_csv, args.seeds)} trials")
     elif not study.trials:
         study.enqueue_trial(HAND_SETTING)  # the best setting of the hand screen, as trial 0
-    per_worker = -(-args.max_trials // max(1, args.workers))
+    per_worker = -(-args.max_trials // max(1, args.n_jobs))
     workers = [
         multiprocessing.get_context("spawn").Process(target=work, args=(args, per_worker))
-        for _ in range(max(1, args.workers))
+        for _ in range(max(1, args.n_jobs))
     ]
     for worker in workers:
         worker.start()

@@ -18,15 +18,14 @@ TINY_HP = (("buffer_size", 2000), ("learning_starts", 50), ("target_update_inter
 def test_a_sweep_run_trains_the_zoo_entry_on_its_own_setting(tmp_path):
     spec = RunSpec("t_b", "d3ql", 0, sweep="t_b", value=45.0, budget=800, eval_slots=300,
                    hyperparameters=TINY_HP)  # fmt: skip
-    run = runners._zoo_run(spec, "d3ql", RunContext(tmp_path))
-    entry_kwargs = runners.zoo.entry("d3ql", runners.ZOO_ENV_ID)["env_kwargs"]
-    assert run.hyperparams["env_kwargs"] == {**entry_kwargs, "t_b": 45}
+    run = runners._training(spec, "d3ql", RunContext(tmp_path))
+    assert run.env_kwargs == {"t_b": 45}  # merged over the entry's env_kwargs by the manager
     assert run.max_slots == 800 and run.n_timesteps is None
-    nora = runners._zoo_run(spec, "d3ql", RunContext(tmp_path), allow_return=False)
-    assert nora.hyperparams["env_kwargs"]["allow_return"] is False
+    nora = runners._training(spec, "d3ql", RunContext(tmp_path), allow_return=False)
+    assert nora.env_kwargs["allow_return"] is False
     assert nora.folder != run.folder
     # A per-slot entry has no slot budget: its budget is its model steps.
-    qlearning = runners._zoo_run(spec, "qlearning", RunContext(tmp_path))
+    qlearning = runners._training(spec, "qlearning", RunContext(tmp_path))
     assert qlearning.n_timesteps == 800 and qlearning.max_slots is None
 
     record = execute(spec, RunContext(tmp_path))
@@ -64,16 +63,16 @@ def test_d3ql_tl_transfers_from_the_d3ql_run_of_its_setting_and_reuses_it(tmp_pa
     assert record["source_key"] == source.key and source.budget == 600
     assert 400 <= record["training_slots"] < 600  # the target's own slots
     # The sweep's D3QL run of that seed is the source: it is loaded, not trained again.
-    source_model = runners._zoo_run(source, "d3ql", context).model_path
+    source_model = runners._training(source, "d3ql", context).model_path
     saved = source_model.stat().st_mtime_ns
     d3ql = execute(source, context)
     assert source_model.stat().st_mtime_ns == saved
     assert d3ql["train_seconds"] > 0 and record["train_seconds"] > 0
     # The target's buffer starts with the source's experiences near the station.
-    target = runners._zoo_run(tl, "d3ql", context)
+    target = runners._training(tl, "d3ql", context)
     from stable_baselines3.common.save_util import load_from_pkl
 
-    buffer = load_from_pkl(target.run_folder / "replay_buffer.pkl")
+    buffer = load_from_pkl(target.replay_buffer_path)
     station = np.asarray(envs.UAVConfig.source().station) / envs.UAVConfig.source().area_size
     first = buffer.observations[0, 0, :2]
     assert np.hypot(*(first - station)) * envs.UAVConfig.source().area_size <= runners.TL_RADIUS
@@ -101,3 +100,19 @@ def test_a_run_shows_the_slot_progress_bar_only_when_asked(tmp_path, capsys):
     assert "slot" not in capsys.readouterr().err
     execute(spec, RunContext(tmp_path / "shown", progress=True))
     assert "500/500" in capsys.readouterr().err
+
+
+def test_runs_in_child_processes_give_the_records_of_this_process(tmp_path):
+    spec = RunSpec("convergence", "d3ql", 3, budget=600, eval_slots=500, hyperparameters=TINY_HP)
+    context = RunContext(tmp_path)
+    (child,) = runners.execute_many([spec], context)
+    assert child["peak_memory_mib"] > 50 and child["train_seconds"] > 0
+    model = runners._training(spec, "d3ql", context).model_path
+    saved = model.stat().st_mtime_ns
+    here = execute(spec, context)  # the model the child trained, reused and scored here
+    assert model.stat().st_mtime_ns == saved
+    assert child["average_reward"] == here["average_reward"]
+    assert child["model_steps"] == here["model_steps"]
+    assert child["train_seconds"] == here["train_seconds"]  # the time of the training
+    with pytest.raises(ValueError, match="n_jobs must be an integer >= 1"):
+        runners.execute_many([spec], context, n_jobs=0)

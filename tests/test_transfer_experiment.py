@@ -22,7 +22,7 @@ def test_quick_scenario_2_reuses_the_fig_6a_source_and_writes_its_files(tmp_path
     trained = []
     real = runners.train
 
-    def train(run):
+    def train(run):  # runners.train(Training) -> (model path, seconds)
         if not run.model_path.is_file():
             trained.append(run.folder)
         return real(run)

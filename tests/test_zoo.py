@@ -19,7 +19,7 @@ import envs
 from sb3_d3ql import D3QL, zoo
 from sb3_d3ql.qlearning import QLearning
 from sb3_d3ql.zoo import tuning
-from sb3_d3ql.zoo.train import UAV_EVAL_SLOTS, zoo_argv
+from sb3_d3ql.zoo.train import zoo_argv
 
 UAV_IDS = tuple(envs.ENV_IDS)
 CONFIGS = {"d3ql": "D3QL", "dqn": "DQN", "qrdqn": "QRDQN", "qlearning": "QLearning"}
@@ -148,8 +148,8 @@ def test_train_argv_defaults_only_fill_absent_flags(tmp_path):
     assert out[: len(argv)] == argv
     extra = out[len(argv) :]
     assert extra[extra.index("--conf-file") + 1] == str(zoo.config_dir() / "d3ql.yml")
-    eval_kwargs = extra[extra.index("--eval-env-kwargs") + 1 : extra.index("--eval-episodes")]
-    assert eval_kwargs == ["t_b:20", f"max_episode_steps:{UAV_EVAL_SLOTS}"]
+    assert extra[extra.index("--eval-episodes") + 1] == "1"
+    assert "--eval-env-kwargs" not in extra  # the manager derives them (tests/test_train.py)
     assert "--storage" not in extra  # no -optimize
 
     # Explicit flags win; -optimize gets a persistent storage and a fixed study name

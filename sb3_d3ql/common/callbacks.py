@@ -175,7 +175,9 @@ class SlotProgressBar(BaseCallback):
     """A progress bar of the training slots (tqdm), with the last greedy evaluation.
 
     The budget is ``max_slots`` if given, else that of a :class:`StopTrainingOnSlotBudget` in
-    the same callback list, else ``total_timesteps`` of ``learn`` (one slot a step). The bar's
+    the same callback list; else the bar counts model steps up to ``total_timesteps`` of
+    ``learn`` (unit ``step``: a decision of a decision-level env, a slot of the plain env). The
+    bar's
     postfix shows the mean reward of the last evaluation of an ``EvalCallback`` (rl-zoo3's,
     or SB3's) in the same callback list, when there is one (per slot under rl-zoo3's UAV entries,
     which report reward per slot).
@@ -189,6 +191,8 @@ class SlotProgressBar(BaseCallback):
         self.max_slots = max_slots
         self.position = position
         self.slots = 0
+        #: What the bar counts, ``"slot"`` or ``"step"``, known once training starts.
+        self.unit = "slot"
         #: The bar's total (slots), known once training starts.
         self.total: int | None = None
         self._bar: Any = None
@@ -209,14 +213,17 @@ class SlotProgressBar(BaseCallback):
                 callbacks.append(callback)
         budgets = [c.max_slots for c in callbacks if isinstance(c, StopTrainingOnSlotBudget)]
         total = self.max_slots or (budgets[0] if budgets else None)
+        #: What the bar counts: slots (a slot budget) or model steps (``total_timesteps``).
+        self.unit = "slot" if total is not None else "step"
         if total is None:
             total = int(self.locals.get("total_timesteps", 0)) - self.model.num_timesteps
         self._evaluation = next((c for c in callbacks if isinstance(c, EvalCallback)), None)
         self.slots, self._shown, self.total = 0, None, total
-        self._bar = tqdm(total=total, unit="slot", position=self.position, dynamic_ncols=True)
+        self._bar = tqdm(total=total, unit=self.unit, position=self.position, dynamic_ncols=True)
 
     def _on_step(self) -> bool:
-        slots = step_slots(self.locals.get("infos", ()))
+        infos = self.locals.get("infos", ())
+        slots = step_slots(infos) if self.unit == "slot" else len(infos)
         self.slots += slots
         # The last decision may pass the budget; the bar stops at it (tqdm drops its total
         # once the count exceeds it).

@@ -1,10 +1,13 @@
 """``sb3-d3ql evaluate`` and ``sb3-d3ql baselines``: the UAV metrics of every policy, one table.
 
-``evaluate`` is the project's main job: it trains D3QL with the shipped rl-zoo3 settings
-(``zoo_configs/d3ql.yml``, through ``sb3-d3ql train``) and tabular Q-learning (the paper's
-Algorithm 1 defaults) on a scenario, solves the scenario exactly, and prints one Markdown table:
+``evaluate`` is the project's main job: through the one runner
+(:func:`sb3_d3ql.experiments.runners.execute`) it trains D3QL and tabular Q-learning with their
+shipped zoo entries (``zoo_configs/d3ql.yml``, ``zoo_configs/qlearning.yml``: the paper's
+Algorithm 1 values) on a scenario, solves the scenario exactly, and prints one Markdown table:
 the exact optimum (average reward, and the gamma = 0.9 discounted optimum's policy), the NoRA
 optimum, the fixed speeds and the two learners, with the ratio of each to the exact optimum.
+Every policy is scored over ``--n-slots`` slots from ``s = 0, e = E`` with the runner's
+evaluation seed (``--seed`` + ``runners.EVAL_SEED_OFFSET``).
 """
 
 from __future__ import annotations
@@ -14,10 +17,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from envs import ENV_IDS, UAVConfig, evaluate, fixed_speed_policies, solve
-
-#: The paper's training budget (steps), for Q-learning when ``--budget`` is not given.
-PAPER_BUDGET = 150_000
+from envs import ENV_IDS, UAVConfig, evaluate, fixed_speed_policies
+from sb3_d3ql import zoo
+from sb3_d3ql.experiments import runners
+from sb3_d3ql.experiments.runners import EVAL_SEED_OFFSET, ZOO_ENV_ID, RunContext, RunSpec
 
 #: Scenario name -> registered Gymnasium id.
 SCENARIO_IDS = {scenario: env_id for env_id, scenario in ENV_IDS.items()}
@@ -28,43 +31,36 @@ HEADER = (
     "|---|---|---|---|---|---|---|---|"
 )
 
+#: The rows of the table: (phase, algorithm of the runner, label).
+ROWS = (
+    ("exact solutions", "optimum", "exact optimum (average reward)"),
+    ("exact solutions", "optimum_discounted", "exact optimum, discounted gamma=0.9"),
+    ("exact solutions", "optimum_nora", "exact optimum without return (NoRA)"),
+    ("fixed speeds", "lowest", "always lowest speed"),
+    ("fixed speeds", "middle", "always middle speed"),
+    ("fixed speeds", "highest", "always highest speed"),
+    ("D3QL training", "d3ql", "D3QL"),
+    ("Q-learning training", "q_learning", "Q-learning"),
+)
+
 
 def table_row(name: str, result: Any, optimum: float) -> str:
-    """One Markdown row of :data:`HEADER` for an :class:`envs.EvaluationResult`."""
+    """One Markdown row of :data:`HEADER` for an :class:`envs.EvaluationResult` or a record of
+    the runner (the same metric names)."""
+    get = result.get if isinstance(result, dict) else lambda key: getattr(result, key)
     return (
-        f"| {name} | {result.average_reward:.4f} | {result.average_reward / optimum:.3f} | "
-        f"{result.throughput:.4f} | {result.energy_per_slot:.3f} | {result.voluntary_returns} | "
-        f"{result.forced_returns} | {result.mean_energy_at_return:.1f} |"
+        f"| {name} | {get('average_reward'):.4f} | {get('average_reward') / optimum:.3f} | "
+        f"{get('throughput'):.4f} | {get('energy_per_slot'):.3f} | {get('voluntary_returns')} | "
+        f"{get('forced_returns')} | {get('mean_energy_at_return'):.1f} |"
     )
 
 
-def train_d3ql(
-    env_id: str, max_slots: int | None, seed: int, log_folder: Path, progress: bool = True
-) -> Any:
-    """Train D3QL with the shipped zoo entry through the one runner (reused if already trained
-    with the same budget and seed in ``log_folder``); return the loaded model (a model trained
-    on decisions replays them per slot in its ``predict``)."""
-    from sb3_d3ql.experiments.zoo_run import ZooRun, load_model, train
-
-    budget = "entry" if max_slots is None else str(max_slots)
-    run = ZooRun(
-        "d3ql",
-        env_id,
-        seed,
-        log_folder / f"evaluate_{env_id}_seed{seed}_slots-{budget}",
-        max_slots=max_slots,
-        progress=progress,
-    )
-    return load_model("d3ql", train(run))
-
-
-def train_q_learning(config: UAVConfig, budget: int, seed: int, progress: bool = True) -> Any:
-    """Tabular Q-learning with the paper's defaults (beta 0.1, gamma 0.9, epsilon 1 -> 0.01)."""
-    from envs import UAVDataCollectionEnv
-    from sb3_d3ql import QLearning
-
-    model = QLearning("TabularPolicy", UAVDataCollectionEnv(config), seed=seed)
-    return model.learn(budget, progress_bar=progress)
+def learner_budget(algorithm: str) -> int:
+    """A learner's budget from its zoo entry: the slot budget, else ``n_timesteps`` (slots of
+    the per-slot env)."""
+    entry = zoo.entry(runners.get_algorithm(algorithm).zoo_algo, ZOO_ENV_ID)
+    budget = zoo.slot_budget(entry)
+    return int(budget if budget is not None else float(entry["n_timesteps"]))
 
 
 def evaluate_main(argv: list[str]) -> int:
@@ -75,8 +71,7 @@ def evaluate_main(argv: list[str]) -> int:
         "--budget",
         type=int,
         default=None,
-        help="training slots of each learner (default: the D3QL entry's slot budget, and "
-        "1.5e5 for Q-learning)",
+        help="training slots of each learner (default: each zoo entry's budget, 1.5e5 slots)",
     )
     parser.add_argument("--n-slots", type=int, default=50_000, help="evaluation slots")
     parser.add_argument("--seed", type=int, default=0)
@@ -101,58 +96,48 @@ def evaluate_main(argv: list[str]) -> int:
         args.budget, args.n_slots = args.budget or 3_000, min(args.n_slots, 5_000)
     if args.budget is not None and args.budget < 1:
         parser.error(f"--budget must be >= 1 slot, got {args.budget}")
+    if args.n_slots < 1:
+        parser.error(f"--n-slots must be >= 1, got {args.n_slots}")
     config = UAVConfig.scenario(args.scenario)
-    env_id = SCENARIO_IDS[args.scenario]
-    rows: list[tuple[str, Any]] = []
-
-    def run(name: str, policy: Any, cfg: UAVConfig = config) -> None:
-        rows.append((name, evaluate(policy, cfg, n_slots=args.n_slots, seed=args.seed)))
-
+    context = RunContext(args.log_folder, progress=args.progress)
     started = time.perf_counter()
-    phases: list[tuple[str, float]] = []
+    records: list[tuple[str, dict[str, Any]]] = []
+    phases: dict[str, float] = {}
+    for index, (phase, algorithm, label) in enumerate(ROWS):
+        since = time.perf_counter()
+        if algorithm == "d3ql" and args.d3ql_model is not None:
+            from sb3_d3ql import D3QL
 
-    def phase(name: str, since: float) -> float:
-        now = time.perf_counter()
-        phases.append((name, now - since))
-        print(f"[{name}: {now - since:.0f} s]", flush=True)
-        return now
-
-    optimum = solve(config)
-    discounted = solve(config, "discounted", gamma=0.9)
-    nora = config.replace(allow_return=False)
-    nora_optimum = solve(nora)
-    mark = phase("exact solutions", started)
-    run("exact optimum (average reward)", optimum.policy)
-    run("exact optimum, discounted gamma=0.9", discounted.policy)
-    run("exact optimum without return (NoRA)", nora_optimum.policy, nora)
-    for name, policy in fixed_speed_policies(config).items():
-        run(f"always {name} speed", policy)
-    mark = phase("evaluation of the exact and fixed-speed policies", mark)
-    if args.d3ql_model is not None:
-        from sb3_d3ql import D3QL
-
-        d3ql = D3QL.load(args.d3ql_model, device="cpu")
-        label = f"D3QL ({args.d3ql_model})"
-    else:
-        d3ql = train_d3ql(env_id, args.budget, args.seed, args.log_folder, args.progress)
-        label = f"D3QL ({d3ql.num_timesteps} decisions, zoo entry)"
-        mark = phase("D3QL training", mark)
-    run(label, d3ql)
-    q_budget = args.budget or PAPER_BUDGET
-    q_learning = train_q_learning(config, q_budget, args.seed, args.progress)
-    mark = phase("Q-learning training", mark)
-    run(f"Q-learning ({q_budget} slots)", q_learning)
-    phase("evaluation of the learners", mark)
+            model = D3QL.load(args.d3ql_model, device="cpu")
+            result = evaluate(
+                model, config, n_slots=args.n_slots, seed=args.seed + EVAL_SEED_OFFSET
+            )
+            records.append((f"D3QL ({args.d3ql_model})", result.as_dict()))
+        else:
+            learner = runners.get_algorithm(algorithm).learner
+            budget = (args.budget or learner_budget(algorithm)) if learner else 0
+            spec = RunSpec("evaluate", algorithm, args.seed, budget=budget,
+                           eval_slots=args.n_slots, scenario=args.scenario)  # fmt: skip
+            record = runners.execute(spec, context)
+            if learner:
+                steps = record["model_steps"]
+                decisions = f", {steps} decisions" if steps != record["training_slots"] else ""
+                label = f"{label} ({budget} slots{decisions})"
+            records.append((label, record))
+        phases[phase] = phases.get(phase, 0.0) + time.perf_counter() - since
+        if index + 1 == len(ROWS) or ROWS[index + 1][0] != phase:
+            print(f"[{phase}: {phases[phase]:.0f} s]", flush=True)
+    optimum = records[0][1]["exact_gain"]
     print(
-        f"\n{args.scenario}: exact optimum gain {optimum.gain:.4f} reward/slot; "
-        f"each policy evaluated over {args.n_slots} slots from s=0, e=E (seed {args.seed})\n"
+        f"\n{args.scenario}: exact optimum gain {optimum:.4f} reward/slot; each policy evaluated "
+        f"over {args.n_slots} slots from s=0, e=E (seed {args.seed + EVAL_SEED_OFFSET})\n"
     )
     print(HEADER)
-    for name, result in rows:
-        print(table_row(name, result, optimum.gain))
+    for name, record in records:
+        print(table_row(name, record, optimum))
     print(
         f"\n({time.perf_counter() - started:.0f} s: "
-        + ", ".join(f"{name} {seconds:.0f} s" for name, seconds in phases)
+        + ", ".join(f"{name} {seconds:.0f} s" for name, seconds in phases.items())
         + ")"
     )
     return 0

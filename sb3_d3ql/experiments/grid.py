@@ -49,6 +49,7 @@ from optuna.trial import TrialState
 from sb3_d3ql.common.files import FILE_MODE as FILE_MODE
 from sb3_d3ql.common.files import atomic_write_text
 from sb3_d3ql.experiments.runners import RunContext, RunSpec, execute
+from sb3_d3ql.zoo.tuning import make_storage
 
 #: Heartbeat of RDB storages (seconds) and the silence after which a trial is stale.
 HEARTBEAT_INTERVAL = 5
@@ -71,25 +72,10 @@ def open_storage(storage: str) -> optuna.storages.BaseStorage:
     """
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     if "://" in storage:
-        import sqlalchemy.exc
-
-        engine_kwargs = {"connect_args": {"timeout": 60}} if storage.startswith("sqlite") else {}
-        for attempt in range(5):
-            try:
-                return optuna.storages.RDBStorage(
-                    storage,
-                    engine_kwargs=engine_kwargs,
-                    heartbeat_interval=HEARTBEAT_INTERVAL,
-                    grace_period=GRACE_PERIOD,
-                    heartbeat_stale_trial_callback=(
-                        optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=MAX_RETRY)
-                    ),
-                )
-            except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.OperationalError):
-                # Workers started together race to create the tables of a new database.
-                if attempt == 4:
-                    raise
-                time.sleep(0.5 * (attempt + 1))
+        return make_storage(
+            storage, heartbeat_interval=HEARTBEAT_INTERVAL, grace_period=GRACE_PERIOD,
+            max_retry=MAX_RETRY,
+        )  # fmt: skip
     from optuna.storages.journal import JournalFileBackend, JournalStorage
 
     Path(storage).parent.mkdir(parents=True, exist_ok=True)

@@ -14,6 +14,9 @@ from typing import Any
 
 from envs import UAVConfig
 
+#: The paper's training budget (slots) of every learner (Section V).
+PAPER_BUDGET = 150_000
+
 #: Sweeps of Figs. 7-10: name -> (figure, axis label with unit).
 SWEEP_AXES: dict[str, tuple[str, str]] = {
     "t_b": ("Fig. 7", "battery replacement time $t_b$ (slots)"),
@@ -169,7 +172,7 @@ PRESETS: dict[str, Preset] = {
     # paper's D3QL-TL converges (Fig. 6a).
     "paper": Preset(
         name="paper",
-        train_steps=150_000,
+        train_steps=PAPER_BUDGET,
         eval_slots=50_000,
         seeds=(10, 11, 12, 13, 14),
         curve_points=16,

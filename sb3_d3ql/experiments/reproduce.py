@@ -33,6 +33,7 @@ import pandas as pd
 
 from sb3_d3ql.experiments import plots, transfer
 from sb3_d3ql.experiments.grid import collect, default_storage, run_grid
+from sb3_d3ql.experiments.options import add_n_jobs
 from sb3_d3ql.experiments.presets import PRESETS, SWEEP_AXES, Preset, get_preset
 from sb3_d3ql.experiments.runners import (
     ALGORITHMS,
@@ -248,8 +249,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--out", type=Path, default=Path("results"), help="output directory")
     parser.add_argument("--storage", help="Optuna storage shared by the workers "
                         "(default: sqlite in OUT); e.g. postgresql://user@host/db")  # fmt: skip
-    parser.add_argument("--n-jobs", "--workers", dest="n_jobs", type=int, default=1,
-                        help="worker processes on this machine")  # fmt: skip
+    add_n_jobs(parser, help="worker processes on this machine")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--report-only", action="store_true",
                         help="run nothing; write the outputs from the results so far")  # fmt: skip
@@ -264,8 +264,6 @@ def main(argv: list[str]) -> int:
         preset = get_preset(args.preset).replace(**overrides)
     except ValueError as error:
         parser.error(str(error))
-    if args.n_jobs < 1:
-        parser.error(f"--n-jobs must be >= 1, got {args.n_jobs}")
     names = EXPERIMENTS if args.name == "all" else (args.name,)
     for name in names:
         result = run_experiment(name, preset, args.out, args.algorithms, args.storage,

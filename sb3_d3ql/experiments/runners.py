@@ -19,6 +19,7 @@ import fcntl
 import hashlib
 import io
 import math
+import shutil
 import tempfile
 import time
 from collections.abc import Callable, Iterator
@@ -39,9 +40,9 @@ from envs import (
 from envs.solver import build_transition_table, policy_gain
 from sb3_d3ql import zoo
 from sb3_d3ql.common.callbacks import SlotCounter
+from sb3_d3ql.common.files import atomic_write_text
 from sb3_d3ql.common.learning_curve import LearningCurveCallback
 from sb3_d3ql.experiments.presets import sweep_config
-from sb3_d3ql.experiments.zoo_run import ZooRun, load_model, train, train_seconds
 from sb3_d3ql.transfer import TransferCallback
 
 #: What an algorithm's run returns: the policy, the config it is scored on, extra record
@@ -212,37 +213,111 @@ class RunContext:
     progress: bool = False
 
 
-def _zoo_run(
+@dataclass(frozen=True)
+class Training:
+    """One training through rl-zoo3 (:func:`sb3_d3ql.zoo.train.train_model`): the zoo entry of
+    ``algo`` for :data:`ZOO_ENV_ID` with ``env_kwargs`` merged over the entry's, ``hyperparams``
+    over the rest, a budget in slots (``max_slots``, entries with a slot budget) or model steps
+    (``n_timesteps``), in ``folder`` (one folder per training key)."""
+
+    algo: str
+    seed: int
+    folder: Path
+    env_kwargs: dict[str, Any]
+    hyperparams: dict[str, Any]
+    max_slots: int | None = None
+    n_timesteps: int | None = None
+    save_replay_buffer: bool = False
+    progress: bool = False
+
+    @property
+    def run_folder(self) -> Path:
+        """The zoo's folder of this training (``<folder>/<algo>/<env id>_1``)."""
+        return Path(self.folder) / self.algo / f"{ZOO_ENV_ID}_1"
+
+    @property
+    def model_path(self) -> Path:
+        return self.run_folder / f"{ZOO_ENV_ID}.zip"
+
+    @property
+    def replay_buffer_path(self) -> Path:
+        return self.run_folder / "replay_buffer.pkl"
+
+
+def _training(
     spec: RunSpec, algo: str, context: RunContext, allow_return: bool = True, **extra: Any
-) -> ZooRun:
-    """The :class:`ZooRun` of a learner spec: the zoo entry of ``algo`` on the spec's setting.
+) -> Training:
+    """The :class:`Training` of a learner spec: the zoo entry of ``algo`` on the spec's setting.
 
     ``extra`` are more zoo hyperparameters (e.g. a ``callback`` list).
     """
     entry = zoo.entry(algo, ZOO_ENV_ID)
-    overrides = spec.config_overrides()
+    env_kwargs = spec.config_overrides()
     if not allow_return:
-        overrides["allow_return"] = False
+        env_kwargs["allow_return"] = False
     hyperparams: dict[str, Any] = dict(spec.hyperparameters)
-    hyperparams["env_kwargs"] = {**entry.get("env_kwargs", {}), **overrides}
     hyperparams.update(extra)
     # The entry's callbacks, then the caller's (a ``callback`` in ``extra`` replaces them).
     hyperparams.setdefault("callback", zoo.entry_callbacks(entry))
     budget = zoo.slot_budget(entry) is not None
     key = spec.train_key if allow_return else f"{spec.train_key}|nora"
     folder = _models_dir(context) / hashlib.sha1(key.encode()).hexdigest()[:16]
-    return ZooRun(
+    return Training(
         algo,
-        ZOO_ENV_ID,
         spec.seed,
         folder,
+        env_kwargs=env_kwargs,
         hyperparams=hyperparams,
         max_slots=spec.budget if budget else None,
         n_timesteps=None if budget else spec.budget,
-        eval_slots=0,
         save_replay_buffer=algo == "d3ql",
         progress=context.progress,
     )
+
+
+def load_model(algo: str, path: Path) -> Any:
+    """The saved model of a zoo training of ``algo`` (its class from rl-zoo3's ``ALGOS``)."""
+    from rl_zoo3.utils import ALGOS
+
+    zoo.register()
+    return ALGOS[algo].load(path, device="cpu")
+
+
+def train(training: Training) -> tuple[Path, float]:
+    """Train ``training`` unless its model exists; return the model's path and the wall time
+    (seconds) of the training that saved it (``nan`` if not recorded).
+
+    A folder left by an interrupted training is started afresh; a training whose
+    ``n_timesteps`` ended before its slot budget leaves no model (the error is raised).
+    """
+    from sb3_d3ql.zoo.train import BudgetNotMetError, train_timed
+
+    seconds_path = training.run_folder / "train_seconds.txt"
+    if not training.model_path.is_file():
+        if training.run_folder.exists():
+            shutil.rmtree(training.run_folder)
+        try:
+            _, seconds = train_timed(
+                algo=training.algo,
+                env_id=ZOO_ENV_ID,
+                seed=training.seed,
+                folder=training.folder,
+                hyperparams=training.hyperparams,
+                env_kwargs=training.env_kwargs,
+                max_slots=training.max_slots,
+                n_timesteps=training.n_timesteps,
+                save_replay_buffer=training.save_replay_buffer,
+                progress=training.progress,
+            )
+        except BudgetNotMetError:
+            shutil.rmtree(training.run_folder, ignore_errors=True)
+            raise
+        atomic_write_text(seconds_path, f"{seconds!r}\n")
+    try:
+        seconds = float(seconds_path.read_text())
+    except (FileNotFoundError, ValueError):
+        seconds = float("nan")
+    return training.model_path, seconds
 
 
 def _models_dir(context: RunContext) -> Path:
@@ -301,7 +376,7 @@ class Trained:
     of the training that saved the model (``nan`` if unknown)."""
 
     model: Any
-    run: ZooRun
+    run: Training
     curve: list[list[float]]
     seconds: float
 
@@ -326,7 +401,7 @@ def _train(
     """Train the zoo run of ``spec`` (unless its model exists), with ``callbacks`` before the
     entry's and a learning curve after them; ``overrides`` are more zoo hyperparameters."""
     config = spec.config().replace(allow_return=allow_return)
-    run = _zoo_run(spec, algo, context, allow_return, **(overrides or {}))
+    run = _training(spec, algo, context, allow_return, **(overrides or {}))
     chain = [
         *callbacks,
         *run.hyperparams["callback"],
@@ -339,8 +414,8 @@ def _train(
         if spec.curve_points and not _curve_path(spec, run.folder).is_file():
             # Trained before without this curve: train again (the same model) to record it.
             run.model_path.unlink(missing_ok=True)
-        path = train(run)
-    return Trained(load_model(algo, path), run, _read_curve(spec, run.folder), train_seconds(run))
+        path, seconds = train(run)
+    return Trained(load_model(algo, path), run, _read_curve(spec, run.folder), seconds)
 
 
 def _learner(algo: str, allow_return: bool = True) -> Callable[[RunSpec, RunContext], Result]:
@@ -397,7 +472,7 @@ def _transfer_run(spec: RunSpec, context: RunContext, source_spec: RunSpec, mode
     if mode != "experience":
         kwargs["source"] = str(source.model_path)
     if mode != "policy":
-        kwargs["experiences"] = str(source.run_folder / "replay_buffer.pkl")
+        kwargs["experiences"] = str(source.replay_buffer_path)
         kwargs["n_experiences"] = spec.n_experiences or None
         kwargs["selector"] = NearStationSelector.from_config(source_spec.config(), TL_RADIUS)
     trained = _train(spec, "d3ql", context, True, (TransferCallback(**kwargs),), TL_OVERRIDES)
@@ -423,6 +498,7 @@ ALGORITHMS: dict[str, Algorithm] = {
         ),
         Algorithm("q_learning", "Q-learning", _learner("qlearning"), True, "qlearning"),
         Algorithm("dqn", "DQN (SB3)", _learner("dqn"), True, "dqn"),
+        Algorithm("qrdqn", "QR-DQN (sb3-contrib)", _learner("qrdqn"), True, "qrdqn"),
         Algorithm("d3ql", "D3QL", _learner("d3ql"), True, "d3ql"),
         Algorithm("d3ql_nora", "D3QL-NoRA", _learner("d3ql", allow_return=False), True, "d3ql"),
         Algorithm("d3ql_tl", "D3QL-TL", _d3ql_tl, True, "d3ql"),
@@ -487,7 +563,7 @@ def policy_trace(policy: Any, config: UAVConfig, n_slots: int, seed: int) -> lis
 def execute(spec: RunSpec, context: RunContext | None = None) -> dict[str, Any]:
     """Run ``spec``: train (learners), evaluate with ``envs.evaluate``, return the record.
 
-    A learner trains through its zoo entry (:class:`~sb3_d3ql.experiments.zoo_run.ZooRun`) in
+    A learner trains through its zoo entry (:class:`Training`, :func:`train`) in
     ``context.models`` (default: a new temporary folder); a model already there is reused.
 
     The record holds the spec's fields, ``setting``, ``key``, the metrics of
@@ -518,3 +594,37 @@ def execute(spec: RunSpec, context: RunContext | None = None) -> dict[str, Any]:
         "curve": curve,
         "trace": trace,
     }
+
+
+def _execute_in_child(spec: RunSpec, context: RunContext) -> dict[str, Any]:
+    import contextlib as _contextlib
+    import os
+    import resource
+
+    import torch
+
+    torch.set_num_threads(1)
+    with open(os.devnull, "w") as quiet, _contextlib.redirect_stdout(quiet):
+        record = execute(spec, context)
+    record["peak_memory_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return record
+
+
+def execute_many(
+    specs: list[RunSpec], context: RunContext, n_jobs: int = 1
+) -> list[dict[str, Any]]:
+    """:func:`execute` each spec in a fresh child process (one torch thread), ``n_jobs`` at a
+    time, and return the records in order; each record also holds ``peak_memory_mib``, the
+    peak resident memory (MiB) of its own process. Runs whose models are in
+    ``context.models`` are not trained again."""
+    import concurrent.futures
+    import multiprocessing
+
+    if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs < 1:
+        raise ValueError(f"n_jobs must be an integer >= 1, got {n_jobs!r}")
+    _models_dir(context)
+    pool = concurrent.futures.ProcessPoolExecutor(
+        max_workers=n_jobs, mp_context=multiprocessing.get_context("spawn"), max_tasks_per_child=1
+    )
+    with pool:
+        return list(pool.map(_execute_in_child, specs, [context] * len(specs)))

@@ -31,6 +31,7 @@ import pandas as pd
 from envs import UAVConfig, solve
 from sb3_d3ql.experiments import plots
 from sb3_d3ql.experiments.grid import collect, default_storage, run_grid
+from sb3_d3ql.experiments.options import add_n_jobs
 from sb3_d3ql.experiments.presets import PRESETS, Preset, get_preset
 from sb3_d3ql.experiments.runners import RunSpec
 from sb3_d3ql.experiments.tables import runs_table, write_text
@@ -230,14 +231,11 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--seeds", type=int, nargs="+", help="seeds (default: the preset's)")
     parser.add_argument("--out", type=Path, default=Path("results"), help="output directory")
     parser.add_argument("--storage", help="Optuna storage shared by the workers")
-    parser.add_argument("--n-jobs", "--jobs", dest="n_jobs", type=int, default=1,
-                        help="worker processes on this machine")  # fmt: skip
+    add_n_jobs(parser, help="worker processes on this machine")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.add_argument("--report-only", action="store_true",
                         help="run nothing; write the outputs from the results so far")  # fmt: skip
     args = parser.parse_args(argv)
-    if args.n_jobs < 1:
-        parser.error(f"--n-jobs must be >= 1, got {args.n_jobs}")
     preset = get_preset(args.preset)
     if args.seeds:
         try:

@@ -1,45 +1,326 @@
-"""``sb3-d3ql train`` / ``python -m sb3_d3ql.zoo.train``: rl-zoo3's own train script, with D3QL.
+"""``sb3-d3ql train``: rl-zoo3's own train script with D3QL; :func:`train_model` from Python.
 
-This is ``rl_zoo3.train.train()`` itself, called after :func:`sb3_d3ql.zoo.register` and with a
-few defaults added to the command line; every rl-zoo3 flag keeps its meaning
-(``python -m rl_zoo3.train -h`` lists them). The defaults, each applied only when its flag is
-absent:
+``sb3-d3ql train`` is ``rl_zoo3.train.train()`` itself, called after :func:`sb3_d3ql.zoo.register`
+with :class:`ExperimentManager` in place of rl-zoo3's and a few defaults added to the command
+line; every rl-zoo3 flag keeps its meaning (``python -m rl_zoo3.train -h`` lists them). The
+defaults, each applied only when its flag is absent:
 
 - ``--conf-file zoo_configs/<algo>.yml`` when that file has an entry for ``--env`` (always for
   ``d3ql``, which rl-zoo3 does not ship);
-- for a UAV env (``envs.ENV_IDS``): ``--eval-env-kwargs max_episode_steps:10000`` (plus the
-  ``--env-kwargs``) and ``--eval-episodes 1``: evaluations (and the Optuna objective) run one
-  long episode of :data:`UAV_EVAL_SLOTS` slots;
+- for a UAV env (``envs.ENV_IDS``): ``--eval-episodes 1``: evaluations (and the Optuna
+  objective) run one long episode of :data:`UAV_EVAL_SLOTS` slots;
 - with ``-optimize``: ``--storage sqlite:///<log-folder>/<algo>/optuna.db`` and
   ``--study-name <algo>_<env>``, so a study persists and resumes.
 
-The evaluation envs (the zoo's ``EvalCallback`` and the Optuna objective) are built without
-the decision wrappers of the entry (:func:`sb3_d3ql.zoo.per_slot_hyperparams`): a model trained
-on decisions is scored per slot on the plain env, replaying its decisions in ``predict``, the
-way every other evaluation of this package scores it.
+Where this project's manager differs from rl-zoo3's (:class:`ExperimentManager`):
 
-Own flags (removed before the zoo parses the rest), for RDB storages with ``-optimize``:
+- ``--env-kwargs`` (and ``env_kwargs`` from Python) are merged over the entry's ``env_kwargs``
+  (rl-zoo3 replaces the whole dict): ``--env-kwargs t_b:30`` trains the entry at ``t_b = 30``
+  and keeps its exploring starts and episode length;
+- the evaluation envs of a UAV entry (the zoo's ``EvalCallback`` and the Optuna objective) get
+  the same config overrides, start from ``s = 0, e = E`` (no ``random_start``), last
+  :data:`UAV_EVAL_SLOTS` slots, and are built without the decision wrappers of the entry
+  (:func:`sb3_d3ql.zoo.per_slot_hyperparams`): a model trained on decisions is scored per slot,
+  replaying its decisions in ``predict``, as every other evaluation of this package scores it;
+- a slot budget (``StopTrainingOnSlotBudget`` in the entry's ``callback`` list, or
+  ``--max-slots``) is met: a budget above the entry's raises ``n_timesteps`` in proportion
+  (unless ``-n`` or an ``n_timesteps`` override is given), ``config.yml`` records the budget
+  trained with, and a run whose ``n_timesteps`` ended before its slot budget is an error
+  (:class:`BudgetNotMetError`), not a finished run. ``-n N`` alone (no ``--max-slots``) makes
+  the budget ``N`` model steps (decisions, for a decision-level entry): the entry's slot budget
+  is then not applied, and the progress bar counts model steps.
+
+Own flags (removed before the zoo parses the rest): ``--max-slots N``, the training budget in
+slots; ``--no-progress``: no progress bar (by default training shows one,
+:class:`sb3_d3ql.common.callbacks.SlotProgressBar`); for RDB storages with ``-optimize``,
 ``--heartbeat-interval SECONDS`` (default 60), ``--grace-period SECONDS`` (default twice the
-interval), ``--max-retry N`` (default 3): see :func:`sb3_d3ql.zoo.tuning.make_storage`;
-``--max-slots N``: the training budget in slots instead of the entry's
-``StopTrainingOnSlotBudget``; ``--no-progress``: no progress bar (by default training shows
-one, :class:`sb3_d3ql.common.callbacks.SlotProgressBar`: slots done of the budget and the last
-evaluation).
+interval), ``--max-retry N`` (default 3): see :func:`sb3_d3ql.zoo.tuning.make_storage`.
+Bad flags and values end with a one-line ``sb3-d3ql train: error: ...`` and exit code 2.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
+import time
+from pathlib import Path
 from typing import Any
+
+import rl_zoo3.exp_manager
 
 from sb3_d3ql import zoo
 from sb3_d3ql.zoo import tuning
 
 #: Slots of the one evaluation episode of a UAV env (the objective's "long evaluation").
 UAV_EVAL_SLOTS = 10_000
+#: ``env_kwargs`` of a UAV entry that shape training only; its evaluation envs leave them out.
+TRAINING_ONLY_ENV_KWARGS = ("random_start", "max_episode_steps")
+#: The budget callback's name in a zoo entry's ``callback`` list.
+SLOT_BUDGET = "sb3_d3ql.common.callbacks.StopTrainingOnSlotBudget"
 
 
+class BudgetNotMetError(RuntimeError):
+    """A training's ``n_timesteps`` (model steps) ended before its slot budget."""
+
+
+def _budget_index(callbacks: list[Any]) -> int | None:
+    """Position of the slot budget in a ``callback`` list (a YAML item or an instance)."""
+    from sb3_d3ql.common.callbacks import StopTrainingOnSlotBudget
+
+    for i, callback in enumerate(callbacks):
+        if isinstance(callback, StopTrainingOnSlotBudget):
+            return i
+        name = next(iter(callback)) if isinstance(callback, dict) else callback
+        if isinstance(name, str) and name.rpartition(".")[2] == "StopTrainingOnSlotBudget":
+            return i
+    return None
+
+
+def _budget_of(callbacks: list[Any]) -> int | None:
+    index = _budget_index(callbacks)
+    if index is None:
+        return None
+    callback = callbacks[index]
+    if isinstance(callback, dict):
+        return int(next(iter(callback.values()))["max_slots"])
+    return int(callback.max_slots)
+
+
+class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
+    """rl-zoo3's ``ExperimentManager`` with this project's env kwargs, evaluation envs and slot
+    budgets (see the module docstring).
+
+    :param args: as rl-zoo3's (the namespace saved to ``args.yml``), then rl-zoo3's own
+        positional and keyword arguments;
+    :param python_hyperparams: overrides of the entry applied after the YAML like ``-params``,
+        whose values may be Python objects (a ``callback`` list holding a ``TransferCallback``).
+    :param max_slots: the training budget in slots (replaces the entry's
+        ``StopTrainingOnSlotBudget``, or adds one); ``None`` keeps the entry's.
+    :param progress: add a :class:`~sb3_d3ql.common.callbacks.SlotProgressBar` (not when
+        optimizing).
+    """
+
+    def __init__(
+        self,
+        *args: Any,
+        python_hyperparams: dict[str, Any] | None = None,
+        max_slots: int | None = None,
+        progress: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(*args, **kwargs)
+        if python_hyperparams:
+            self.custom_hyperparams = {**(self.custom_hyperparams or {}), **python_hyperparams}
+        if max_slots is not None and (
+            isinstance(max_slots, bool) or not isinstance(max_slots, int) or max_slots < 1
+        ):
+            raise ValueError(f"max_slots must be an integer >= 1, got {max_slots!r}")
+        self.max_slots = max_slots
+        self.progress = progress
+        #: The slot budget of the run (``None``: its budget is ``n_timesteps`` model steps).
+        self.slot_budget: int | None = None
+
+    def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        given, self.env_kwargs = self.env_kwargs, {}
+        try:
+            hyperparams, saved = super().read_hyperparameters()
+        finally:
+            self.env_kwargs = given
+        merged = {**(hyperparams.get("env_kwargs") or {}), **given}
+        if merged:
+            hyperparams["env_kwargs"] = saved["env_kwargs"] = merged
+        if self._eval_env_kwargs_args is None:
+            if self.env_name.gym_id in zoo.uav_env_ids():
+                self.eval_env_kwargs = {
+                    **{k: v for k, v in merged.items() if k not in TRAINING_ONLY_ENV_KWARGS},
+                    "max_episode_steps": UAV_EVAL_SLOTS,
+                }
+            else:
+                self.eval_env_kwargs = merged
+        self._apply_slot_budget(hyperparams)
+        saved.update({k: hyperparams[k] for k in ("callback", "n_timesteps") if k in hyperparams})
+        return hyperparams, saved
+
+    def _apply_slot_budget(self, hyperparams: dict[str, Any]) -> None:
+        """Write the run's slot budget into ``hyperparams`` (so ``config.yml`` records it) and
+        give it enough model steps (see the module docstring)."""
+        callbacks = zoo.entry_callbacks(hyperparams)
+        entry_budget = _budget_of(callbacks)
+        explicit_steps = self.n_timesteps > 0 or "n_timesteps" in (self.custom_hyperparams or {})
+        if self.max_slots is None:
+            self.slot_budget = entry_budget
+            index = _budget_index(callbacks)
+            if index is not None and self.n_timesteps > 0 and not self.optimize_hyperparameters:
+                # -n alone: the budget asked for is n model steps, not the entry's slots.
+                del callbacks[index]
+                hyperparams["callback"] = callbacks
+                self.slot_budget = None
+                print(
+                    f"Budget: n_timesteps={self.n_timesteps} model steps (-n); the entry's slot "
+                    f"budget of {entry_budget} slots is not applied (--max-slots N sets one)"
+                )
+            return
+        self.slot_budget = self.max_slots
+        item = {SLOT_BUDGET: {"max_slots": self.max_slots}}
+        index = _budget_index(callbacks)
+        if index is None:
+            callbacks.append(item)
+        else:
+            callbacks[index] = item
+        hyperparams["callback"] = callbacks
+        if not explicit_steps:
+            steps = int(hyperparams["n_timesteps"])
+            reference = entry_budget if entry_budget is not None else steps
+            if self.max_slots > reference:
+                hyperparams["n_timesteps"] = math.ceil(steps * self.max_slots / reference)
+
+    def _preprocess_hyperparams(self, entry: dict[str, Any]) -> Any:
+        from rl_zoo3.utils import get_wrapper_class
+
+        from sb3_d3ql.common.callbacks import SlotProgressBar
+
+        self._eval_env_wrapper = get_wrapper_class(zoo.per_slot_hyperparams(entry))
+        processed, env_wrapper, callbacks, vec_env_wrapper = super()._preprocess_hyperparams(entry)
+        _check_hyperparameter_names(self.algo, processed)
+        if self.progress and not self.optimize_hyperparameters:
+            callbacks.append(SlotProgressBar())
+        return processed, env_wrapper, callbacks, vec_env_wrapper
+
+    def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> Any:
+        if not eval_env:
+            return super().create_envs(n_envs, eval_env, no_log)
+        train_wrapper, self.env_wrapper = self.env_wrapper, self._eval_env_wrapper
+        try:
+            return super().create_envs(n_envs, eval_env, no_log)
+        finally:
+            self.env_wrapper = train_wrapper
+
+    def save_trained_model(self, model: Any) -> None:
+        """Save as rl-zoo3 does, then raise :class:`BudgetNotMetError` if ``n_timesteps`` ended
+        the training before its slot budget (the model is kept, for a look; it is not the run
+        that was asked for)."""
+        from sb3_d3ql.common.callbacks import StopTrainingOnSlotBudget
+
+        super().save_trained_model(model)
+        budgets = [c for c in self.callbacks if isinstance(c, StopTrainingOnSlotBudget)]
+        if budgets and budgets[0].slots < budgets[0].max_slots:
+            raise BudgetNotMetError(
+                f"training ended at n_timesteps={self.n_timesteps} model steps after "
+                f"{budgets[0].slots} slots, short of the slot budget of {budgets[0].max_slots} "
+                f"(model saved in {self.save_path}): raise n_timesteps (-n, or an n_timesteps "
+                "override)"
+            )
+
+
+def _check_hyperparameter_names(algo: str, hyperparams: dict[str, Any]) -> None:
+    """Refuse a hyperparameter the algorithm's constructor does not take (a misspelt key in
+    the YAML or ``-params``), before the run folder is made; ``ValueError`` naming it."""
+    import difflib
+    import inspect
+
+    from rl_zoo3.utils import ALGOS
+
+    parameters = inspect.signature(ALGOS[algo].__init__).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values()):
+        return
+    accepted = [name for name in parameters if name not in ("self", "env")]
+    for name in hyperparams:
+        if name not in accepted:
+            close = difflib.get_close_matches(name, accepted, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise ValueError(f"{algo} has no hyperparameter {name!r}{hint}")
+
+
+# ---------------------------------------------------------------------- from Python
+def train_model(
+    algo: str,
+    env_id: str,
+    seed: int,
+    folder: str | os.PathLike,
+    hyperparams: dict[str, Any] | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    max_slots: int | None = None,
+    n_timesteps: int | None = None,
+    eval_freq: int = -1,
+    save_replay_buffer: bool = False,
+    progress: bool = True,
+    tensorboard_log: str = "",
+    verbose: int = 0,
+) -> Path:
+    """Train ``algo`` with its zoo entry for ``env_id`` through rl-zoo3's experiment manager
+    (no command line): the entry of ``zoo_configs/<algo>.yml`` (or rl-zoo3's own), rl-zoo3's
+    preprocessing, env construction, wrappers, callbacks and saving, as ``sb3-d3ql train``.
+
+    :param algo: a zoo algorithm (``rl_zoo3.ALGOS`` after :func:`sb3_d3ql.zoo.register`).
+    :param env_id: a registered Gymnasium id with an entry in the algorithm's config.
+    :param seed: training seed.
+    :param folder: the log folder (``-f``); the run goes to ``<folder>/<algo>/<env_id>_1``,
+        which must not exist yet.
+    :param hyperparams: overrides of the entry (``-params`` semantics; values may be Python
+        objects, e.g. a ``callback`` list).
+    :param env_kwargs: env arguments merged over the entry's (``--env-kwargs``), e.g. UAV config
+        overrides ``{"t_b": 30}``.
+    :param max_slots: training budget in slots (``--max-slots``); ``None``: the entry's.
+    :param n_timesteps: model steps (``-n``); ``None``: the entry's (see the module docstring).
+    :param eval_freq: model steps between the zoo's evaluations (``-1``: none).
+    :param save_replay_buffer: also save ``replay_buffer.pkl`` (a transfer source).
+    :param progress: show the slot progress bar.
+    :param tensorboard_log: TensorBoard folder (``""``: none).
+    :param verbose: the model's verbosity.
+    :return: the saved model's path, ``<folder>/<algo>/<env_id>_1/<env_id>.zip``.
+    :raises BudgetNotMetError: ``n_timesteps`` ended before the slot budget (model not saved).
+    """
+    import torch
+    from stable_baselines3.common.utils import set_random_seed
+
+    check_algo_env(algo, env_id)
+    run_folder = Path(folder) / algo / f"{env_id}_1"
+    if run_folder.exists():
+        raise FileExistsError(f"{run_folder} exists: train_model starts a new run folder")
+    config = zoo.default_config(algo, env_id)
+    args = argparse.Namespace(
+        algo=algo, env=env_id, seed=seed, log_folder=str(folder), max_slots=max_slots,
+        n_timesteps=n_timesteps or 0, eval_freq=eval_freq, conf_file=str(config or ""),
+        env_kwargs=env_kwargs, hyperparams=hyperparams, trainer="sb3_d3ql.zoo.train.train_model",
+    )  # fmt: skip
+    set_random_seed(seed)
+    torch.set_num_threads(1)
+    uav = env_id in zoo.uav_env_ids()
+    manager = ExperimentManager(
+        args,
+        algo,
+        env_id,
+        str(folder),
+        tensorboard_log=tensorboard_log,
+        n_timesteps=n_timesteps or 0,
+        eval_freq=eval_freq,
+        n_eval_episodes=1 if uav else 5,
+        log_interval=-1,
+        env_kwargs=dict(env_kwargs or {}),
+        seed=seed,
+        save_replay_buffer=save_replay_buffer,
+        verbose=verbose,
+        config=None if config is None else str(config),
+        python_hyperparams=hyperparams,
+        max_slots=max_slots,
+        progress=progress,
+    )
+    model, _ = manager.setup_experiment()  # type: ignore[misc]
+    manager.learn(model)
+    manager.save_trained_model(model)
+    return Path(manager.save_path) / f"{env_id}.zip"
+
+
+def train_timed(**kwargs: Any) -> tuple[Path, float]:
+    """:func:`train_model` and its wall time in seconds."""
+    started = time.perf_counter()
+    path = train_model(**kwargs)
+    return path, time.perf_counter() - started
+
+
+# ---------------------------------------------------------------------- the command line
 def _own_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sb3-d3ql train", add_help=False, allow_abbrev=False)
     parser.add_argument("--heartbeat-interval", type=int, default=tuning.DEFAULT_HEARTBEAT_INTERVAL)
@@ -51,7 +332,7 @@ def _own_parser() -> argparse.ArgumentParser:
 
 
 def _peek_parser() -> argparse.ArgumentParser:
-    """The zoo flags whose absence this module fills in (same names and defaults as the zoo)."""
+    """The zoo flags this module reads or fills in (same names and defaults as the zoo)."""
     parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
     parser.add_argument("--algo", default="ppo")
     parser.add_argument("--env", default="CartPole-v1")
@@ -60,9 +341,9 @@ def _peek_parser() -> argparse.ArgumentParser:
     parser.add_argument("--storage", default=None)
     parser.add_argument("--study-name", default=None)
     parser.add_argument("-f", "--log-folder", default="logs")
-    parser.add_argument("--env-kwargs", nargs="+", default=None)
-    parser.add_argument("--eval-env-kwargs", nargs="+", default=None)
     parser.add_argument("--eval-episodes", default=None)
+    parser.add_argument("--n-trials", type=int, default=500)
+    parser.add_argument("-n", "--n-timesteps", type=int, default=-1)
     return parser
 
 
@@ -76,15 +357,8 @@ def zoo_argv(argv: list[str]) -> list[str]:
         config = zoo.default_config(args.algo, args.env)
         if config is not None:
             extra += ["--conf-file", str(config)]
-    if args.env in zoo.uav_env_ids():
-        if args.eval_env_kwargs is None:
-            extra += [
-                "--eval-env-kwargs",
-                *(args.env_kwargs or []),
-                f"max_episode_steps:{UAV_EVAL_SLOTS}",
-            ]
-        if args.eval_episodes is None:
-            extra += ["--eval-episodes", "1"]
+    if args.env in zoo.uav_env_ids() and args.eval_episodes is None:
+        extra += ["--eval-episodes", "1"]
     if args.optimize_hyperparameters:
         if args.storage is None:
             extra += ["--storage", tuning.default_storage(args.log_folder, args.algo)]
@@ -93,60 +367,45 @@ def zoo_argv(argv: list[str]) -> list[str]:
     return [*argv, *extra]
 
 
-def experiment_manager_class(
-    hyperparams: dict[str, Any] | None = None,
-    max_slots: int | None = None,
-    progress: bool = True,
-) -> type:
-    """rl-zoo3's ``ExperimentManager`` with per-slot evaluation envs (see the module docstring).
+def check_algo_env(algo: str, env_id: str, prefix: str = "") -> None:
+    """``ValueError`` naming the parameter for an algorithm not in rl-zoo3's ``ALGOS`` (after
+    :func:`sb3_d3ql.zoo.register`) or an env id Gymnasium has not registered."""
+    import difflib
 
-    :param hyperparams: overrides of the entry applied like rl-zoo3's ``-params`` (after the
-        YAML), whose values may be Python objects (e.g. a ``callback`` list holding a
-        ``TransferCallback``), which a command line cannot carry.
-    :param max_slots: the budget of the entry's ``StopTrainingOnSlotBudget`` (added if absent).
-    :param progress: add a :class:`~sb3_d3ql.common.callbacks.SlotProgressBar`.
-    """
-    from rl_zoo3.exp_manager import ExperimentManager
-    from rl_zoo3.utils import get_wrapper_class
+    import gymnasium as gym
+    from rl_zoo3.utils import ALGOS
 
-    from sb3_d3ql.common.callbacks import SlotProgressBar, StopTrainingOnSlotBudget
-
-    class PerSlotEvaluationExperimentManager(ExperimentManager):
-        def __init__(self, *args: Any, **kwargs: Any) -> None:
-            super().__init__(*args, **kwargs)
-            if hyperparams:
-                self.custom_hyperparams = {**(self.custom_hyperparams or {}), **hyperparams}
-
-        def _preprocess_hyperparams(self, entry: dict[str, Any]) -> Any:
-            self._eval_env_wrapper = get_wrapper_class(zoo.per_slot_hyperparams(entry))
-            processed, env_wrapper, callbacks, vec_env_wrapper = super()._preprocess_hyperparams(
-                entry
-            )
-            if max_slots is not None:
-                callbacks = [c for c in callbacks if not isinstance(c, StopTrainingOnSlotBudget)]
-                callbacks.append(StopTrainingOnSlotBudget(max_slots))
-            if progress and not self.optimize_hyperparameters:
-                callbacks.append(SlotProgressBar())
-            return processed, env_wrapper, callbacks, vec_env_wrapper
-
-        def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> Any:
-            if not eval_env:
-                return super().create_envs(n_envs, eval_env, no_log)
-            train_wrapper, self.env_wrapper = self.env_wrapper, self._eval_env_wrapper
-            try:
-                return super().create_envs(n_envs, eval_env, no_log)
-            finally:
-                self.env_wrapper = train_wrapper
-
-    return PerSlotEvaluationExperimentManager
+    zoo.register()
+    if algo not in ALGOS:
+        raise ValueError(f"{prefix}algo must be one of {sorted(ALGOS)}, got {algo!r}")
+    if env_id not in gym.envs.registry:
+        close = difflib.get_close_matches(env_id, list(gym.envs.registry), n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        name = "env" if prefix else "env_id"
+        raise ValueError(f"{prefix}{name} {env_id!r} is not a registered Gymnasium id{hint}")
 
 
-def main(argv: list[str] | None = None, hyperparams: dict[str, Any] | None = None) -> int:
-    """Run rl-zoo3's ``train()`` on ``argv`` (default ``sys.argv[1:]``); returns the exit code.
+def check_argv(argv: list[str]) -> None:
+    """Refuse, before anything is written, what rl-zoo3 would answer with a traceback or an
+    empty run folder: an unknown algorithm or env id, a budget below 1, ``--n-trials`` below 1,
+    a storage URL whose driver is not installed (``ValueError`` naming the flag)."""
+    args, _ = _peek_parser().parse_known_args(argv)
+    own, _ = _own_parser().parse_known_args(argv)
+    check_algo_env(args.algo, args.env, prefix="--")
+    if own.max_slots is not None and own.max_slots < 1:
+        raise ValueError(f"--max-slots must be an integer >= 1, got {own.max_slots}")
+    if args.n_timesteps == 0 or args.n_timesteps < -1:
+        raise ValueError(f"-n/--n-timesteps must be an integer >= 1, got {args.n_timesteps}")
+    if args.optimize_hyperparameters:
+        if args.n_trials < 1:
+            raise ValueError(f"--n-trials must be an integer >= 1, got {args.n_trials}")
+        if args.storage is not None:
+            tuning.check_storage_url(args.storage)
 
-    :param hyperparams: overrides of the entry that may hold Python objects (see
-        :func:`experiment_manager_class`); from Python only.
-    """
+
+def main(argv: list[str] | None = None) -> int:
+    """Run rl-zoo3's ``train()`` on ``argv`` (default ``sys.argv[1:]``); returns the exit code
+    (2 with a one-line message for a bad flag or value, 1 for a budget that was not met)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     own, rest = _own_parser().parse_known_args(argv)
     if any(arg in ("-h", "--help") for arg in argv):
@@ -154,14 +413,31 @@ def main(argv: list[str] | None = None, hyperparams: dict[str, Any] | None = Non
     zoo.register()
     import rl_zoo3.train
 
+    try:
+        if not any(arg in ("-h", "--help") for arg in argv):
+            check_argv(argv)
+    except ValueError as error:
+        print(f"sb3-d3ql train: error: {error}", file=sys.stderr)
+        return 2
+
+    def manager(*args: Any, **kwargs: Any) -> ExperimentManager:
+        return ExperimentManager(
+            *args, max_slots=own.max_slots, progress=not own.no_progress, **kwargs
+        )
+
     saved_argv, saved_manager = sys.argv, rl_zoo3.train.ExperimentManager
     sys.argv = ["sb3-d3ql train", *zoo_argv(rest)]
-    rl_zoo3.train.ExperimentManager = experiment_manager_class(
-        hyperparams, own.max_slots, progress=not own.no_progress
-    )
+    rl_zoo3.train.ExperimentManager = manager
     try:
         with tuning.heartbeat_storages(own.heartbeat_interval, own.grace_period, own.max_retry):
             rl_zoo3.train.train()
+    except BudgetNotMetError as error:
+        print(f"sb3-d3ql train: error: {error}", file=sys.stderr)
+        return 1
+    except (ValueError, tuning.StorageError) as error:
+        message = str(error).strip().splitlines()
+        print(f"sb3-d3ql train: error: {message[-1] if message else error!r}", file=sys.stderr)
+        return 2
     finally:
         sys.argv, rl_zoo3.train.ExperimentManager = saved_argv, saved_manager
     return 0

@@ -178,6 +178,68 @@ def _check_positive(name: str, value: int | None, allow_none: bool = True) -> No
         raise ValueError(f"{name} must be a positive integer (seconds or count), got {value!r}")
 
 
+class StorageError(RuntimeError):
+    """A storage URL that cannot be opened: a missing driver, an unreachable server."""
+
+
+#: Python modules of the SQLAlchemy drivers, by URL dialect (``postgresql+psycopg2`` etc.).
+_DRIVERS = {
+    "postgresql": "psycopg",
+    "postgresql+psycopg": "psycopg",
+    "postgresql+psycopg2": "psycopg2",
+    "mysql": "MySQLdb",
+    "mysql+pymysql": "pymysql",
+}
+
+
+def _installed(module: str) -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec(module) is not None
+
+
+def normalize_url(url: str) -> str:
+    """``url`` with the PostgreSQL driver that is installed.
+
+    SQLAlchemy 2 reads a bare ``postgresql://`` as psycopg 3; the ``[postgres]`` extra of this
+    package installs psycopg2. A bare ``postgresql://`` (or ``postgres://``) URL becomes
+    ``postgresql+psycopg2://`` when psycopg 3 is missing and psycopg2 is installed; every other
+    URL is returned unchanged.
+    """
+    scheme, sep, rest = url.partition("://")
+    if sep and scheme in ("postgresql", "postgres"):
+        if not _installed("psycopg") and _installed("psycopg2"):
+            return f"postgresql+psycopg2://{rest}"
+        if scheme == "postgres":
+            return f"postgresql://{rest}"
+    return url
+
+
+def check_storage_url(url: str) -> None:
+    """Refuse an RDB URL whose driver is not installed (``ValueError`` naming ``--storage``
+    and the package to install); other storages pass."""
+    if not is_rdb_url(url):
+        return
+    scheme = normalize_url(url).partition("://")[0]
+    module = _DRIVERS.get(scheme)
+    if module is not None and not _installed(module):
+        package = {"psycopg": "psycopg[binary]", "psycopg2": "psycopg2-binary"}.get(module, module)
+        raise ValueError(
+            f"--storage {scheme}:// needs the Python module {module!r}: pip install {package} "
+            "(or pip install 'sb3-d3ql[postgres]' and a postgresql+psycopg2:// URL)"
+        )
+
+
+def _describe(url: str) -> str:
+    """``url`` without its password."""
+    import sqlalchemy.engine
+
+    try:
+        return sqlalchemy.engine.make_url(url).render_as_string(hide_password=True)
+    except Exception:
+        return url.split("://")[0] + "://..."
+
+
 def make_storage(
     url: str,
     heartbeat_interval: int = DEFAULT_HEARTBEAT_INTERVAL,
@@ -203,6 +265,8 @@ def make_storage(
         isinstance(max_retry, bool) or not isinstance(max_retry, int) or max_retry < 0
     ):
         raise ValueError(f"max_retry must be None or an integer >= 0, got {max_retry!r}")
+    check_storage_url(url)
+    url = normalize_url(url)
     engine_kwargs: dict[str, Any] = {"pool_pre_ping": True}
     if url.startswith("sqlite"):
         engine_kwargs = {"connect_args": {"timeout": SQLITE_LOCK_TIMEOUT}}
@@ -225,6 +289,13 @@ def make_storage(
             # PostgreSQL refuses all but one (duplicate type/table). The tables now exist.
             if attempt == SCHEMA_ATTEMPTS - 1:
                 raise
+            time.sleep(0.5 * (attempt + 1))
+        except sqlalchemy.exc.OperationalError as error:
+            # SQLite's "database is locked" while another worker creates the tables, or a
+            # server that cannot be reached: retried, then one line naming the storage.
+            if attempt == SCHEMA_ATTEMPTS - 1:
+                reason = str(error.orig).strip().splitlines()[0] if error.orig else str(error)
+                raise StorageError(f"cannot open the storage {_describe(url)}: {reason}") from None
             time.sleep(0.5 * (attempt + 1))
     raise AssertionError("unreachable")
 

@@ -1,0 +1,140 @@
+"""``sb3-d3ql train`` and ``train_model``: env kwargs merged over the entry's, slot budgets met
+or refused, bad input refused in one line before anything is written."""
+
+from __future__ import annotations
+
+import pytest
+import yaml
+
+import envs
+from sb3_d3ql import D3QL, zoo
+from sb3_d3ql.cli import main as cli_main
+from sb3_d3ql.zoo.train import (
+    UAV_EVAL_SLOTS,
+    BudgetNotMetError,
+    ExperimentManager,
+    train_model,
+)
+
+ENV_ID = "UAVDataCollection-v0"
+TINY = ["-params", "learning_starts:20", "buffer_size:500"]
+
+
+def _config(folder):
+    """The ``config.yml`` rl-zoo3 saved for the one d3ql run in ``folder``."""
+    (path,) = folder.glob(f"d3ql/{ENV_ID}_1/{ENV_ID}/config.yml")
+    return dict(yaml.unsafe_load(path.read_text()))
+
+
+def _manager(tmp_path, **kwargs):
+    zoo.register()
+    config = str(zoo.default_config("d3ql", ENV_ID))
+    return ExperimentManager(None, "d3ql", ENV_ID, str(tmp_path), config=config, **kwargs)
+
+
+def test_env_kwargs_from_the_command_line_are_merged_over_the_entrys(tmp_path):
+    argv = ["train", "--algo", "d3ql", "--env", ENV_ID, "--env-kwargs", "t_b:30", "-f",
+            str(tmp_path), "--max-slots", "400", "--no-progress", *TINY]  # fmt: skip
+    assert cli_main(argv) == 0
+    entry = zoo.entry("d3ql", ENV_ID)["env_kwargs"]
+    assert entry["random_start"] is True
+    assert _config(tmp_path)["env_kwargs"] == {**entry, "t_b": 30}
+    model = D3QL.load(next(tmp_path.glob(f"d3ql/{ENV_ID}_1/{ENV_ID}.zip")))
+    assert model.decision_format["replay_kwargs"]["config"]["t_b"] == 30
+    # config.yml records the budget trained with, not the entry's.
+    callbacks = _config(tmp_path)["callback"]
+    assert {"sb3_d3ql.common.callbacks.StopTrainingOnSlotBudget": {"max_slots": 400}} in callbacks
+
+
+def test_n_alone_is_a_budget_of_model_steps_and_the_bar_counts_them(tmp_path, capsys):
+    argv = ["train", "--algo", "d3ql", "--env", ENV_ID, "-f", str(tmp_path), "-n", "40", *TINY]
+    assert cli_main(argv) == 0
+    callbacks = _config(tmp_path)["callback"]
+    assert not any("StopTrainingOnSlotBudget" in str(c) for c in callbacks)
+    model = D3QL.load(next(tmp_path.glob(f"d3ql/{ENV_ID}_1/{ENV_ID}.zip")))
+    assert model.num_timesteps == 40
+    captured = capsys.readouterr()
+    assert "40/40" in captured.err and "model steps (-n)" in captured.out
+
+
+def test_evaluation_envs_get_the_setting_without_training_only_kwargs(tmp_path):
+    manager = _manager(tmp_path, env_kwargs={"t_b": 30})
+    hyperparams, saved = manager.read_hyperparameters()
+    assert hyperparams["env_kwargs"]["random_start"] is True and saved["env_kwargs"]["t_b"] == 30
+    assert manager.eval_env_kwargs == {"t_b": 30, "max_episode_steps": UAV_EVAL_SLOTS}
+
+
+def test_a_budget_above_the_entrys_raises_n_timesteps_in_proportion(tmp_path):
+    entry = zoo.entry("d3ql", ENV_ID)
+    steps, budget = float(entry["n_timesteps"]), zoo.slot_budget(entry)
+    hyperparams, saved = _manager(tmp_path, max_slots=4 * budget).read_hyperparameters()
+    assert hyperparams["n_timesteps"] == saved["n_timesteps"] == pytest.approx(4 * steps)
+    # Below the entry's budget, and with explicit model steps, n_timesteps is left alone.
+    hyperparams, _ = _manager(tmp_path, max_slots=budget // 2).read_hyperparameters()
+    assert hyperparams["n_timesteps"] == steps
+    manager = _manager(tmp_path, max_slots=4 * budget, hyperparams={"n_timesteps": 10})
+    assert manager.read_hyperparameters()[0]["n_timesteps"] == 10
+
+
+def test_a_budget_that_n_timesteps_cuts_is_an_error_not_a_finished_run(tmp_path, capsys):
+    with pytest.raises(BudgetNotMetError, match="short of the slot budget of 5000"):
+        train_model("d3ql", ENV_ID, 0, tmp_path, hyperparams={"n_timesteps": 5,
+                    "learning_starts": 10}, max_slots=5_000, progress=False)  # fmt: skip
+    argv = ["train", "--algo", "d3ql", "--env", ENV_ID, "-f", str(tmp_path / "cli"),
+            "--max-slots", "5000", "--no-progress", *TINY, "n_timesteps:5"]  # fmt: skip
+    assert cli_main(argv) == 1
+    assert "short of the slot budget of 5000" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--max-slots", "-5"], "--max-slots must be an integer >= 1"),
+        (["--env", "UAVDataColection-v0"], "did you mean 'UAVDataCollection-v0'"),
+        (["-params", "learning_rat:0.1"], "no hyperparameter 'learning_rat'; did you mean"),
+        (["-optimize", "--n-trials", "0"], "--n-trials must be an integer >= 1"),
+        (["-optimize", "--storage", "mysql://u:p@127.0.0.1/db"], "pip install"),
+    ],
+)
+def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys, flags, message):
+    argv = ["train", "--algo", "d3ql", "--env", ENV_ID, "-f", str(tmp_path / "logs"),
+            "--no-progress", *flags]  # fmt: skip
+    if "--env" in flags:
+        argv = argv[:3] + argv[5:]
+    assert cli_main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("sb3-d3ql train: error: ") and message in err[0]
+    assert not (tmp_path / "logs" / "d3ql").exists()
+
+
+def test_an_unreachable_postgresql_is_one_line(tmp_path, capsys):
+    pytest.importorskip("psycopg2")
+    argv = ["train", "--algo", "d3ql", "--env", ENV_ID, "-f", str(tmp_path), "-optimize",
+            "--n-trials", "1", "--storage", "postgresql://u:pw@127.0.0.1:9/optuna",
+            "--no-progress"]  # fmt: skip
+    assert cli_main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot open the storage postgresql+psycopg2://u:***@" in err[0]
+
+
+def test_a_bare_postgresql_url_uses_the_installed_driver(monkeypatch):
+    from sb3_d3ql.zoo import tuning
+
+    installed = {"psycopg2"}
+    monkeypatch.setattr(tuning, "_installed", lambda module: module in installed)
+    assert tuning.normalize_url("postgresql://u@h/db") == "postgresql+psycopg2://u@h/db"
+    assert tuning.normalize_url("postgres://u@h/db") == "postgresql+psycopg2://u@h/db"
+    assert tuning.normalize_url("postgresql+psycopg2://u@h/db") == "postgresql+psycopg2://u@h/db"
+    assert tuning.normalize_url("sqlite:///x.db") == "sqlite:///x.db"
+    installed.add("psycopg")
+    assert tuning.normalize_url("postgresql://u@h/db") == "postgresql://u@h/db"
+    installed.clear()
+    with pytest.raises(ValueError, match="needs the Python module 'psycopg'"):
+        tuning.check_storage_url("postgresql://u@h/db")
+
+
+def test_train_model_refuses_an_unknown_env_before_writing(tmp_path):
+    with pytest.raises(ValueError, match="env_id 'Nope-v0' is not a registered Gymnasium id"):
+        train_model("d3ql", "Nope-v0", 0, tmp_path)
+    assert not any(tmp_path.iterdir())
+    assert envs.DECISION_ENV_ID  # the decision-level id is registered on import
