@@ -18,13 +18,19 @@ tables the environment steps with, and solves it:
 States (``N`` in all): the ``L (E + 1)`` working states ``(s, e)``, index ``s (E + 1) + e``,
 then the replenishment countdown states ``(s, k)``: the UAV will resume at ``s`` with ``e = E``
 after ``k = 1 .. t_e(s) - 1`` more slots (a replenishment of ``t_e(s) = 1`` slot has none).
+:func:`solve` refuses more than ``max_states`` of them (:data:`DEFAULT_MAX_STATES`) before
+building anything, and ``verbose=True`` reports its progress on stderr.
 """
 
 from __future__ import annotations
 
+import ast
+import dataclasses
+import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -32,6 +38,77 @@ from envs.config import UAVConfig, as_config
 from envs.solver_policy import OptimalPolicy
 
 Criterion = Literal["average", "discounted"]
+
+#: Default cap on the number of states ``N`` :func:`solve` accepts (``max_states``): about
+#: 330 MiB at the solver's peak with four actions, ``E`` up to about 4 000 on the 240 m loop.
+DEFAULT_MAX_STATES = 1_000_000
+#: Peak bytes of a policy-iteration solve per state and per (state, action) pair, measured
+#: with tracemalloc (value iteration needs less); :func:`estimated_bytes` uses them.
+_BYTES_PER_STATE, _BYTES_PER_STATE_ACTION = 150, 50
+
+
+def state_count(config: UAVConfig | str | None) -> tuple[int, int]:
+    """``(working, countdown)``: the numbers of working states ``L (E + 1)`` and of
+    replacement countdown states ``sum_s (t_e(s) - 1)``; the solver's ``N`` is their sum.
+
+    Computed from the per-position tables only (``L`` entries), without building the graph.
+    """
+    config = as_config(config)
+    model = config.model
+    return model.L * (config.E + 1), int((model.t_e - 1).sum())
+
+
+def estimated_bytes(n_states: int, n_actions: int) -> int:
+    """Estimated peak memory (bytes) of an average-reward solve of ``n_states`` states with
+    ``n_actions`` actions (the transition table, its action-major copy and the iteration's
+    arrays); a discounted solve needs about two thirds of it."""
+    return int(n_states * (_BYTES_PER_STATE + _BYTES_PER_STATE_ACTION * n_actions))
+
+
+def _check_size(config: UAVConfig, max_states: int | None) -> None:
+    """Refuse a problem of more than ``max_states`` states, naming what makes it large."""
+    working, countdown = state_count(config)
+    n_states = working + countdown
+    if max_states is None or n_states <= max_states:
+        return
+    L, E = config.loop_length, config.E
+    mib = estimated_bytes(n_states, config.n_actions) / 2**20
+    largest_E = (max_states - countdown) // L - 1
+    if largest_E >= 1:
+        lower = f"lower E to at most {largest_E:,} here"
+    else:
+        lower = (
+            f"the {countdown:,} countdown states alone (slots of the replacements, from "
+            f"t_b = {config.t_b} slots, v_r = {config.v_r} m/slot and the loop) leave no room: "
+            f"lower t_b or raise v_r"
+        )
+    raise ValueError(
+        f"the MDP has {n_states:,} states ({L} x {E + 1:,} working states: L = {L} m, "
+        f"E = {E:,} units; plus {countdown:,} replacement countdown states), about "
+        f"{mib:,.0f} MiB at the solver's peak, more than max_states = {max_states:,}: {lower}, "
+        f"or raise the limit (solve(..., max_states=N) or sb3-d3ql solve --max-states N)"
+    )
+
+
+class _Progress:
+    """Progress lines ``solve: ...`` on stderr, silent unless ``enabled``: :meth:`due` says
+    whether a line is wanted (at most one per ``interval`` seconds), :meth:`say` prints one."""
+
+    def __init__(self, enabled: bool, interval: float = 1.0) -> None:
+        self.enabled = enabled
+        self.interval = interval
+        self.start = time.perf_counter()
+        self._last = self.start
+
+    def due(self) -> bool:
+        """Whether a throttled line may be printed now."""
+        return self.enabled and time.perf_counter() - self._last >= self.interval
+
+    def say(self, message: str) -> None:
+        """Print ``solve: message [elapsed s]`` (if enabled)."""
+        if self.enabled:
+            self._last = now = time.perf_counter()
+            print(f"solve: {message} [{now - self.start:.1f} s]", file=sys.stderr, flush=True)
 
 
 @dataclass(frozen=True)
@@ -194,6 +271,9 @@ def solve(
     tol: float = 1e-8,
     max_iter: int | None = None,
     allow_return: bool | None = None,
+    *,
+    max_states: int | None = DEFAULT_MAX_STATES,
+    verbose: bool = False,
 ) -> SolverResult:
     """Solve the UAV MDP exactly.
 
@@ -205,6 +285,14 @@ def solve(
     :param max_iter: iteration cap (>= 1); default 1000 policy iterations (average) or
         ``100 000`` value iterations (discounted). Hitting it gives ``converged=False``.
     :param allow_return: if given, overrides ``config.allow_return`` (``False`` = NoRA).
+    :param max_states: the largest number of states ``N`` (working plus countdown,
+        :func:`state_count`) to solve, an integer >= 1, or ``None`` for no limit. A larger
+        problem raises ``ValueError`` before anything is built, naming its size, its estimated
+        memory (:func:`estimated_bytes`) and the largest ``E`` that fits. Default
+        :data:`DEFAULT_MAX_STATES`.
+    :param verbose: print progress to stderr: the problem's size, then the iteration, the
+        number of improved actions and the gain (average) or the Bellman residual
+        (discounted) at most once a second, and the outcome.
     :return: a :class:`SolverResult`.
     """
     config = as_config(config)
@@ -228,15 +316,39 @@ def solve(
         max_iter = 1000 if criterion == "average" else 100_000
     if not isinstance(max_iter, (int, np.integer)) or isinstance(max_iter, bool) or max_iter < 1:
         raise ValueError(f"max_iter must be an integer >= 1, got {max_iter!r}")
+    if max_states is not None and (
+        not isinstance(max_states, (int, np.integer))
+        or isinstance(max_states, bool)
+        or max_states < 1
+    ):
+        raise ValueError(f"max_states must be an integer >= 1 or None, got {max_states!r}")
+    if not isinstance(verbose, (bool, np.bool_)):
+        raise ValueError(f"verbose must be True or False, got {verbose!r}")
+    _check_size(config, max_states)
 
     start = time.perf_counter()
+    progress = _Progress(bool(verbose))
+    method = "policy iteration" if criterion == "average" else "value iteration"
+    if progress.enabled:
+        n_work, n_count = state_count(config)
+        mib = estimated_bytes(n_work + n_count, config.n_actions) / 2**20
+        progress.say(
+            f"{config.name}: {n_work + n_count:,} states ({n_work:,} working, {n_count:,} "
+            f"countdown) x {config.n_actions} actions, about {mib:,.0f} MiB; {criterion} "
+            f"criterion by {method}"
+        )
     table = build_transition_table(config)
+    start_state = int(table.working_index(0, config.E))
     if criterion == "average":
-        out = _policy_iteration(table, float(tol), int(max_iter))
+        out = _policy_iteration(table, float(tol), int(max_iter), progress, start_state)
     else:
-        out = _value_iteration(table, gamma, float(tol), int(max_iter))
+        out = _value_iteration(table, gamma, float(tol), int(max_iter), progress)
     values, q, policy, gain, iterations, converged, residual, bounds = out
     seconds = time.perf_counter() - start
+    progress.say(
+        f"{'converged' if converged else 'not converged'} after {iterations} iterations of "
+        f"{method}, residual {residual:.3g} (tol {tol:g})"
+    )
 
     L, E, n_w = config.model.L, config.E, table.n_working
     t_max = int(config.model.t_e.max()) - 1
@@ -245,7 +357,6 @@ def solve(
     rows = np.repeat(np.arange(L), lengths)
     cols = np.arange(n_w, table.n_states) - table.countdown_start[rows]
     countdown[rows, cols] = values[n_w:]
-    start_state = int(table.working_index(0, E))
     return SolverResult(
         config=config,
         criterion=criterion,
@@ -322,8 +433,17 @@ def evaluate_deterministic(succ: np.ndarray, reward: np.ndarray) -> tuple[np.nda
     return gain, bias
 
 
-def _policy_iteration(table: TransitionTable, tol: float, max_iter: int) -> tuple[np.ndarray, ...]:
-    """Howard's multichain policy iteration (Puterman, Sec. 9.2) on the deterministic graph."""
+def _policy_iteration(
+    table: TransitionTable,
+    tol: float,
+    max_iter: int,
+    progress: _Progress | None = None,
+    start_state: int = 0,
+) -> tuple[np.ndarray, ...]:
+    """Howard's multichain policy iteration (Puterman, Sec. 9.2) on the deterministic graph.
+
+    ``progress`` is told each iteration's improved actions and the gain of ``start_state``.
+    """
     # Action-major copies: reductions over a short leading axis are several times faster.
     nxt, rew = np.ascontiguousarray(table.next_state.T), np.ascontiguousarray(table.reward.T)
     n = table.n_states
@@ -343,6 +463,11 @@ def _policy_iteration(table: TransitionTable, tol: float, max_iter: int) -> tupl
         best = lookahead.argmax(axis=0)
         improves_bias = lookahead[best, cols] > lookahead[policy, cols] + threshold
         switch = improves_gain | improves_bias
+        if progress is not None and progress.due():
+            progress.say(
+                f"policy iteration {iterations}: {int(switch.sum()):,} actions improved, "
+                f"gain at (0, E) {gain[start_state]:.9g}"
+            )
         if not switch.any():
             converged = True
             break
@@ -363,9 +488,16 @@ def _policy_iteration(table: TransitionTable, tol: float, max_iter: int) -> tupl
 
 # ---------------------------------------------------------------------- discounted
 def _value_iteration(
-    table: TransitionTable, gamma: float, tol: float, max_iter: int
+    table: TransitionTable,
+    gamma: float,
+    tol: float,
+    max_iter: int,
+    progress: _Progress | None = None,
 ) -> tuple[np.ndarray, ...]:
-    """Value iteration from ``V = 0`` until ``||T V - V||_inf <= tol``; returns that ``V``."""
+    """Value iteration from ``V = 0`` until ``||T V - V||_inf <= tol``; returns that ``V``.
+
+    ``progress`` is told each iteration's residual.
+    """
     # Action-major copies: reductions over a short leading axis are several times faster.
     nxt, rew = np.ascontiguousarray(table.next_state.T), np.ascontiguousarray(table.reward.T)
     values = np.zeros(table.n_states)
@@ -377,6 +509,8 @@ def _value_iteration(
         q += rew
         backup = q.max(axis=0)
         residual = float(np.abs(backup - values).max())
+        if progress is not None and progress.due():
+            progress.say(f"value iteration {iterations}: residual {residual:.3g} (tol {tol:g})")
         if residual <= tol:
             converged = True
             break
@@ -386,36 +520,98 @@ def _value_iteration(
     return values, q.T, policy, None, iterations, converged, residual, None
 
 
+def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
+    """:class:`UAVConfig` field overrides from ``FIELD=VALUE`` items (``sb3-d3ql solve --set``).
+
+    ``VALUE`` is read as a Python literal (``500``, ``0.5``, ``(0.1, 0.25, 0.6, 0.15)``,
+    ``None``, ``False``), otherwise kept as the string; :class:`UAVConfig` validates it.
+
+    :raises ValueError: an item without ``=``, a name that is not a field (naming the
+        accepted ones) or a field given twice.
+    """
+    names = [f.name for f in dataclasses.fields(UAVConfig)]
+    overrides: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--set items must be FIELD=VALUE, got {item!r}")
+        if key not in names:
+            raise ValueError(f"--set {item!r}: UAVConfig has no field {key!r}; accepted: {names}")
+        if key in overrides:
+            raise ValueError(f"--set gives the field {key!r} twice")
+        try:
+            overrides[key] = ast.literal_eval(text.strip())
+        except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
+            overrides[key] = text.strip()
+    return overrides
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``sb3-d3ql solve``: print the exact optimum of a scenario (see ``--help``)."""
+    """``sb3-d3ql solve``: print the exact optimum of a scenario (see ``--help``).
+
+    Exit code 0 if converged, 1 if not, 2 for a bad argument (one line on stderr).
+    """
     import argparse
     import json
 
-    parser = argparse.ArgumentParser(prog="sb3-d3ql solve", description="exact optimum (DP)")
+    parser = argparse.ArgumentParser(
+        prog="sb3-d3ql solve",
+        description="Exact optimum (DP) of a UAV scenario; prints a JSON report on stdout and "
+        "progress on stderr.",
+        epilog="Example: sb3-d3ql solve --scenario M_T1 --set E=500 t_b=20 v_r=2.0",
+    )
     parser.add_argument("--scenario", default="M_S", help="M_S, M_T1 or M_T2 (default M_S)")
+    parser.add_argument(
+        "--set",
+        nargs="+",
+        action="extend",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override UAVConfig fields of the scenario, e.g. --set E=500 t_b=20 v_r=2.0 "
+        "'p=(0.1, 0.25, 0.3, 0.15)' r_b_floor=None; any field of envs.UAVConfig (E, t_b, v_r, "
+        "p, speeds, costs, omega, w1 .. w6, c, ...); VALUE is a Python literal (else a string)",
+    )
     parser.add_argument("--criterion", choices=("average", "discounted"), default="average")
     parser.add_argument("--gamma", type=float, default=None, help="discount (discounted only)")
     parser.add_argument("--tol", type=float, default=1e-8)
     parser.add_argument("--no-return", action="store_true", help="the NoRA variant")
     parser.add_argument(
+        "--max-states",
+        type=int,
+        default=DEFAULT_MAX_STATES,
+        metavar="N",
+        help=f"refuse a problem of more than N states (default {DEFAULT_MAX_STATES:,}, about "
+        "330 MiB at the peak); the report's n_states is the count",
+    )
+    parser.add_argument(
+        "--quiet", action="store_true", help="no progress lines on stderr (about one a second)"
+    )
+    parser.add_argument(
         "--evaluate-slots", type=int, default=0, help="also simulate the policy (envs.evaluate)"
     )
     args = parser.parse_args(argv)
     try:
+        overrides = parse_overrides(args.set)
+        config = UAVConfig.scenario(args.scenario, **overrides)
         result = solve(
-            args.scenario,
+            config,
             args.criterion,
             gamma=args.gamma,
             tol=args.tol,
             allow_return=False if args.no_return else None,
+            max_states=args.max_states,
+            verbose=not args.quiet,
         )
     except ValueError as error:
-        parser.error(str(error))
+        parser.exit(2, f"{parser.prog}: error: {error}\n")
     report = {
         "scenario": result.config.name,
+        "overrides": overrides,
         "allow_return": result.config.allow_return,
         "criterion": result.criterion,
         "gamma": result.gamma,
+        "n_states": result.table.n_states,
         "gain": result.gain,
         "gain_bounds": result.gain_bounds,
         "policy_average_reward": result.policy_gain(),
@@ -429,5 +625,5 @@ def main(argv: list[str] | None = None) -> int:
 
         simulated = evaluate(result.policy, result.config, n_slots=args.evaluate_slots)
         report["simulated"] = simulated.as_dict()
-    print(json.dumps(report, indent=2))
+    print(json.dumps(report, indent=2, default=str))
     return 0 if result.converged else 1

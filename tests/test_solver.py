@@ -5,8 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import envs.solver
 from envs import UAVConfig, UAVDataCollectionEnv, evaluate, fixed_speed_policies, solve
-from envs.solver import build_transition_table, evaluate_deterministic, policy_gain
+from envs.solver import (
+    DEFAULT_MAX_STATES,
+    build_transition_table,
+    evaluate_deterministic,
+    policy_gain,
+    state_count,
+)
 
 #: A 4 m square loop with two 2 m zones: t_e = (2, 4, 6, 4) slots, 36 reachable states.
 TINY = UAVConfig(
@@ -250,6 +257,9 @@ def test_policy_predict_shapes_and_state_mapping() -> None:
         ({"max_iter": 0}, "max_iter must be an integer >= 1"),
         ({"max_iter": 2.5}, "max_iter must be an integer >= 1"),
         ({"allow_return": "no"}, "allow_return must be"),
+        ({"max_states": 0}, r"max_states must be an integer >= 1 or None, got 0"),
+        ({"max_states": 1e6}, r"max_states must be an integer >= 1 or None"),
+        ({"verbose": "yes"}, r"verbose must be True or False, got 'yes'"),
     ],
 )
 def test_invalid_arguments(kwargs: dict, match: str) -> None:
@@ -276,3 +286,138 @@ def test_cli_solve(capsys) -> None:
     with pytest.raises(SystemExit):
         main(["solve", "--criterion", "discounted"])  # no gamma
     assert "gamma must be a number in (0, 1)" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- size guard and progress
+def _never_built(config):
+    raise AssertionError("the transition table of a refused problem must not be built")
+
+
+def test_state_count_is_the_size_of_the_table() -> None:
+    for config in (TINY, UAVConfig.source(E=30, t_b=3), UAVConfig.trajectory(v_r=2.0)):
+        working, countdown = state_count(config)
+        table = build_transition_table(config)
+        assert (working, working + countdown) == (table.n_working, table.n_states)
+
+
+def test_a_large_E_is_refused_up_front_naming_E_the_limit_and_how_to_raise_it(monkeypatch):
+    monkeypatch.setattr(envs.solver, "build_transition_table", _never_built)
+    config = UAVConfig.source(E=100_000)
+    n_states = sum(state_count(config))
+    assert n_states > DEFAULT_MAX_STATES
+    with pytest.raises(ValueError) as refused:
+        solve(config)
+    message = str(refused.value)
+    assert f"the MDP has {n_states:,} states" in message
+    assert "E = 100,000 units" in message and f"max_states = {DEFAULT_MAX_STATES:,}" in message
+    assert "max_states=N" in message and "--max-states N" in message
+    # The E it proposes is the largest that fits.
+    largest = int(message.split("lower E to at most ")[1].split(" ")[0].replace(",", ""))
+    assert sum(state_count(config.replace(E=largest))) <= DEFAULT_MAX_STATES
+    assert sum(state_count(config.replace(E=largest + 1))) > DEFAULT_MAX_STATES
+
+
+def test_max_states_is_the_largest_problem_solved() -> None:
+    n_states = sum(state_count(TINY))
+    assert solve(TINY, max_states=n_states).table.n_states == n_states
+    with pytest.raises(ValueError, match=rf"more than max_states = {n_states - 1}: lower E"):
+        solve(TINY, max_states=n_states - 1)
+    big = UAVConfig.source(E=4_500)  # above the default limit
+    with pytest.raises(ValueError, match="max_states"):
+        solve(big, max_iter=1)
+    unlimited = solve(big, "discounted", gamma=0.5, max_iter=1, max_states=None)
+    assert unlimited.table.n_states == sum(state_count(big))
+
+
+def test_a_problem_of_countdown_states_names_t_b_and_v_r(monkeypatch):
+    monkeypatch.setattr(envs.solver, "build_transition_table", _never_built)
+    config = UAVConfig.source(t_b=50_000)
+    with pytest.raises(ValueError, match=r"countdown states alone .*t_b = 50000 slots, v_r = 1.0"):
+        solve(config)
+
+
+@pytest.mark.parametrize(
+    ("criterion", "gamma", "step"),
+    [("average", None, "policy iteration"), ("discounted", 0.9, "value iteration")],
+)
+def test_verbose_reports_the_size_every_iteration_and_the_outcome(
+    capsys, monkeypatch, criterion, gamma, step
+) -> None:
+    result = solve(TINY, criterion, gamma=gamma)
+    assert capsys.readouterr() == ("", "")  # silent by default
+    monkeypatch.setattr(envs.solver._Progress, "due", lambda self: True)  # no throttling
+    verbose = solve(TINY, criterion, gamma=gamma, verbose=True)
+    out, err = capsys.readouterr()
+    lines = err.splitlines()
+    assert out == "" and all(line.startswith("solve: ") for line in lines)
+    assert f"{verbose.table.n_states:,} states" in lines[0] and criterion in lines[0]
+    steps = [line for line in lines if line.startswith(f"solve: {step} ")]
+    assert len(steps) == verbose.iterations == result.iterations
+    assert lines[-1].startswith(f"solve: converged after {verbose.iterations} iterations")
+    if criterion == "average":
+        assert ": 0 actions improved" in steps[-1]  # the last one changes nothing
+        assert f"gain at (0, E) {verbose.gain:.9g}" in steps[-1]
+    else:
+        assert f"residual {verbose.residual:.3g}" in steps[-1]
+
+
+def test_progress_lines_are_throttled(capsys) -> None:
+    # The default throttle: at most one line a second, plus the first and the last.
+    result = solve(UAVConfig.source(E=60), verbose=True)
+    lines = capsys.readouterr().err.splitlines()
+    assert result.iterations > 10
+    assert 2 <= len(lines) <= 2 + result.seconds + 1
+
+
+def test_cli_solve_takes_config_overrides(capsys) -> None:
+    import json
+
+    from sb3_d3ql.cli import main
+
+    argv = ["solve", "--quiet", "--scenario", "M_T1", "--set", "E=40", "t_b=3", "--set"]
+    code = main([*argv, "p=(0.5, 0.2)", "r_b_floor=None"])
+    out, err = capsys.readouterr()
+    report = json.loads(out)
+    config = UAVConfig.trajectory(E=40, t_b=3, p=(0.5, 0.2), r_b_floor=None)
+    expected = solve(config)
+    assert code == 0 and err == ""
+    assert report["overrides"] == {"E": 40, "t_b": 3, "p": [0.5, 0.2], "r_b_floor": None}
+    assert report["n_states"] == expected.table.n_states == sum(state_count(config))
+    assert report["gain"] == pytest.approx(expected.gain, abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("items", "message"),
+    [
+        (["tb=20"], r"--set 'tb=20': UAVConfig has no field 'tb'; accepted: \['waypoints'"),
+        (["E=abc"], r"UAVConfig.E must be an integer, got 'abc'"),
+        (["E500"], r"--set items must be FIELD=VALUE, got 'E500'"),
+        (["E=5", "E=6"], r"--set gives the field 'E' twice"),
+        (["speeds=(1, 5, 3)"], r"UAVConfig.speeds must be strictly increasing"),
+        (["r_b_floor=low"], r"UAVConfig.r_b_floor must be a finite number or None, got 'low'"),
+        (["E=100000"], r"lower E to at most [\d,]+ here, or raise the limit .*--max-states N"),
+    ],
+)
+def test_cli_solve_refuses_bad_overrides_in_one_line(capsys, items, message) -> None:
+    import re
+
+    from sb3_d3ql.cli import main
+
+    with pytest.raises(SystemExit) as exited:
+        main(["solve", "--quiet", "--set", *items])
+    out, err = capsys.readouterr()
+    assert exited.value.code == 2 and out == ""
+    assert len(err.splitlines()) == 1 and err.startswith("sb3-d3ql solve: error: ")
+    assert re.search(message, err), err
+
+
+def test_cli_max_states(capsys) -> None:
+    from sb3_d3ql.cli import main
+
+    n_states = sum(state_count(UAVConfig.trajectory(E=10)))
+    argv = ["solve", "--quiet", "--scenario", "M_T1", "--set", "E=10", "--max-states"]
+    assert main([*argv, str(n_states)]) == 0
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        main([*argv, str(n_states - 1)])
+    assert f"more than max_states = {n_states - 1:,}" in capsys.readouterr().err
