@@ -8,8 +8,8 @@ from sb3_d3ql.common.callbacks import (  # noqa: F401
     StopTrainingOnSlotBudget,
     UAVMetricsCallback,
 )
-from sb3_d3ql.common.learning_curve import LearningCurveCallback  # noqa: F401
 from sb3_d3ql.d3ql import D3QL, DuelingDQNPolicy, DuelingQNetwork  # noqa: F401
+from sb3_d3ql.experiments.learning_curve import LearningCurveCallback  # noqa: F401
 from sb3_d3ql.qlearning import QLearning  # noqa: F401
 from sb3_d3ql.transfer import (  # noqa: F401
     Experiences,

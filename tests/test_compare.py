@@ -47,6 +47,8 @@ def test_evaluate_prints_every_policy_against_the_exact_optimum(tmp_path, capsys
                 "--n-slots",
                 "3000",
                 "--no-progress",
+                "--log-folder",
+                str(tmp_path / "logs"),
             ]
         )
         == 0

@@ -199,3 +199,67 @@ def test_function_level_and_type_checking_imports_make_cycles(tmp_path):
     graph = import_graph(tmp_path, ("pkg",))
     assert graph["pkg.c"] == {"pkg.a": 1}  # A is a name of pkg.a, not a submodule
     assert find_cycle(graph) is None
+
+
+#: The subpackages of ``sb3_d3ql`` (the root's own modules, ``cli`` and ``semi_mdp``, belong to
+#: the package ``sb3_d3ql``).
+def package_of(module: str) -> str:
+    """The package a module belongs to: ``envs``, ``sb3_d3ql`` or ``sb3_d3ql.<subpackage>``."""
+    parts = module.split(".")
+    if parts[0] == "envs":
+        return "envs"
+    if len(parts) > 1 and (ROOT / "sb3_d3ql" / parts[1]).is_dir():
+        return f"sb3_d3ql.{parts[1]}"
+    return "sb3_d3ql"
+
+
+def package_graph(graph: dict[str, dict[str, int]]) -> dict[str, dict[str, int]]:
+    """The import graph between packages (``{package: {imported package: 1}}``), each edge
+    standing for at least one module of one importing a module of the other."""
+    packages: dict[str, dict[str, int]] = {}
+    for module, imports in graph.items():
+        edges = packages.setdefault(package_of(module), {})
+        for target in imports:
+            if package_of(target) != package_of(module):
+                edges[package_of(target)] = 1
+    return packages
+
+
+def test_no_package_imports_one_that_imports_it_back():
+    graph = package_graph(import_graph())
+    assert {"envs", "sb3_d3ql.common", "sb3_d3ql.transfer", "sb3_d3ql.zoo"} <= set(graph)
+    cycles = find_cycles(graph)
+    assert not cycles, f"package-level import cycles: {cycles}"
+
+
+def test_common_and_envs_import_no_other_project_package():
+    """``sb3_d3ql.common`` works on any discrete-action env (no UAV domain, no transfer, no
+    experiments); ``envs`` is the UAV domain and imports nothing of ``sb3_d3ql``."""
+    graph = package_graph(import_graph())
+    assert set(graph["sb3_d3ql.common"]) == set()
+    assert set(graph["envs"]) == set()
+
+
+def test_package_cycles_are_seen(tmp_path):
+    _write(
+        tmp_path,
+        {
+            "pkg/__init__.py": "",
+            "pkg/a/__init__.py": "",
+            "pkg/a/x.py": "from pkg.b import y\n",
+            "pkg/b/__init__.py": "",
+            "pkg/b/y.py": "import os\n\ndef f():\n    from pkg.a import z\n",
+            "pkg/a/z.py": "import os\n",
+        },
+    )
+    graph = import_graph(tmp_path, ("pkg",))
+    # No module cycle (x -> y -> z), but the packages a and b import each other.
+    assert find_cycle(graph) is None
+    packages: dict[str, dict[str, int]] = {}
+    for module, imports in graph.items():
+        mine = ".".join(module.split(".")[:2])
+        for target in imports:
+            theirs = ".".join(target.split(".")[:2])
+            if theirs != mine:
+                packages.setdefault(mine, {})[theirs] = 1
+    assert find_cycle(packages) == ["pkg.a", "pkg.b", "pkg.a"]

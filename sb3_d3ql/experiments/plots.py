@@ -19,7 +19,7 @@ import pandas as pd
 
 from sb3_d3ql.common.files import atomic_write_bytes
 from sb3_d3ql.experiments.presets import SWEEP_AXES
-from sb3_d3ql.experiments.runners import ALGORITHMS
+from sb3_d3ql.experiments.runners import get_algorithm
 
 #: Line style per algorithm: (colour, marker, linestyle).
 STYLES: dict[str, tuple[str, str, str]] = {
@@ -46,8 +46,10 @@ SPEED_COLOURS = {0: "tab:gray", 1: "tab:green", 3: "tab:orange", 5: "tab:red"}
 
 def label(algorithm: str) -> str:
     """Legend label of an algorithm."""
-    entry = ALGORITHMS.get(algorithm)
-    return entry.label if entry else algorithm
+    try:
+        return get_algorithm(algorithm).label
+    except ValueError:
+        return algorithm
 
 
 def save(fig: plt.Figure, path: Path) -> Path:

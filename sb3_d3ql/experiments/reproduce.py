@@ -36,10 +36,10 @@ from sb3_d3ql.experiments.grid import collect, default_storage, run_grid
 from sb3_d3ql.experiments.options import add_n_jobs
 from sb3_d3ql.experiments.presets import PRESETS, SWEEP_AXES, Preset, get_preset
 from sb3_d3ql.experiments.runners import (
-    ALGORITHMS,
     FIXED_SPEEDS,
     LEARNERS,
     RunSpec,
+    algorithm_names,
     get_algorithm,
 )
 from sb3_d3ql.experiments.tables import (
@@ -62,7 +62,7 @@ EXPERIMENTS = ("convergence", "policy", *SWEEP_AXES, "discount", "transfer")
 
 # ---------------------------------------------------------------------- grids
 def _hp(preset: Preset, algorithm: str) -> tuple[tuple[str, Any], ...]:
-    family = "d3ql" if algorithm.startswith("d3ql") else algorithm
+    family = get_algorithm(algorithm).zoo_algo or algorithm
     return tuple(sorted(preset.hyperparameters.get(family, {}).items()))
 
 
@@ -80,7 +80,7 @@ def build_grid(
     """The runs of one experiment (``transfer``: :func:`.transfer.build_grid`).
 
     :param algorithms: restrict to these algorithm names (default: the experiment's own);
-        ``ValueError`` naming the accepted ones for a name not in :data:`ALGORITHMS`.
+        ``ValueError`` naming the accepted ones for a name :func:`get_algorithm` does not know.
     """
     if experiment not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {experiment!r}; accepted: {[*EXPERIMENTS, 'all']}")
@@ -244,7 +244,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--sweep-train-steps", type=int, help="training steps of sweep learners")
     parser.add_argument("--eval-slots", type=int, help="override the evaluation slots")
     parser.add_argument("--curve-eval-slots", type=int, help="slots per learning-curve point")
-    parser.add_argument("--algorithms", nargs="+", choices=sorted(ALGORITHMS),
+    parser.add_argument("--algorithms", nargs="+", choices=algorithm_names(),
                         help="run only these algorithms")  # fmt: skip
     parser.add_argument("--out", type=Path, default=Path("results"), help="output directory")
     parser.add_argument("--storage", help="Optuna storage shared by the workers "

@@ -41,7 +41,7 @@ from envs.solver import build_transition_table, policy_gain
 from sb3_d3ql import zoo
 from sb3_d3ql.common.callbacks import SlotCounter
 from sb3_d3ql.common.files import atomic_write_text
-from sb3_d3ql.common.learning_curve import LearningCurveCallback
+from sb3_d3ql.experiments.learning_curve import LearningCurveCallback
 from sb3_d3ql.experiments.presets import sweep_config
 from sb3_d3ql.transfer import TransferCallback
 
@@ -134,7 +134,7 @@ class RunSpec:
 
     def _entry_parts(self) -> list[str]:
         """``zoo<digest>`` of the learner's zoo entry (a changed entry makes a new run)."""
-        algorithm = ALGORITHMS.get(self.algorithm)
+        algorithm = ALGORITHMS.get(self.algorithm) or zoo_learners().get(self.algorithm)
         if algorithm is None or algorithm.zoo_algo is None:
             return []
         return [f"zoo{zoo.entry_digest(algorithm.zoo_algo, ZOO_ENV_ID)}"]
@@ -498,7 +498,6 @@ ALGORITHMS: dict[str, Algorithm] = {
         ),
         Algorithm("q_learning", "Q-learning", _learner("qlearning"), True, "qlearning"),
         Algorithm("dqn", "DQN (SB3)", _learner("dqn"), True, "dqn"),
-        Algorithm("qrdqn", "QR-DQN (sb3-contrib)", _learner("qrdqn"), True, "qrdqn"),
         Algorithm("d3ql", "D3QL", _learner("d3ql"), True, "d3ql"),
         Algorithm("d3ql_nora", "D3QL-NoRA", _learner("d3ql", allow_return=False), True, "d3ql"),
         Algorithm("d3ql_tl", "D3QL-TL", _d3ql_tl, True, "d3ql"),
@@ -511,12 +510,37 @@ FIXED_SPEEDS = ("lowest", "middle", "highest")
 LEARNERS = ("q_learning", "dqn", "d3ql", "d3ql_nora", "d3ql_tl")
 
 
+def zoo_learners() -> dict[str, Algorithm]:
+    """A learner for every zoo algorithm with an entry for :data:`ZOO_ENV_ID` in this project's
+    configs that the table does not name (its zoo name, its shipped entry): a new algorithm
+    with a ``zoo_configs/<name>.yml`` runs in every grid with no line here."""
+    from rl_zoo3.utils import ALGOS
+
+    zoo.register()
+    known = {a.zoo_algo for a in ALGORITHMS.values()} | set(ALGORITHMS)
+    learners = {}
+    for path in sorted(zoo.config_dir().glob("*.yml")):
+        name = path.stem
+        if name in known or name not in ALGOS or zoo.default_config(name, ZOO_ENV_ID) is None:
+            continue
+        learners[name] = Algorithm(name, name, _learner(name), True, name)
+    return learners
+
+
+def algorithm_names() -> list[str]:
+    """Every name :func:`get_algorithm` accepts, sorted."""
+    return sorted({*ALGORITHMS, *zoo_learners()})
+
+
 def get_algorithm(name: str) -> Algorithm:
-    """The table entry ``name``; ``ValueError`` naming the accepted ones otherwise."""
-    try:
+    """The table entry ``name`` (or a zoo learner, :func:`zoo_learners`); ``ValueError``
+    naming the accepted ones otherwise."""
+    if name in ALGORITHMS:
         return ALGORITHMS[name]
-    except KeyError:
-        raise ValueError(f"unknown algorithm {name!r}; accepted: {sorted(ALGORITHMS)}") from None
+    learners = zoo_learners()
+    if name in learners:
+        return learners[name]
+    raise ValueError(f"unknown algorithm {name!r}; accepted: {algorithm_names()}")
 
 
 # ---------------------------------------------------------------------- one run

@@ -18,6 +18,7 @@ import functools
 import hashlib
 import json
 import os
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any, SupportsFloat
@@ -124,37 +125,58 @@ def uav_env_ids() -> tuple[str, ...]:
     return tuple(envs.ENV_IDS)
 
 
-#: Algorithms this project adds to ``rl_zoo3.ALGOS``: zoo name -> "module:class".
-ZOO_ALGOS: dict[str, str] = {
-    "d3ql": "sb3_d3ql.d3ql:D3QL",
-    "qlearning": "sb3_d3ql.qlearning:QLearning",
+@dataclass(frozen=True)
+class ZooAlgorithm:
+    """An algorithm this project adds to rl-zoo3, each part as ``"module:attribute"``.
+
+    :param algorithm: the SB3-style class (``rl_zoo3.ALGOS``).
+    :param sampler: Optuna sampler with rl-zoo3's signature (``HYPERPARAMS_SAMPLER``), for
+        ``-optimize``; ``None``: none.
+    :param converter: a trial's params -> hyperparameters (``HYPERPARAMS_CONVERTER``, for
+        ``--trial-id``); ``None``: none.
+    """
+
+    algorithm: str
+    sampler: str | None = None
+    converter: str | None = None
+
+
+#: The algorithms this project adds to rl-zoo3, by zoo name. A new algorithm is its folder,
+#: its ``zoo_configs/<name>.yml`` and one line here (``docs/zoo.md``, "Adding an algorithm").
+ZOO_ALGOS: dict[str, ZooAlgorithm] = {
+    "d3ql": ZooAlgorithm(
+        "sb3_d3ql.d3ql:D3QL",
+        "sb3_d3ql.zoo.tuning:sample_d3ql_params",
+        "sb3_d3ql.zoo.tuning:convert_d3ql_params",
+    ),
+    "qlearning": ZooAlgorithm(
+        "sb3_d3ql.qlearning:QLearning",
+        "sb3_d3ql.zoo.tuning:sample_qlearning_params",
+        "sb3_d3ql.zoo.tuning:convert_qlearning_params",
+    ),
 }
 
 
 def register() -> None:
-    """Add this project's algorithms, samplers and envs to rl-zoo3's tables (idempotent).
+    """Add :data:`ZOO_ALGOS` and the UAV envs to rl-zoo3's tables (idempotent).
 
-    - ``rl_zoo3.ALGOS["d3ql"] = sb3_d3ql.D3QL``, ``ALGOS["qlearning"] = sb3_d3ql.QLearning``
-      (tabular; its constructor has the zoo's ``policy, env, ..., seed, verbose, device``);
-    - ``HYPERPARAMS_SAMPLER["d3ql"] = sb3_d3ql.zoo.tuning.sample_d3ql_params`` and
-      ``HYPERPARAMS_CONVERTER["d3ql"] = sb3_d3ql.zoo.tuning.convert_d3ql_params``, the same for
-      ``"qlearning"`` (:func:`~sb3_d3ql.zoo.tuning.sample_qlearning_params`);
-    - ``import envs`` (the UAV ids), so ``--gym-packages envs`` is optional.
-
-    Existing entries of rl-zoo3 (``dqn``, ``qrdqn``, ...) are left untouched.
+    For each ``name``: ``rl_zoo3.ALGOS[name]`` (the class; e.g. ``ALGOS["d3ql"] =
+    sb3_d3ql.D3QL``), ``HYPERPARAMS_SAMPLER[name]`` and ``HYPERPARAMS_CONVERTER[name]`` (when
+    it has them, e.g. :func:`~sb3_d3ql.zoo.tuning.sample_d3ql_params`); then ``import envs``
+    (the UAV ids), so ``--gym-packages envs`` is optional. Existing entries of rl-zoo3
+    (``dqn``, ``qrdqn``, ...) are left untouched.
     """
     from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
     from rl_zoo3.utils import ALGOS
 
     import envs  # noqa: F401  (registers the UAV Gymnasium ids)
-    from sb3_d3ql.zoo import tuning
 
-    for name, target in ZOO_ALGOS.items():
-        ALGOS[name] = import_object(target)
-    HYPERPARAMS_SAMPLER["d3ql"] = tuning.sample_d3ql_params
-    HYPERPARAMS_CONVERTER["d3ql"] = tuning.convert_d3ql_params
-    HYPERPARAMS_SAMPLER["qlearning"] = tuning.sample_qlearning_params
-    HYPERPARAMS_CONVERTER["qlearning"] = tuning.convert_qlearning_params
+    for name, parts in ZOO_ALGOS.items():
+        ALGOS[name] = import_object(parts.algorithm)
+        if parts.sampler is not None:
+            HYPERPARAMS_SAMPLER[name] = import_object(parts.sampler)
+        if parts.converter is not None:
+            HYPERPARAMS_CONVERTER[name] = import_object(parts.converter)
 
 
 def is_decision_wrapper(entry: Any) -> bool:
