@@ -106,7 +106,7 @@ def evaluate_main(argv: list[str]) -> int:
     for index, (phase, algorithm, label) in enumerate(ROWS):
         since = time.perf_counter()
         if algorithm == "d3ql" and args.d3ql_model is not None:
-            from sb3_d3ql import D3QL
+            from sb3_d3ql.d3ql import D3QL
 
             model = D3QL.load(args.d3ql_model, device="cpu")
             result = evaluate(
