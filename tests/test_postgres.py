@@ -76,3 +76,81 @@ def test_two_workers_share_one_study(tmp_path):
                 worker.kill()
         with contextlib.suppress(KeyError):  # the study was never created
             optuna.delete_study(study_name=name, storage=URL)
+
+
+GRID_WORKER = """
+import sys
+from pathlib import Path
+from sb3_d3ql.experiments import grid
+from sb3_d3ql.experiments.runners import RunSpec
+grid.HEARTBEAT_INTERVAL, grid.GRACE_PERIOD = 1, 4
+specs = [RunSpec("t_b", name, 0, sweep="t_b", value=float(v), eval_slots=60_000)
+         for v in (5, 10, 15, 20) for name in ("lowest", "middle", "highest")]
+grid.run_grid(specs, Path(sys.argv[1]), sys.argv[3], sys.argv[2], progress=False)
+"""
+
+
+def _grid_specs():
+    from sb3_d3ql.experiments.runners import RunSpec
+
+    return [
+        RunSpec("t_b", name, 0, sweep="t_b", value=float(v), eval_slots=60_000)
+        for v in (5, 10, 15, 20)
+        for name in ("lowest", "middle", "highest")
+    ]
+
+
+@pytest.mark.postgres
+def test_two_grid_workers_on_one_postgresql_grid_lose_and_repeat_nothing(tmp_path):
+    """Two ``reproduce``-style grid workers on two machines (separate output folders) share
+    one PostgreSQL study; one is killed in the middle of a run. The other finishes the grid,
+    a rerun after the heartbeat grace period runs the killed point, and every point has
+    exactly one result, recorded once."""
+    import time
+
+    from sb3_d3ql.experiments import grid
+
+    experiment = f"test_grid_{uuid.uuid4().hex[:12]}"  # a study of its own
+    specs = _grid_specs()
+    name = grid.study_name(experiment, specs)
+    outs = [tmp_path / "machine_a", tmp_path / "machine_b"]
+
+    def worker(out):
+        return [sys.executable, "-c", GRID_WORKER, str(out), URL, experiment]
+
+    workers = [subprocess.Popen(worker(out), stderr=subprocess.PIPE, text=True) for out in outs]
+    try:
+        # Kill worker A once it has finished a point and both workers are running one.
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            done_a = list(outs[0].glob("runs/*.json"))
+            try:
+                study = optuna.load_study(study_name=name, storage=URL)
+                running = study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
+            except KeyError:
+                running = []
+            if done_a and len(running) == 2:
+                break
+            time.sleep(0.05)
+        workers[0].kill()
+        workers[0].wait()
+        _, stderr = workers[1].communicate(timeout=300)
+        assert workers[1].returncode == 0, stderr[-3000:]
+        time.sleep(5)  # past the grace period: the killed worker's trial is stale
+        rerun = subprocess.run(worker(outs[1]), capture_output=True, text=True, timeout=300)
+        assert rerun.returncode == 0, rerun.stderr[-3000:]
+        # Every point: one result, from one complete trial, written by one machine.
+        keys = sorted(s.key for s in specs)
+        assert sorted(grid.collect(specs, outs[1], URL, experiment)) == keys
+        study = optuna.load_study(study_name=name, storage=URL)
+        complete = [t.user_attrs["run_key"] for t in study.trials if t.state == TrialState.COMPLETE]
+        assert sorted(complete) == keys
+        written = [p.name for out in outs for p in out.glob("runs/*.json")]
+        assert len(written) == len(set(written)) == len(keys)
+        assert any(t.state == TrialState.FAIL for t in study.trials)  # the killed run
+    finally:
+        for process in workers:
+            if process.poll() is None:
+                process.kill()
+        with contextlib.suppress(KeyError):
+            optuna.delete_study(study_name=name, storage=URL)
