@@ -138,3 +138,27 @@ def test_train_model_refuses_an_unknown_env_before_writing(tmp_path):
         train_model("d3ql", "Nope-v0", 0, tmp_path)
     assert not any(tmp_path.iterdir())
     assert envs.DECISION_ENV_ID  # the decision-level id is registered on import
+
+
+@pytest.mark.parametrize("command", ["reproduce", "transfer"])
+def test_an_output_folder_that_cannot_be_written_is_one_line(tmp_path, capsys, command):
+    (tmp_path / "file").write_text("")
+    name = ["E"] if command == "reproduce" else ["--scenario", "1"]
+    with pytest.raises(SystemExit) as exit_:
+        cli_main([command, *name, "--out", str(tmp_path / "file" / "out"), "--no-progress"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "--out" in err[-1] and "cannot write there" in err[-1]
+    with pytest.raises(SystemExit):
+        cli_main([command, *name, "--out", str(tmp_path / "out"), "--storage",
+                  f"sqlite:///{tmp_path}/missing/grid.db", "--no-progress"])  # fmt: skip
+    assert "the folder" in capsys.readouterr().err and not (tmp_path / "out" / "runs").exists()
+
+
+def test_enjoy_answers_in_one_line(tmp_path, capsys):
+    base = ["enjoy", "--algo", "d3ql", "--env", ENV_ID, "-f", str(tmp_path)]
+    assert cli_main([*base, "--no-render"]) == 2
+    assert "folder was not found" in capsys.readouterr().err
+    if __import__("importlib").util.find_spec("pygame") is None:
+        assert cli_main(base) == 2
+        assert "pass --no-render" in capsys.readouterr().err

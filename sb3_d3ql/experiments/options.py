@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import tempfile
+from pathlib import Path
 from typing import Any
 
 #: Spellings of the worker-count flag that other tools use; each is refused with its name.
@@ -12,6 +14,24 @@ OTHER_N_JOBS_SPELLINGS = ("--workers", "--jobs", "-j")
 class _Refused(argparse.Action):
     def __call__(self, parser: argparse.ArgumentParser, *args: Any, **kwargs: Any) -> None:
         parser.error(f"{self.option_strings[0]} is spelled --n-jobs here")
+
+
+def check_output(parser: argparse.ArgumentParser, out: Path, storage: str | None) -> None:
+    """End with a one-line ``parser.error`` if ``out`` cannot hold results (it is made if
+    absent) or ``storage`` is an unusable URL, before any run starts."""
+    from sb3_d3ql.zoo.tuning import check_storage_url
+
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".write-check-"):
+            pass
+    except OSError as error:
+        parser.error(f"--out {out}: cannot write there ({error.strerror or error})")
+    if storage is not None:
+        try:
+            check_storage_url(storage)
+        except ValueError as error:
+            parser.error(str(error))
 
 
 def add_n_jobs(parser: argparse.ArgumentParser, default: int = 1, help: str = "") -> None:

@@ -33,7 +33,7 @@ import pandas as pd
 
 from sb3_d3ql.experiments import plots, transfer
 from sb3_d3ql.experiments.grid import collect, default_storage, run_grid
-from sb3_d3ql.experiments.options import add_n_jobs
+from sb3_d3ql.experiments.options import add_n_jobs, check_output
 from sb3_d3ql.experiments.presets import PRESETS, SWEEP_AXES, Preset, get_preset
 from sb3_d3ql.experiments.runners import (
     FIXED_SPEEDS,
@@ -50,6 +50,7 @@ from sb3_d3ql.experiments.tables import (
     summary_table,
     write_text,
 )
+from sb3_d3ql.zoo.tuning import StorageError
 
 #: Discount factors of the ``discount`` experiment (the paper uses 0.9).
 DISCOUNTS = (0.9, 0.95, 0.99, 0.995, 0.999)
@@ -264,10 +265,16 @@ def main(argv: list[str]) -> int:
         preset = get_preset(args.preset).replace(**overrides)
     except ValueError as error:
         parser.error(str(error))
+    check_output(parser, args.out, args.storage)
     names = EXPERIMENTS if args.name == "all" else (args.name,)
     for name in names:
-        result = run_experiment(name, preset, args.out, args.algorithms, args.storage,
-                                args.n_jobs, not args.no_progress, args.report_only)  # fmt: skip
+        try:
+            result = run_experiment(
+                name, preset, args.out, args.algorithms, args.storage, args.n_jobs,
+                not args.no_progress, args.report_only,
+            )  # fmt: skip
+        except StorageError as error:
+            parser.error(str(error))
         if result["pending"]:
             print(f"[{name}] {len(result['pending'])} run(s) pending", file=sys.stderr)
         for path in result["files"]:

@@ -31,10 +31,11 @@ import pandas as pd
 from envs import UAVConfig, solve
 from sb3_d3ql.experiments import plots
 from sb3_d3ql.experiments.grid import collect, default_storage, run_grid
-from sb3_d3ql.experiments.options import add_n_jobs
+from sb3_d3ql.experiments.options import add_n_jobs, check_output
 from sb3_d3ql.experiments.presets import PRESETS, Preset, get_preset
 from sb3_d3ql.experiments.runners import RunSpec
 from sb3_d3ql.experiments.tables import runs_table, write_text
+from sb3_d3ql.zoo.tuning import StorageError
 
 #: scenario -> target MDP.
 SCENARIOS: dict[int, str] = {1: "M_T1", 2: "M_T2"}
@@ -242,9 +243,15 @@ def main(argv: list[str]) -> int:
             preset = preset.replace(seeds=tuple(args.seeds))
         except ValueError as error:
             parser.error(str(error))
+    check_output(parser, args.out, args.storage)
     for scenario in args.scenario:
-        result = run_scenario(scenario, preset, args.out, args.storage, args.n_jobs,
-                              not args.no_progress, args.report_only)  # fmt: skip
+        try:
+            result = run_scenario(
+                scenario, preset, args.out, args.storage, args.n_jobs, not args.no_progress,
+                args.report_only,
+            )  # fmt: skip
+        except StorageError as error:
+            parser.error(str(error))
         if result["pending"]:
             print(f"[transfer{scenario}] {len(result['pending'])} run(s) pending", file=sys.stderr)
         for path in result["files"]:

@@ -51,10 +51,38 @@ def _offline_hub_downloader() -> None:
         sys.modules["rl_zoo3.load_from_hub"] = stub
 
 
+def check_argv(argv: list[str]) -> None:
+    """Refuse what rl-zoo3's enjoy would answer with a traceback: an unknown algorithm or env
+    id, and rendering (no ``--no-render``) without pygame, which Gymnasium's human rendering
+    of the UAV env's frames needs (``ValueError`` naming the flag)."""
+    import argparse
+    import importlib.util
+
+    from sb3_d3ql.zoo.train import check_algo_env
+
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    parser.add_argument("--algo", default="ppo")
+    parser.add_argument("--env", default="CartPole-v1")
+    parser.add_argument("--no-render", action="store_true")
+    args, _ = parser.parse_known_args(argv)
+    check_algo_env(args.algo, args.env, prefix="--")
+    if not args.no_render and importlib.util.find_spec("pygame") is None:
+        raise ValueError(
+            "rendering needs pygame (pip install pygame); pass --no-render to run without it"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run rl-zoo3's ``enjoy()`` on ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
+    """Run rl-zoo3's ``enjoy()`` on ``argv`` (default ``sys.argv[1:]``); returns the exit code
+    (2 with a one-line message for bad input or no trained agent in ``--folder``)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     zoo.register()
+    if not any(arg in ("-h", "--help") for arg in argv):
+        try:
+            check_argv(argv)
+        except ValueError as error:
+            print(f"sb3-d3ql enjoy: error: {error}", file=sys.stderr)
+            return 2
     _offline_hub_downloader()
     import rl_zoo3.enjoy
     import rl_zoo3.utils
@@ -69,6 +97,10 @@ def main(argv: list[str] | None = None) -> int:
     rl_zoo3.utils.get_wrapper_class = per_slot_wrapper_class
     try:
         rl_zoo3.enjoy.enjoy()
+    except (AssertionError, FileNotFoundError) as error:
+        # rl-zoo3 asserts that the log folder and the model exist.
+        print(f"sb3-d3ql enjoy: error: {error}", file=sys.stderr)
+        return 2
     finally:
         sys.argv, rl_zoo3.utils.get_wrapper_class = saved_argv, get_wrapper_class
     return 0

@@ -220,7 +220,11 @@ def check_storage_url(url: str) -> None:
     and the package to install); other storages pass."""
     if not is_rdb_url(url):
         return
-    scheme = normalize_url(url).partition("://")[0]
+    scheme, _, rest = normalize_url(url).partition("://")
+    if scheme == "sqlite" and rest.startswith("/") and rest != "/:memory:":
+        folder = Path(rest[1:]).parent
+        if not folder.is_dir():
+            raise ValueError(f"--storage {url}: the folder {folder} does not exist")
     module = _DRIVERS.get(scheme)
     if module is not None and not _installed(module):
         package = {"psycopg": "psycopg[binary]", "psycopg2": "psycopg2-binary"}.get(module, module)
