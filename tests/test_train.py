@@ -64,6 +64,14 @@ def test_evaluation_envs_get_the_setting_without_training_only_kwargs(tmp_path):
     assert manager.eval_env_kwargs == {"t_b": 30, "max_episode_steps": UAV_EVAL_SLOTS}
 
 
+def test_an_env_kwargs_override_is_merged_too(tmp_path):
+    manager = _manager(tmp_path, hyperparams={"env_kwargs": {"random_start": False}},
+                       env_kwargs={"t_b": 30})  # fmt: skip
+    hyperparams, _ = manager.read_hyperparameters()
+    entry = zoo.entry("d3ql", ENV_ID)["env_kwargs"]
+    assert hyperparams["env_kwargs"] == {**entry, "random_start": False, "t_b": 30}
+
+
 def test_a_budget_above_the_entrys_raises_n_timesteps_in_proportion(tmp_path):
     entry = zoo.entry("d3ql", ENV_ID)
     steps, budget = float(entry["n_timesteps"]), zoo.slot_budget(entry)

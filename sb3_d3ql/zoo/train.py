@@ -14,9 +14,10 @@ defaults, each applied only when its flag is absent:
 
 Where this project's manager differs from rl-zoo3's (:class:`ExperimentManager`):
 
-- ``--env-kwargs`` (and ``env_kwargs`` from Python) are merged over the entry's ``env_kwargs``
-  (rl-zoo3 replaces the whole dict): ``--env-kwargs t_b:30`` trains the entry at ``t_b = 30``
-  and keeps its exploring starts and episode length;
+- ``--env-kwargs`` (and ``env_kwargs`` from Python), and an ``env_kwargs`` override (``-params``
+  or Python hyperparameters), are merged over the entry's ``env_kwargs`` (rl-zoo3 replaces the
+  whole dict): ``--env-kwargs t_b:30`` trains the entry at ``t_b = 30`` and keeps its exploring
+  starts and episode length;
 - the evaluation envs of a UAV entry (the zoo's ``EvalCallback`` and the Optuna objective) get
   the same config overrides, start from ``s = 0, e = E`` (no ``random_start``), last
   :data:`UAV_EVAL_SLOTS` slots, and are built without the decision wrappers of the entry
@@ -123,12 +124,17 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
         self.slot_budget: int | None = None
 
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        # rl-zoo3 replaces the entry's env_kwargs by an override's (-params, Python) and then by
+        # --env-kwargs; here each is merged over the one before.
         given, self.env_kwargs = self.env_kwargs, {}
+        custom = dict(self.custom_hyperparams or {})
+        override = custom.pop("env_kwargs", None) or {}
+        saved_custom, self.custom_hyperparams = self.custom_hyperparams, custom
         try:
             hyperparams, saved = super().read_hyperparameters()
         finally:
-            self.env_kwargs = given
-        merged = {**(hyperparams.get("env_kwargs") or {}), **given}
+            self.env_kwargs, self.custom_hyperparams = given, saved_custom
+        merged = {**(hyperparams.get("env_kwargs") or {}), **override, **given}
         if merged:
             hyperparams["env_kwargs"] = saved["env_kwargs"] = merged
         if self._eval_env_kwargs_args is None:
