@@ -12,6 +12,16 @@ from sb3_d3ql import D3QL
 from sb3_d3ql.common.buffers import SemiMDPReplayBuffer
 from sb3_d3ql.common.prioritized import PrioritizedReplayBuffer, SumTree
 
+
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """Small networks train faster on one thread, and do not fight other tests for the cores."""
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(threads)
+
+
 OBS = gym.spaces.Box(-10.0, 10.0, shape=(2,), dtype=np.float32)
 ACT = gym.spaces.Discrete(3)
 
@@ -81,14 +91,15 @@ def test_priorities_follow_the_absolute_td_errors():
 def test_importance_weights_correct_for_the_sampling_probabilities():
     buffer = _fill(PrioritizedReplayBuffer(4, OBS, ACT, alpha=1.0, beta=0.5, device="cpu"), 4)
     buffer.update_priorities(np.arange(4), np.array([1.0, 2.0, 3.0, 4.0]) - buffer.epsilon)
-    data = buffer.sample(64)
-    p = (data.indices + 1) / 10.0
-    w = (4 * p) ** -0.5
-    np.testing.assert_allclose(data.weights.numpy().ravel(), w / w.max(), rtol=1e-5)
-    buffer.set_progress(0.5)
-    assert buffer.beta == pytest.approx(0.75)
-    buffer.set_progress(1.0)
-    assert buffer.beta == 1.0
+    # beta anneals with the progress, and the weights of later samples use the annealed beta.
+    for progress, beta in [(0.0, 0.5), (0.5, 0.75), (1.0, 1.0), (2.0, 1.0)]:
+        buffer.set_progress(progress)
+        assert buffer.beta == pytest.approx(beta)
+        data = buffer.sample(64)
+        assert len(np.unique(data.indices)) == 4
+        p = (data.indices + 1) / 10.0
+        w = (4 * p) ** -beta
+        np.testing.assert_allclose(data.weights.numpy().ravel(), w / w.max(), rtol=1e-5)
 
 
 def test_durations_and_n_step_returns_are_kept():
@@ -146,6 +157,39 @@ def test_d3ql_weights_its_loss_and_updates_the_priorities():
     model.replay_buffer.sample = sample
     model.train(gradient_steps=3, batch_size=32)
     assert not all(th.equal(a, b) for a, b in zip(before, model.q_net.parameters(), strict=True))
+
+
+def test_d3ql_writes_each_td_error_to_the_priority_of_its_own_transition():
+    model = D3QL(
+        "MlpPolicy",
+        "CartPole-v1",
+        prioritized_replay=True,
+        replay_buffer_kwargs={"alpha": 0.6},
+        learning_starts=1_000,
+        learning_rate=0.0,  # the networks stay as they were when the TD errors were taken
+        policy_kwargs={"net_arch": [16]},
+        seed=0,
+    )
+    model.learn(300)  # warm-up only: 300 transitions, no gradient step
+    buffer = model.replay_buffer
+    sample, batches = buffer.sample, []
+
+    def recorded(*args, **kwargs):
+        batches.append(sample(*args, **kwargs))
+        return batches[-1]
+
+    buffer.sample = recorded
+    model.train(gradient_steps=1, batch_size=64)
+    indices = batches[0].indices
+    # Each sampled index's transition, read back from the buffer, and its TD error.
+    rows, env_indices = np.divmod(indices, buffer.n_envs)
+    data = buffer._get_samples(rows, env_indices=env_indices)
+    with th.no_grad():
+        q = model.q_net(data.observations).gather(1, data.actions.long())
+    td_errors = (model.compute_target_q_values(data) - q).numpy().ravel()
+    expected = (np.abs(td_errors) + buffer.epsilon) ** 0.6
+    assert len(np.unique(expected.round(4))) > 20  # distinct: a mix-up of rows shows
+    np.testing.assert_allclose(buffer.tree.leaves(indices), expected, rtol=1e-4)
 
 
 def test_prioritized_replay_refuses_another_buffer_class():
