@@ -330,6 +330,54 @@ def test_load_with_incompatible_env_raises_sb3_error(tmp_path):
         D3QL.load(path, env=gym.make("CartPole-v1"))
 
 
+@pytest.mark.parametrize("algorithm", ["DQN", "QRDQN"])
+def test_load_refuses_another_algorithms_file_naming_it(algorithm, tmp_path):
+    from sb3_contrib import QRDQN
+
+    cls = {"DQN": DQN, "QRDQN": QRDQN}[algorithm]
+    package = {"DQN": "stable_baselines3", "QRDQN": "sb3_contrib"}[algorithm]
+    cls("MlpPolicy", "CartPole-v1").save(tmp_path / "other")
+    with pytest.raises(ValueError, match=rf"holds a {package}\.{algorithm} model") as error:
+        D3QL.load(tmp_path / "other")
+    message = str(error.value)
+    assert "\n" not in message and message.endswith(f"load it with {package}.{algorithm}.load")
+    with open(tmp_path / "other.zip", "rb") as file, pytest.raises(ValueError, match=algorithm):
+        D3QL.load(file)
+
+
+def test_load_reads_d3ql_files_of_older_versions_and_file_objects(tmp_path):
+    import json
+    import zipfile
+
+    D3QL("MlpPolicy", "CartPole-v1", double_q=False, seed=0).save(tmp_path / "new.zip")
+    # A file of the first version: none of the attributes added since.
+    later = {
+        "semi_mdp",
+        "exploration_weights",
+        "prioritized_replay",
+        "reward_centering",
+        "centering_step_size",
+        "average_reward",
+        "decision_format",
+    }
+    with (
+        zipfile.ZipFile(tmp_path / "new.zip") as new,
+        zipfile.ZipFile(tmp_path / "old.zip", "w") as old,
+    ):
+        for name in new.namelist():
+            content = new.read(name)
+            if name == "data":
+                data = json.loads(content)
+                assert later <= set(data)
+                content = json.dumps({k: v for k, v in data.items() if k not in later})
+            old.writestr(name, content)
+    loaded = D3QL.load(tmp_path / "old")
+    assert loaded.double_q is False and loaded.decision_format is None
+    assert not loaded.prioritized_replay and not loaded.reward_centering
+    with open(tmp_path / "new.zip", "rb") as file:
+        assert D3QL.load(file).double_q is False
+
+
 def test_set_parameters_copies_the_networks():
     source = D3QL("MlpPolicy", "UAVDataCollection-v0", seed=1)
     dest = D3QL("MlpPolicy", "UAVDataCollection-v0", seed=2)

@@ -4,10 +4,12 @@ model acts per slot on the plain env (the artifact knows how it acts)."""
 from __future__ import annotations
 
 import shutil
+import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch as th
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
@@ -17,6 +19,15 @@ from envs import UAVDataCollectionEnv, evaluate
 from envs.wrappers import DecisionWrapper, HoldPolicy
 from sb3_d3ql import D3QL
 from sb3_d3ql.common.buffers import SemiMDPReplayBuffer
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """Small networks train faster on one thread, and do not fight other tests for the cores."""
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(threads)
 
 
 def decision_env(gamma=0.99, **kwargs):
@@ -143,9 +154,11 @@ def test_a_copied_zip_alone_replays_its_decisions_per_slot(tmp_path):
     obs_a, _ = env_a.reset(seed=5)
     obs_b, _ = env_b.reset(seed=5)
     state_a = state_b = None
+    start = np.ones(1, dtype=bool)
     actions = []
     for _ in range(2_000):
-        a, state_a = loaded.predict(obs_a[None], state=state_a, deterministic=True)
+        a, state_a = loaded.predict(obs_a[None], state_a, start, deterministic=True)
+        start = np.zeros(1, dtype=bool)
         b, state_b = by_hand.predict(obs_b[None], state=state_b)
         assert int(a[0]) == int(b[0])
         actions.append(int(a[0]))
@@ -213,3 +226,131 @@ def test_the_registered_decision_level_id_is_the_shipped_setting():
         _, _, _, truncated, info = env.step(1)
         slots += info["slots"]
     assert 300 <= slots < 300 + 15
+
+
+# ----------------------------------------------------------------------------- predict's levels
+def _varied_model(env, seed=2):
+    """A D3QL on ``env`` whose linear Q-network takes different decisions at different states."""
+    model = D3QL("MlpPolicy", env, seed=seed, policy_kwargs={"net_arch": []})
+    generator = th.Generator().manual_seed(seed)
+    head = model.q_net.streams_head
+    with th.no_grad():
+        head.weight.copy_(3 * th.randn(head.weight.shape, generator=generator))
+    return model
+
+
+def _network(model, obs):
+    """The network's greedy decisions for ``obs`` ``(n, 3)``."""
+    return model.q_net(th.as_tensor(obs, dtype=th.float32)).argmax(1).numpy()
+
+
+def _predict_warnings(record):
+    return [str(w.message) for w in record if str(w.message).startswith("D3QL.predict")]
+
+
+def test_on_its_own_decision_env_predict_takes_one_decision_per_call(recwarn):
+    env = DecisionWrapper(
+        Monitor(gym.make("UAVDataCollection-v0", max_episode_steps=300, random_start=True)),
+        segment=15,
+        gamma=0.99,
+    )
+    model = _varied_model(env)
+    pairs = []
+
+    def record(local_vars, _globals):
+        i = local_vars["i"]
+        obs = local_vars["observations"][i : i + 1]
+        pairs.append((int(local_vars["actions"][i]), int(_network(model, obs)[0])))
+
+    evaluate_policy(model, model.get_env(), n_eval_episodes=2, deterministic=True, callback=record)
+    taken, decided = np.array(pairs).T
+    assert len(np.unique(decided)) >= 2  # the network's decisions vary along the episodes
+    np.testing.assert_array_equal(taken, decided)
+    # SB3's loop on model.get_env(): one decision per call, no state needed.
+    vec_env = model.get_env()
+    obs = vec_env.reset()
+    for _ in range(20):
+        action, state = model.predict(obs, deterministic=True)
+        assert state is None
+        np.testing.assert_array_equal(action, _network(model, obs))
+        obs, *_ = vec_env.step(action)
+    assert not _predict_warnings(recwarn)
+    # Observations of another env are per slot, even while the model holds its decision env.
+    by_hand = HoldPolicy(_Greedy(model), segment=15, config=envs.UAVConfig())
+    plain = UAVDataCollectionEnv()
+    obs, _ = plain.reset(seed=3)
+    state = by_hand_state = None
+    start = np.ones(1, dtype=bool)
+    for _ in range(300):
+        a, state = model.predict(obs[None], state=state, episode_start=start, deterministic=True)
+        b, by_hand_state = by_hand.predict(obs[None], state=by_hand_state)
+        assert int(a[0]) == int(b[0])
+        obs, *_ = plain.step(int(a[0]))
+        start = np.zeros(1, dtype=bool)
+    assert not _predict_warnings(recwarn)
+
+
+def test_predict_decision_acts_per_decision_on_a_decision_env_stepped_by_hand(recwarn):
+    env = DecisionWrapper(UAVDataCollectionEnv(random_start=True), segment=15, gamma=0.99)
+    model = _varied_model(env)
+    obs, _ = env.reset(seed=0)
+    decisions = []
+    for _ in range(40):
+        action, state = model.predict_decision(obs, deterministic=True)
+        assert state is None and int(action) == int(_network(model, obs[None])[0])
+        decisions.append(int(action))
+        obs, *_ = env.step(int(action))
+    assert len(set(decisions)) >= 2
+    batch = np.stack([env.observation_space.sample() for _ in range(5)])
+    np.testing.assert_array_equal(model.predict_decision(batch, True)[0], _network(model, batch))
+    assert not _predict_warnings(recwarn)
+
+
+def test_predict_without_state_warns_once_what_to_do():
+    model = _varied_model(decision_env())
+    obs = np.array([[0.5, 0.0, 1.0]], dtype=np.float32)
+    with pytest.warns(UserWarning, match=r"without state .* new decision at every call") as record:
+        model.predict(obs, deterministic=True)
+    assert "state=state, episode_start=episode_start" in str(record[0].message)
+    assert "model.predict_decision(obs)" in str(record[0].message)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        model.predict(obs, deterministic=True)  # once per model
+        # The start of an episode needs no state (evaluate_policy's first call).
+        _varied_model(decision_env()).predict(obs, episode_start=np.ones(1, dtype=bool))
+
+
+def test_predict_with_state_but_without_episode_start_warns_once():
+    model = _varied_model(decision_env())
+    obs = np.array([[0.5, 0.0, 1.0]], dtype=np.float32)
+    _, state = model.predict(obs, episode_start=np.ones(1, dtype=bool), deterministic=True)
+    with pytest.warns(UserWarning, match="no episode_start: a decision in progress carries over"):
+        model.predict(obs, state=state, deterministic=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        model.predict(obs, state=state, deterministic=True)
+        model.predict(obs, state=state, episode_start=np.zeros(1, dtype=bool))
+
+
+# ----------------------------------------------------------------------------- set_env
+def test_set_env_refuses_a_decision_gamma_other_than_the_learners():
+    model = D3QL("MlpPolicy", decision_env(gamma=0.995), gamma=0.995, learning_starts=10)
+    with pytest.raises(ValueError, match=r"gamma=0\.995 of the learner .* decision gamma=0\.9\b"):
+        model.set_env(decision_env(gamma=0.9))
+    assert model.get_env().get_attr("gamma") == [0.995]  # the env is kept
+
+
+def test_set_env_gives_a_wrapper_without_gamma_the_learners():
+    model = D3QL("MlpPolicy", decision_env(gamma=0.995), gamma=0.995, learning_starts=10)
+    env = DecisionWrapper(UAVDataCollectionEnv(), segment=15)
+    model.set_env(env)
+    assert env.gamma == 0.995 and model.decision_format["gamma"] == 0.995
+    model.learn(30)
+    slots = model.replay_buffer.slots[: model.replay_buffer.size(), 0]
+    assert slots.min() >= 3  # decisions of the new env
+
+
+def test_set_env_refuses_a_decision_env_for_a_per_slot_learner():
+    model = D3QL("MlpPolicy", UAVDataCollectionEnv())
+    with pytest.raises(ValueError, match="semi_mdp=False with a decision-level env"):
+        model.set_env(decision_env())

@@ -2,16 +2,27 @@
 
 from __future__ import annotations
 
+import base64
+import contextlib
+import importlib
+import io
+import json
 import numbers
+import pathlib
+import warnings
+import zipfile
 from collections.abc import Sequence
 from typing import Any, ClassVar, TypeVar
 
+import cloudpickle
 import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3 import DQN
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.save_util import open_path
 from stable_baselines3.common.type_aliases import (
     GymEnv,
     MaybeCallback,
@@ -19,6 +30,8 @@ from stable_baselines3.common.type_aliases import (
     ReplayBufferSamples,
     Schedule,
 )
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 from stable_baselines3.dqn.policies import DQNPolicy
 from torch.nn import functional as F
 
@@ -48,16 +61,32 @@ class D3QL(DQN):
     Decision-level envs: an env (or wrapper) with a ``decision_format`` attribute, such as
     :class:`envs.wrappers.DecisionWrapper`, makes one step a decision of ``info["slots"]``
     slots. D3QL then learns it as a semi-MDP (``semi_mdp``), refuses a ``gamma`` other than the
-    env's, and saves the format with the model: ``predict`` acts at the env's own level (one
-    step, one slot) by replaying each decision for its slots through SB3's recurrent-policy
-    protocol (``state`` carries the current decision and its progress; ``evaluate_policy``
-    threads it), so a loaded ``.zip`` alone scores right on the plain per-slot env. The
-    learner's own rollouts decide once per decision-level step.
+    env's (at construction and in :meth:`set_env`; a ``DecisionWrapper(gamma=None)`` gets the
+    learner's), and saves the format with the model. ``predict`` acts at the level of the
+    observations it is given:
+
+    - observations of the model's own decision-level env (the ones :meth:`get_env` returned
+      last, e.g. in ``evaluate_policy(model, model.get_env())`` or SB3's
+      ``obs = vec_env.reset(); model.predict(obs)`` loop): one call, one decision, as in the
+      learner's own rollouts. To mark them, the model keeps its decision-level env in a thin
+      ``VecEnvWrapper`` (``get_env()`` returns it; attributes and methods reach the env);
+    - any other observations are the plain per-slot env's (one step, one slot): ``predict``
+      replays each decision for its slots through SB3's recurrent-policy protocol (``state``
+      carries the current decision and its progress, ``episode_start`` ends it at a reset;
+      ``evaluate_policy``, ``envs.evaluate`` and rl-zoo3's enjoy thread both), so a loaded
+      ``.zip`` alone scores right on the plain env. Called without ``state`` (outside an
+      episode start) it takes a new decision at every call, and with ``state`` but without
+      ``episode_start`` a decision in progress carries over resets: each warns once
+      (``UserWarning``);
+    - :meth:`predict_decision` takes one decision per call on any observations: for a
+      decision-level env stepped by hand, or another decision-level env (e.g. an
+      ``EvalCallback``'s, which ``predict`` would read as per-slot observations).
 
     Everything else is SB3's DQN, unchanged (n-step returns, Polyak ``tau``,
     ``target_update_interval``, exploration schedule, ``max_grad_norm``, learning-rate schedules,
     ``optimize_memory_usage``, Dict observations, several envs, ``train_freq`` in steps or
-    episodes, Huber loss, save/load).
+    episodes, Huber loss, save/load; :meth:`load` refuses, naming it, a file of another
+    algorithm such as SB3's DQN or sb3-contrib's QR-DQN).
 
     :param policy: The policy model to use (MlpPolicy, CnnPolicy, ...)
     :param env: The environment to learn from (if registered in Gym, can be str)
@@ -75,14 +104,22 @@ class D3QL(DQN):
         (:class:`~sb3_d3ql.common.prioritized.PrioritizedReplayBuffer`; its ``alpha``, ``beta``,
         ``final_beta``, ``epsilon`` through ``replay_buffer_kwargs``) and weights the loss by
         the importance-sampling weights; ``beta`` anneals with the training progress.
-    :param reward_centering: ``True`` learns the average reward per step ``r_bar``
-        (Naik, Wan, Tomar and Sutton, 2024, TD-error-based estimator) and subtracts it from
-        every step's reward in the targets: ``G = R - r_bar D + gamma^k Q_target(s', a*)``,
-        ``D = (1 - gamma^k) / (1 - gamma)`` the discounted number of steps (slots) of the
-        sample; after each gradient step ``r_bar += centering_step_size * sum(w delta) /
-        sum(w D)`` (``delta = G - Q(s, a)``, ``w`` the importance weights or 1). Needs
-        ``gamma < 1``. The estimate is ``average_reward`` (saved with the model, logged as
-        ``train/average_reward``).
+    :param reward_centering: ``True`` learns an average reward per slot ``r_bar`` and
+        subtracts it from every slot's reward in the targets (reward centering, Naik, Wan,
+        Tomar and Sutton, 2024): ``G = R - r_bar D + gamma^k Q_target(s', a*)``,
+        ``D = (1 - gamma^k) / (1 - gamma)`` the discounted number of slots of the sample.
+        ``r_bar`` is the reward rate of the replayed experience: after each gradient step
+        ``r_bar += centering_step_size * (sum(w R) / sum(w D) - r_bar)`` (``R`` the samples'
+        rewards, within-decision and n-step discounted; ``w`` the importance weights or 1),
+        so it tracks the reward per discounted slot of the transitions in the replay buffer
+        (those of the behaviour policies, exploration included, not the greedy policy's
+        gain), the offset under which the centered rewards ``R - r_bar D`` average zero over
+        the replay. It depends on the data only, not on the Q-values nor on its initial value
+        (an estimate driven by the TD errors is not identified: the TD errors stay the same
+        when ``r_bar`` rises by ``c`` and every Q-value falls by ``c / (1 - gamma)``). In a
+        continuing task any constant offset leaves the optimal policy unchanged; with
+        terminations it is a cost per slot. Needs ``gamma < 1``. The estimate is
+        ``average_reward`` (saved with the model, logged as ``train/average_reward``).
     :param centering_step_size: step size of ``r_bar``, in ``(0, 1]``.
     :param initial_average_reward: the first ``r_bar``.
     :param exploration_weights: relative probabilities of the actions when exploring (the
@@ -178,12 +215,13 @@ class D3QL(DQN):
                 f"initial_average_reward must be a finite number, got {initial_average_reward!r}"
             )
         self.centering_step_size = float(centering_step_size)
-        #: The learned average reward per step (slot), ``r_bar`` (with ``reward_centering``).
+        #: The learned average reward per slot, ``r_bar`` (with ``reward_centering``).
         self.average_reward = float(initial_average_reward)
         #: How the env's steps are decisions (``None``: one step, one decision), see above.
         self.decision_format: dict[str, Any] | None = None
         self._deciding = False
         self._replay: Any = None
+        self._warned: set[str] = set()
         self.exploration_weights = (
             None if exploration_weights is None else tuple(float(w) for w in exploration_weights)
         )
@@ -216,40 +254,52 @@ class D3QL(DQN):
             _init_setup_model=_init_setup_model,
         )
 
-    def _env_decision_format(self) -> dict[str, Any] | None:
-        """The ``decision_format`` of the attached env (``None``: no env, or a per-step env)."""
-        if self.env is None or not self.env.has_attr("decision_format"):
+    @staticmethod
+    def _env_decision_format(env: VecEnv | None) -> dict[str, Any] | None:
+        """The ``decision_format`` of ``env`` (``None``: no env, or a per-step env)."""
+        if env is None or not env.has_attr("decision_format"):
             return None
-        formats = self.env.get_attr("decision_format")
+        formats = env.get_attr("decision_format")
         if any(f != formats[0] for f in formats[1:]):
             raise ValueError(f"the envs have different decision formats: {formats}")
         return dict(formats[0])
 
-    def _resolve_replay_buffer(self) -> None:
-        """Choose the replay buffer from ``semi_mdp``, ``prioritized_replay`` and the env."""
-        env_format = self._env_decision_format()
+    def _check_decision_env(self, env: VecEnv | None) -> dict[str, Any] | None:
+        """The decision format of ``env`` once this learner may run on it (``None``: a per-step
+        env, or no env).
+
+        A wrapper without a decision gamma (``DecisionWrapper(gamma=None)``) gets the learner's
+        ``gamma``; ``semi_mdp=False`` and a decision gamma other than ``gamma`` are refused.
+        """
+        env_format = self._env_decision_format(env)
         if env_format is not None and env_format.get("gamma") is None:
             # The env takes the learner's discount inside its decisions.
-            self.env.env_method("set_decision_gamma", self.gamma)  # type: ignore[union-attr]
-            env_format = self._env_decision_format()
+            env.env_method("set_decision_gamma", self.gamma)  # type: ignore[union-attr]
+            env_format = self._env_decision_format(env)
+        if env_format is None:
+            return None
+        if self.semi_mdp is False:
+            raise ValueError(
+                "semi_mdp=False with a decision-level env (it has a decision_format): each "
+                "decision would bootstrap with gamma instead of gamma ** slots; use "
+                "semi_mdp=True (or None)"
+            )
+        env_gamma = float(env_format["gamma"])
+        if abs(env_gamma - self.gamma) > 1e-12:
+            raise ValueError(
+                f"gamma={self.gamma!r} of the learner differs from the env's decision "
+                f"gamma={env_gamma!r} (the discount inside its decisions, e.g. "
+                "DecisionWrapper(gamma=...)): set both to the same value"
+            )
+        return env_format
+
+    def _resolve_replay_buffer(self) -> None:
+        """Choose the replay buffer from ``semi_mdp``, ``prioritized_replay`` and the env."""
+        env_format = self._check_decision_env(self.env)
         if env_format is not None:
             self.decision_format = env_format
         if self.semi_mdp is None:
             self.semi_mdp = self.decision_format is not None
-        if self.decision_format is not None:
-            if not self.semi_mdp:
-                raise ValueError(
-                    "semi_mdp=False with a decision-level env (it has a decision_format): each "
-                    "decision would bootstrap with gamma instead of gamma ** slots; use "
-                    "semi_mdp=True (or None)"
-                )
-            env_gamma = float(self.decision_format["gamma"])
-            if abs(env_gamma - self.gamma) > 1e-12:
-                raise ValueError(
-                    f"gamma={self.gamma!r} of the learner differs from the env's decision "
-                    f"gamma={env_gamma!r} (the discount inside its decisions, e.g. "
-                    "DecisionWrapper(gamma=...)): set both to the same value"
-                )
         needed = PrioritizedReplayBuffer if self.prioritized_replay else SemiMDPReplayBuffer
         if self.prioritized_replay or self.semi_mdp:
             cls = self.replay_buffer_class
@@ -283,6 +333,7 @@ class D3QL(DQN):
             self.n_steps = n_steps
         # The buffer records what its transitions are (for experience transfer).
         self.replay_buffer.decision_format = self.decision_format  # type: ignore[union-attr]
+        self._mark_decision_env()
         if self.exploration_weights is not None:
             self.exploration_weights = tuple(float(w) for w in self.exploration_weights)
             if not isinstance(self.action_space, spaces.Discrete):
@@ -385,10 +436,13 @@ class D3QL(DQN):
                     replay_data.indices, td_errors.cpu().numpy().reshape(-1)
                 )
             if self.reward_centering:
+                # The batch's reward per discounted slot (importance-weighted): r_bar tracks
+                # the reward rate of the replayed experience, whatever the Q-values.
                 w = th.ones_like(td_errors) if weights is None else weights
-                self.average_reward += self.centering_step_size * float(
-                    (w * td_errors).sum() / (w * self._durations(replay_data)).sum()
+                rate = float(
+                    (w * replay_data.rewards).sum() / (w * self._durations(replay_data)).sum()
                 )
+                self.average_reward += self.centering_step_size * (rate - self.average_reward)
 
         self._n_updates += gradient_steps
 
@@ -414,18 +468,67 @@ class D3QL(DQN):
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         """Actions for ``observation`` (epsilon-greedy unless ``deterministic``).
 
-        With a ``decision_format`` (trained on a decision-level env) the observations are
-        the plain env's, one per slot: each decision is replayed for its slots, ``state``
-        carries it (pass back what was returned, and ``episode_start`` at resets). Else as
-        DQN, ``state`` unused (``None``).
+        Without a ``decision_format``: as DQN, ``state`` unused (``None``).
+
+        With a ``decision_format`` (trained on a decision-level env), see the class docstring:
+
+        - observations that the model's own decision-level env (:meth:`get_env`) returned
+          last: one call, one decision (:meth:`predict_decision`), ``state`` ``None``;
+        - any other observations are the plain env's, one per slot: each decision is replayed
+          for its slots. ``state`` carries the current decisions and their progress: pass back
+          what was returned, and ``episode_start`` ``(n_envs,)`` (``True`` where the env was
+          reset since the last call), as ``evaluate_policy`` does. Without ``state`` the call
+          takes a new decision; without ``episode_start`` a decision in progress carries over
+          a reset. Each of the two warns once (``UserWarning``).
+
+        :param observation: ``(n_envs, *obs_shape)``, or one observation ``obs_shape``
+        :return: the actions ``(n_envs,)`` (or one action) and the next ``state``
         """
         if self.decision_format is None or self._deciding:
             return super().predict(observation, state, episode_start, deterministic)
+        if isinstance(self.env, _DecisionLevelVecEnv) and observation is self.env.last_observations:
+            return self.predict_decision(observation, deterministic)
+        if state is None and (episode_start is None or not np.all(episode_start)):
+            self._warn_once(
+                "stateless",
+                "D3QL.predict without state on a model trained on decisions (decision_format) "
+                "takes a new decision at every call: on the per-slot env pass back the state "
+                "it returns, with episode_start (action, state = model.predict(obs, "
+                "state=state, episode_start=episode_start), as evaluate_policy does); for "
+                "observations of the decision-level env (one call, one decision) call "
+                "model.predict_decision(obs)",
+            )
+        elif state is not None and episode_start is None:
+            self._warn_once(
+                "episode_start",
+                "D3QL.predict got a state but no episode_start: a decision in progress "
+                "carries over an env reset; pass episode_start (True where the env was reset "
+                "since the last call)",
+            )
         single = np.asarray(observation).ndim == len(self.observation_space.shape)
         actions, state = self._decision_replay().predict(
             observation, state, episode_start, deterministic
         )
         return (actions[0] if single else actions), state
+
+    def predict_decision(
+        self, observation: np.ndarray | dict[str, np.ndarray], deterministic: bool = False
+    ) -> tuple[np.ndarray, None]:
+        """The decisions for observations of the decision-level env: one call, one decision.
+
+        What the learner does in its own rollouts (epsilon-greedy unless ``deterministic``);
+        for a loop over a decision-level env, e.g. ``DecisionWrapper``, stepped by hand.
+
+        :param observation: ``(n_envs, *obs_shape)``, or one observation ``obs_shape``
+        :return: the actions ``(n_envs,)`` (or one action) and ``None`` (no state)
+        """
+        actions, _ = DQN.predict(self, observation, None, None, deterministic)
+        return actions, None
+
+    def _warn_once(self, key: str, message: str) -> None:
+        if key not in self._warned:
+            self._warned.add(key)
+            warnings.warn(message, UserWarning, stacklevel=3)
 
     def _decision_replay(self) -> Any:
         """The per-slot replay of :attr:`decision_format` (its ``replay`` class), built once."""
@@ -436,6 +539,28 @@ class D3QL(DQN):
             )
         return self._replay
 
+    def _mark_decision_env(self) -> None:
+        """Wrap a decision-level :attr:`env` so that ``predict`` knows its observations."""
+        if (
+            self.env is not None
+            and not isinstance(self.env, _DecisionLevelVecEnv)
+            and self._env_decision_format(self.env) is not None
+        ):
+            self.env = _DecisionLevelVecEnv(self.env)
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        """Set the env to learn on: SB3's checks (spaces, number of envs) and those of
+        construction for a decision-level env (the learner's ``gamma`` to a
+        ``DecisionWrapper(gamma=None)``; ``semi_mdp=False`` and another decision gamma refused,
+        ``ValueError``), whose format then becomes :attr:`decision_format`."""
+        env = self._wrap_env(env, self.verbose)
+        env_format = self._check_decision_env(env)
+        super().set_env(env, force_reset)
+        if env_format is not None:
+            self.decision_format = env_format
+            self._replay = None
+        self._mark_decision_env()
+
     def _sample_action(self, *args: Any, **kwargs: Any) -> tuple[np.ndarray, np.ndarray]:
         # The learner's own rollouts run on the decision-level env: one call, one decision.
         self._deciding = True
@@ -445,7 +570,33 @@ class D3QL(DQN):
             self._deciding = False
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_replay", "_deciding"]
+        return [*super()._excluded_save_params(), "_replay", "_deciding", "_warned"]
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfD3QL],
+        path: str | pathlib.Path | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfD3QL:
+        """SB3's ``load`` (same parameters) for a file saved by D3QL (this class or a
+        subclass). A file of another algorithm, such as SB3's DQN (no dueling network) or
+        sb3-contrib's QR-DQN, is refused with a ``ValueError`` that names what it holds and
+        the class to load it with."""
+        _check_saved_by_d3ql(path)
+        return super().load(
+            path,
+            env=env,
+            device=device,
+            custom_objects=custom_objects,
+            print_system_info=print_system_info,
+            force_reset=force_reset,
+            **kwargs,
+        )
 
     def learn(
         self: SelfD3QL,
@@ -479,7 +630,88 @@ class _DecisionPolicy:
         episode_start: np.ndarray | None = None,
         deterministic: bool = False,
     ) -> tuple[np.ndarray, None]:
-        return DQN.predict(self.model, observation, None, None, deterministic)
+        return self.model.predict_decision(observation, deterministic)
+
+
+class _DecisionLevelVecEnv(VecEnvWrapper):
+    """A model's own decision-level env: keeps the observations it returned last (the
+    object), so that the model's ``predict`` takes one decision per call on them."""
+
+    def __init__(self, venv: VecEnv) -> None:
+        super().__init__(venv)
+        self.last_observations: VecEnvObs | None = None
+
+    def reset(self) -> VecEnvObs:
+        self.last_observations = self.venv.reset()
+        return self.last_observations
+
+    def step_wait(self) -> VecEnvStepReturn:
+        observations, rewards, dones, infos = self.venv.step_wait()
+        self.last_observations = observations
+        return observations, rewards, dones, infos
+
+
+def _check_saved_by_d3ql(path: str | pathlib.Path | io.BufferedIOBase) -> None:
+    """Raise ``ValueError`` if the SB3 file ``path`` was not saved by D3QL.
+
+    Every D3QL file records ``double_q``; any other file is named by its policy class and the
+    algorithm whose ``policy_aliases`` hold it (or which its policy's package defines). A
+    file that cannot be read is left to SB3's ``load`` and its errors.
+    """
+    try:
+        if isinstance(path, (str, pathlib.Path)):
+            with open_path(path, "r", verbose=0, suffix="zip") as file:
+                data = _zip_data(file)
+        else:  # (ZipFile finds its entries wherever the file's position is)
+            data = _zip_data(path)
+    except Exception:  # an unreadable file: SB3's load says why
+        return
+    if "double_q" in data:
+        return
+    policy = data.get("policy_class")
+    module = policy.get("__module__", "") if isinstance(policy, dict) else ""
+    policy_class: Any = None
+    with contextlib.suppress(Exception):
+        policy_class = cloudpickle.loads(base64.b64decode(policy[":serialized:"].encode()))
+    name = getattr(policy_class, "__qualname__", "?")
+    algorithms = _algorithms_of(policy_class, module)
+    holds = " or ".join(algorithms) if algorithms else "another algorithm's"
+    use = " or ".join(f"{a}.load" for a in algorithms) or "the algorithm that saved it"
+    raise ValueError(
+        f"D3QL.load: {getattr(path, 'name', path)} holds a {holds} model (policy "
+        f"{module}.{name}), not a D3QL one: load it with {use}"
+    )
+
+
+def _zip_data(file: Any) -> dict[str, Any]:
+    """The JSON ``data`` entry of an SB3 ``.zip`` (not deserialized)."""
+    with zipfile.ZipFile(file) as archive:
+        return json.loads(archive.read("data"))
+
+
+def _algorithms_of(policy_class: Any, module: str) -> list[str]:
+    """Names (``package.Class``) of the algorithms that use ``policy_class``: those of its
+    top-level package whose ``policy_aliases`` hold it, else the algorithms that the package
+    of its module (``module`` minus the last part) defines."""
+    top, _, _ = module.partition(".")
+    package = module.rpartition(".")[0]
+    found: list[str] = []
+    for name, aliases_only in ((top, True), (package, False)):
+        try:
+            namespace = vars(importlib.import_module(name)) if name else {}
+        except ImportError:
+            continue
+        found = sorted(
+            f"{top}.{attribute}"
+            for attribute, obj in namespace.items()
+            if isinstance(obj, type)
+            and issubclass(obj, BaseAlgorithm)
+            and not issubclass(obj, D3QL)
+            and (not aliases_only or policy_class in obj.policy_aliases.values())
+        )
+        if found:
+            break
+    return found
 
 
 def _concat_observations(first: PyTorchObs, second: PyTorchObs) -> PyTorchObs:
