@@ -20,6 +20,7 @@ import pandas as pd
 from sb3_d3ql.common.files import atomic_write_bytes
 from sb3_d3ql.experiments.presets import SWEEP_AXES
 from sb3_d3ql.experiments.runners import get_algorithm
+from sb3_d3ql.experiments.verdicts import t_quantile
 
 #: Line style per algorithm: (colour, marker, linestyle).
 STYLES: dict[str, tuple[str, str, str]] = {
@@ -62,19 +63,6 @@ def save(fig: plt.Figure, path: Path) -> Path:
         plt.close(fig)
     atomic_write_bytes(path, image.getvalue())
     return path
-
-
-#: 0.975 quantiles of Student's t with 1..30 degrees of freedom (two-sided 95% intervals).
-_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179,
-         2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064,
-         2.060, 2.056, 2.052, 2.048, 2.045, 2.042)  # fmt: skip
-
-
-def t_quantile(dof: pd.Series) -> np.ndarray:
-    """The 0.975 quantile of Student's t per entry of ``dof`` (>= 1; 1.96 beyond 30)."""
-    dof = np.asarray(dof, dtype=np.int64)
-    table = np.array(_T975)
-    return np.where(dof > 30, 1.96, table[np.clip(dof, 1, 30) - 1])
 
 
 def plot_convergence(
