@@ -202,7 +202,8 @@ def _shade_zones(ax: plt.Axes, slots: np.ndarray, zones: np.ndarray) -> None:
 
 def plot_sweep(runs: pd.DataFrame, sweep: str, path: Path) -> Path:
     """Figs. 7-10: average reward, throughput and energy per slot vs the swept parameter,
-    mean over seeds (error bars: min-max) for each algorithm.
+    mean over seeds with its 95% t-interval (error bars; none for one seed) for each
+    algorithm, ``n`` (seeds per setting) in the legend.
 
     :param runs: one row per run: ``algorithm, value, average_reward, throughput,
         energy_per_slot``.
@@ -214,19 +215,26 @@ def plot_sweep(runs: pd.DataFrame, sweep: str, path: Path) -> Path:
     for ax, (metric, metric_label) in zip(axes, METRICS.items(), strict=True):
         for algorithm in order:
             group = runs[runs["algorithm"] == algorithm]
-            stats = group.groupby("value")[metric].agg(["mean", "min", "max"]).sort_index()
+            stats = group.groupby("value")[metric].agg(["mean", "std", "count"]).sort_index()
             colour, marker, style = STYLES.get(algorithm, ("tab:cyan", "o", "-"))
-            err = np.vstack([stats["mean"] - stats["min"], stats["max"] - stats["mean"]])
+            counts = stats["count"].astype(int)
+            half = t_quantile(np.maximum(counts - 1, 1)) * stats["std"].fillna(0.0)
+            half = np.where(counts > 1, half / np.sqrt(counts), 0.0)
+            n = (
+                f"n={counts.min()}"
+                if counts.min() == counts.max()
+                else f"n={counts.min()}-{counts.max()}"
+            )
             ax.errorbar(
                 stats.index,
                 stats["mean"],
-                yerr=err,
+                yerr=half,
                 color=colour,
                 marker=marker,
                 linestyle=style,
                 markersize=5,
                 capsize=2,
-                label=label(algorithm),
+                label=f"{label(algorithm)} ({n})",
             )
         ax.set_xlabel(axis_label)
         ax.set_ylabel(metric_label)
@@ -234,7 +242,7 @@ def plot_sweep(runs: pd.DataFrame, sweep: str, path: Path) -> Path:
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 5), fontsize=9,
                bbox_to_anchor=(0.5, -0.12))  # fmt: skip
-    fig.suptitle(f"{figure}: varying {axis_label}")
+    fig.suptitle(f"{figure}: varying {axis_label} (mean over seeds; bars: 95% t-interval)")
     return save(fig, path)
 
 
