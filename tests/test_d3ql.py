@@ -406,6 +406,7 @@ def test_tensorboard_scalars_and_progress_bar(tmp_path):
 
 
 # ----------------------------------------------------------------------------- learning
+@pytest.mark.slow
 def test_learns_cartpole_better_than_random():
     env = gym.make("CartPole-v1")
     model = D3QL(
@@ -447,6 +448,7 @@ class RandomPolicy:
         return self.rng.integers(0, self.n, len(obs)), None
 
 
+@pytest.mark.slow
 def test_learns_uav_better_than_random():
     model = D3QL(
         "MlpPolicy",

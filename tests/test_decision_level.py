@@ -140,6 +140,7 @@ def _trained(tmp_path):
     return model, folder / "model.zip"
 
 
+@pytest.mark.slow
 def test_a_copied_zip_alone_replays_its_decisions_per_slot(tmp_path):
     model, path = _trained(tmp_path)
     empty = tmp_path / "elsewhere"

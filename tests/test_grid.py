@@ -47,6 +47,7 @@ WORKER = textwrap.dedent(
 
 
 @pytest.mark.parametrize("backend", ["sqlite", "journal"])
+@pytest.mark.slow
 def test_two_worker_processes_share_one_grid_exactly_once(tmp_path, backend):
     storage = default_storage(tmp_path) if backend == "sqlite" else str(tmp_path / "grid.journal")
     code = WORKER.format(tests=str(REPO / "tests"), out=str(tmp_path), storage=storage)

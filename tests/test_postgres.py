@@ -23,6 +23,8 @@ pytestmark = pytest.mark.skipif(not URL, reason="SB3_D3QL_POSTGRES_URL is not se
 N_TRIALS = 3  # per worker
 
 
+@pytest.mark.slow
+@pytest.mark.postgres
 def test_two_workers_share_one_study(tmp_path):
     conf = tmp_path / "tiny_d3ql.yml"  # independent of zoo_configs/d3ql.yml
     conf.write_text(
@@ -100,6 +102,7 @@ def _grid_specs():
     ]
 
 
+@pytest.mark.slow
 @pytest.mark.postgres
 def test_two_grid_workers_on_one_postgresql_grid_lose_and_repeat_nothing(tmp_path):
     """Two ``reproduce``-style grid workers on two machines (separate output folders) share

@@ -88,6 +88,7 @@ SMALL_UAV = UAVConfig.source(
 )
 
 
+@pytest.mark.slow
 def test_beats_a_random_policy_on_the_uav_env() -> None:
     config = SMALL_UAV
     env = gym.wrappers.TimeLimit(UAVDataCollectionEnv(config), max_episode_steps=1000)

@@ -88,6 +88,7 @@ def test_grids_cover_every_setting_algorithm_and_seed():
     assert {s.key for s in policy if s.algorithm == "d3ql_tl"} <= {s.key for s in convergence}
 
 
+@pytest.mark.slow
 def test_sweep_outputs_and_the_exact_optimum_as_the_upper_line(tmp_path):
     result = run_experiment("t_b", TINY, tmp_path, algorithms=REFERENCES, progress=False)
     assert set(result) == {"records", "pending", "files"} and result["pending"] == []

@@ -102,6 +102,7 @@ def test_a_run_shows_the_slot_progress_bar_only_when_asked(tmp_path, capsys):
     assert "500/500" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_runs_in_child_processes_give_the_records_of_this_process(tmp_path):
     spec = RunSpec("convergence", "d3ql", 3, budget=600, eval_slots=500, hyperparameters=TINY_HP)
     context = RunContext(tmp_path)

@@ -158,6 +158,7 @@ def test_optimal_policy_in_env_matches_gain_tiny() -> None:
     assert abs(simulated - result.gain) <= _simulation_tolerance(result, n_slots)
 
 
+@pytest.mark.slow
 def test_source_optimum_beats_baselines_and_nora() -> None:
     config = UAVConfig.source()
     result = solve(config)

@@ -27,6 +27,7 @@ UAV_TAGS = {
 }
 
 
+@pytest.mark.slow
 def test_training_writes_sb3_and_uav_scalars(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     # A per-slot entry of its own, independent of the values in zoo_configs/d3ql.yml

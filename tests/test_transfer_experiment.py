@@ -17,6 +17,7 @@ from sb3_d3ql.experiments.reproduce import run_experiment
 QUICK = PRESETS["quick"]
 
 
+@pytest.mark.slow
 def test_quick_scenario_2_reuses_the_fig_6a_source_and_writes_its_files(tmp_path, monkeypatch):
     run_experiment("convergence", QUICK, tmp_path, algorithms=["d3ql"], progress=False)
     trained = []

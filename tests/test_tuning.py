@@ -58,6 +58,7 @@ def load(storage: str, name: str) -> optuna.Study:
     return optuna.load_study(study_name=name, storage=storage)
 
 
+@pytest.mark.slow
 def test_default_sqlite_storage_persists_and_resumes(tmp_path):
     """No --storage: the study lives in logs/d3ql/optuna.db; a rerun continues the same study."""
     finish(train(*TINY_TRIAL, "--n-trials", "3", "--seed", "1", cwd=tmp_path))
@@ -78,6 +79,7 @@ def test_default_sqlite_storage_persists_and_resumes(tmp_path):
     assert all(-10.0 <= t.value <= 2.0 for t in trials)
 
 
+@pytest.mark.slow
 def test_killed_worker_trial_is_failed_and_retried(tmp_path):
     storage = f"sqlite:///{tmp_path / 'study.db'}"
     common = (*TINY_TRIAL, "--storage", storage, "--study-name", "kill")

@@ -211,6 +211,7 @@ def test_configs_have_every_uav_entry_and_build_their_model(algo):
         assert type(model).__name__ == CONFIGS[algo]
 
 
+@pytest.mark.slow
 def test_end_to_end_train_then_load_and_evaluate(tmp_path):
     """``sb3-d3ql train`` on M_S for 2000 steps; the saved model loads with D3QL.load."""
     eval_slots = 1000
