@@ -264,3 +264,42 @@ def test_the_sweep_summary_gives_each_learners_ratio_and_names_the_failures():
     assert "| t_b=50 | 0.2500 | 0.980 (0.960..1.000, n=2) |" in table
     assert "Median ratio below 0.9: D3QL at t_b=5 (0.880)." in table
     assert "D3QL-TL" not in table  # no runs: no column
+
+
+def test_the_ablation_grid_runs_each_variant_under_its_own_key():
+    from sb3_d3ql.experiments.runners import ABLATIONS
+
+    specs = reproduce.build_grid("ablation", PRESETS["paper"])
+    learners = [s for s in specs if s.algorithm not in reproduce.OPTIMA]
+    assert {s.algorithm for s in learners} == {"d3ql", *ABLATIONS}
+    assert len({s.train_key for s in learners}) == len(learners)  # no variant shares a model
+    assert {s.seed for s in learners} == set(PRESETS["paper"].seeds)
+    paper = next(s for s in learners if s.algorithm == "d3ql_paper")
+    overrides = ALGORITHMS["d3ql_paper"].overrides(paper)
+    assert overrides["gamma"] == 0.9 and overrides["n_timesteps"] == paper.budget
+    assert not any("DecisionWrapper" in str(w) for w in overrides["env_wrapper"])
+
+
+def test_the_paired_table_gives_each_variant_its_interval_and_verdict():
+    import pandas as pd
+
+    from sb3_d3ql.experiments.tables import paired_table
+
+    rows = [{"algorithm": "optimum", "seed": 0, "average_reward": 0.5, "exact_gain": 0.5}]
+    seeds = [(0.48, 0.40, 0.49), (0.47, 0.41, 0.46), (0.49, 0.42, 0.47), (0.48, 0.40, 0.49)]
+    for seed, (d3ql, worse, tie) in enumerate(seeds):
+        rows += [
+            {"algorithm": "d3ql", "seed": seed, "average_reward": d3ql, "exact_gain": None},
+            {
+                "algorithm": "dueling_only",
+                "seed": seed,
+                "average_reward": worse,
+                "exact_gain": None,
+            },
+            {"algorithm": "d3ql_uniform", "seed": seed, "average_reward": tie, "exact_gain": None},
+        ]
+    table = paired_table(pd.DataFrame(rows), "d3ql", ["dueling_only", "d3ql_uniform"])
+    lines = {line.split("|")[1].strip(): line for line in table.splitlines()[2:]}
+    assert lines["dueling only (max target)"].rstrip(" |").endswith("holds")
+    assert lines["D3QL, uniform replay"].rstrip(" |").endswith("inconclusive")
+    assert "0.960" in lines["D3QL"]  # the median ratio 0.48 / 0.5

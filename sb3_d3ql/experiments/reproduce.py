@@ -6,6 +6,10 @@ figure and ``OUT/<name>.md``, a summary table):
 - ``convergence`` (Fig. 6a): average reward vs training steps of the learners on ``M_S``,
   with the exact optimum and the best fixed speed as reference lines
   (also ``convergence_curves.csv``);
+- ``ablation``: D3QL and its ablations on ``M_S`` (``runners.ABLATIONS``: DQN, double-Q only,
+  dueling only, uniform replay, no exploring starts, learning from the first step, the paper's
+  settings), each under the entry's conditions, with learning curves (``fig6a_ablation.png``)
+  and each one's paired per-seed difference to D3QL with its 95% interval and verdict;
 - ``policy`` (Fig. 6b): energy vs time slot of the trained D3QL-TL next to the exact optimum
   (also ``policy_trace.csv``);
 - ``t_b``, ``v_r``, ``p3``, ``E`` (Figs. 7-10): the sweeps, for the fixed speeds, the learners
@@ -36,6 +40,7 @@ from sb3_d3ql.experiments.grid import collect, default_storage, run_grid
 from sb3_d3ql.experiments.options import add_n_jobs, check_output
 from sb3_d3ql.experiments.presets import PRESETS, SWEEP_AXES, Preset, get_preset
 from sb3_d3ql.experiments.runners import (
+    ABLATIONS,
     FIXED_SPEEDS,
     LEARNERS,
     RunSpec,
@@ -43,6 +48,7 @@ from sb3_d3ql.experiments.runners import (
     get_algorithm,
 )
 from sb3_d3ql.experiments.tables import (
+    paired_table,
     policy_table,
     ratio_table,
     runs_table,
@@ -58,7 +64,7 @@ DISCOUNTS = (0.9, 0.95, 0.99, 0.995, 0.999)
 SWEEP_LEARNERS = ("d3ql", "d3ql_tl")
 #: Exact references of the convergence plot and the sweeps.
 OPTIMA = ("optimum", "optimum_nora")
-EXPERIMENTS = ("convergence", "policy", *SWEEP_AXES, "discount", "transfer")
+EXPERIMENTS = ("convergence", "ablation", "policy", *SWEEP_AXES, "discount", "transfer")
 
 
 # ---------------------------------------------------------------------- grids
@@ -67,9 +73,11 @@ def _hp(preset: Preset, algorithm: str) -> tuple[tuple[str, Any], ...]:
     return tuple(sorted(preset.hyperparameters.get(family, {}).items()))
 
 
-def _convergence_run(preset: Preset, algorithm: str, seed: int) -> RunSpec:
+def _convergence_run(
+    preset: Preset, algorithm: str, seed: int, experiment: str = "convergence"
+) -> RunSpec:
     """A learner run of Fig. 6a, with its learning curve and the energy trace of Fig. 6b."""
-    return RunSpec("convergence", algorithm, seed, budget=preset.train_steps,
+    return RunSpec(experiment, algorithm, seed, budget=preset.train_steps,
                    eval_slots=preset.eval_slots, curve_points=preset.curve_points,
                    curve_eval_slots=preset.curve_eval_slots, trace_slots=preset.policy_slots,
                    hyperparameters=_hp(preset, algorithm))  # fmt: skip
@@ -98,6 +106,11 @@ def build_grid(
             specs.append(RunSpec(experiment, name, first, eval_slots=preset.eval_slots))
         for name in keep(LEARNERS):
             specs += [_convergence_run(preset, name, seed) for seed in preset.seeds]
+    elif experiment == "ablation":
+        for name in keep(OPTIMA):
+            specs.append(RunSpec(experiment, name, first, eval_slots=preset.eval_slots))
+        for name in keep(["d3ql", *ABLATIONS]):
+            specs += [_convergence_run(preset, name, seed, experiment) for seed in preset.seeds]
     elif experiment == "policy":
         # The trained D3QL-TL is the convergence run of the first seed (shared, not rerun).
         if algorithms is None or "d3ql_tl" in algorithms:
@@ -140,17 +153,20 @@ def write_outputs(
     written = [out / f"{experiment}.csv"]
     save_csv(runs, written[0])
     extra = ""
-    if experiment == "convergence":
+    if experiment in ("convergence", "ablation"):
         curves = pd.DataFrame(
             [{"algorithm": r["algorithm"], "seed": r["seed"], "point": point, "slots": slots,
               "average_reward": reward, "key": r["key"]}
              for r in records for point, (slots, reward) in enumerate(r.get("curve") or [])],
             columns=["algorithm", "seed", "point", "slots", "average_reward", "key"],
         )  # fmt: skip
-        save_csv(curves, out / "convergence_curves.csv")
-        written.append(out / "convergence_curves.csv")
+        save_csv(curves, out / f"{experiment}_curves.csv")
+        written.append(out / f"{experiment}_curves.csv")
+        figure = "fig6a_convergence.png" if experiment == "convergence" else "fig6a_ablation.png"
         if len(curves) or len(runs):
-            written.append(plots.plot_convergence(curves, runs, out / "fig6a_convergence.png"))
+            written.append(plots.plot_convergence(curves, runs, out / figure))
+        if experiment == "ablation" and len(runs):
+            extra = "\n## Against D3QL, seed by seed\n\n" + paired_table(runs, "d3ql", ABLATIONS)
     elif experiment == "policy":
         trace = pd.DataFrame(
             [{"algorithm": r["algorithm"], **row} for r in records for row in r.get("trace") or []]

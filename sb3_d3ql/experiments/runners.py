@@ -137,7 +137,11 @@ class RunSpec:
         algorithm = ALGORITHMS.get(self.algorithm) or zoo_learners().get(self.algorithm)
         if algorithm is None or algorithm.zoo_algo is None:
             return []
-        return [f"zoo{zoo.entry_digest(algorithm.zoo_algo, ZOO_ENV_ID)}"]
+        parts = [f"zoo{zoo.entry_digest(algorithm.zoo_algo, ZOO_ENV_ID)}"]
+        if algorithm.overrides is not None:
+            text = repr(sorted(algorithm.overrides(self).items()))
+            parts.append(f"variant{hashlib.sha1(text.encode()).hexdigest()[:8]}")
+        return parts
 
     def _transfer_parts(self) -> list[str]:
         parts = [f"source{self.source_budget}"] if self.source_budget else []
@@ -172,6 +176,9 @@ class Algorithm:
     run: Callable[[RunSpec, RunContext], Result]
     learner: bool = False
     zoo_algo: str | None = None
+    #: ``overrides(spec)``: hyperparameters over the zoo entry that make this learner a variant
+    #: of it (an ablation); part of the run keys.
+    overrides: Callable[[RunSpec], dict[str, Any]] | None = None
 
 
 # ---------------------------------------------------------------------- non-learners
@@ -418,13 +425,64 @@ def _train(
     return Trained(load_model(algo, path), run, _read_curve(spec, run.folder), seconds)
 
 
-def _learner(algo: str, allow_return: bool = True) -> Callable[[RunSpec, RunContext], Result]:
+def _learner(
+    algo: str,
+    allow_return: bool = True,
+    overrides: Callable[[RunSpec], dict[str, Any]] | None = None,
+) -> Callable[[RunSpec, RunContext], Result]:
     def run(spec: RunSpec, context: RunContext) -> Result:
         config = spec.config().replace(allow_return=allow_return)
-        trained = _train(spec, algo, context, allow_return)
+        extra = overrides(spec) if overrides is not None else None
+        trained = _train(spec, algo, context, allow_return, overrides=extra)
         return trained.model, config, trained.record(), trained.curve
 
     return run
+
+
+# ---------------------------------------------------------------------- ablations of D3QL
+def _plain_q_network(spec: RunSpec) -> dict[str, Any]:
+    """SB3's DQN policy (one Q-network head, no dueling streams) with the entry's layers."""
+    kwargs = zoo.entry("d3ql", ZOO_ENV_ID).get("policy_kwargs") or {}
+    kwargs = dict(eval(kwargs) if isinstance(kwargs, str) else kwargs)  # rl-zoo3's reading
+    kwargs.pop("dueling_aggregation", None)
+    return {"policy": "stable_baselines3.dqn.policies.DQNPolicy", "policy_kwargs": kwargs}
+
+
+def _paper_settings(spec: RunSpec) -> dict[str, Any]:
+    """The paper's own D3QL settings on the entry's network and exploration: per-slot steps
+    (no decision wrapper, so no reward offset), gamma 0.9, learning rate 1e-4, target update
+    every 1e4 steps, uniform replay, no exploring starts, ``spec.budget`` steps."""
+    entry = zoo.entry("d3ql", ZOO_ENV_ID)
+    wrappers = zoo.per_slot_hyperparams(entry).get("env_wrapper", [])
+    return {
+        "env_wrapper": wrappers,
+        "semi_mdp": False,
+        "gamma": 0.9,
+        "learning_rate": 1e-4,
+        "target_update_interval": 10_000,
+        "prioritized_replay": False,
+        "env_kwargs": {"random_start": False},
+        "n_timesteps": spec.budget,
+    }
+
+
+#: Ablations of the D3QL entry on ``M_S`` under its conditions (decision wrapper, reward
+#: offset, replay, exploring starts, budget), one change each: name -> (label, overrides).
+ABLATIONS: dict[str, tuple[str, Callable[[RunSpec], dict[str, Any]]]] = {
+    "dqn_equal": (
+        "DQN (no dueling, max target)",
+        lambda s: {**_plain_q_network(s), "double_q": False},
+    ),
+    "double_q_only": ("double-Q only (no dueling)", _plain_q_network),
+    "dueling_only": ("dueling only (max target)", lambda s: {"double_q": False}),
+    "d3ql_uniform": ("D3QL, uniform replay", lambda s: {"prioritized_replay": False}),
+    "d3ql_no_starts": (
+        "D3QL, no exploring starts",
+        lambda s: {"env_kwargs": {"random_start": False}},
+    ),
+    "d3ql_from_start": ("D3QL, learning from the first step", lambda s: dict(TL_OVERRIDES)),
+    "d3ql_paper": ("D3QL, the paper's settings", _paper_settings),
+}
 
 
 def tl_source(spec: RunSpec) -> RunSpec:
@@ -504,6 +562,10 @@ ALGORITHMS: dict[str, Algorithm] = {
         Algorithm("tl_experience", "ET", _scheme("experience"), True, "d3ql"),
         Algorithm("tl_policy", "PT", _scheme("policy"), True, "d3ql"),
         Algorithm("tl_hybrid", "hybrid", _scheme("hybrid"), True, "d3ql"),
+        *(
+            Algorithm(name, label, _learner("d3ql", overrides=overrides), True, "d3ql", overrides)
+            for name, (label, overrides) in ABLATIONS.items()
+        ),
     )
 }
 FIXED_SPEEDS = ("lowest", "middle", "highest")

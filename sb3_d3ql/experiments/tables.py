@@ -136,3 +136,48 @@ def ratio_table(runs: pd.DataFrame, learners: Sequence[str]) -> str:
     lines.append("")
     lines.append(f"Median ratio below {FAIL_RATIO:g}: {below}.")
     return "\n".join(lines) + "\n"
+
+
+def paired_table(runs: pd.DataFrame, reference: str, learners: Sequence[str]) -> str:
+    """Markdown: each learner's ratio to the exact optimum over seeds (median, mean with its
+    95% interval) and its paired per-seed difference to ``reference`` (learner - reference,
+    mean with its 95% interval) with the verdict of the claim "``reference`` is better"
+    (:func:`~sb3_d3ql.experiments.verdicts.verdict`).
+
+    :param runs: :func:`runs_table` rows of one setting, the ``optimum`` row included.
+    """
+    from sb3_d3ql.experiments.verdicts import interval, paired_differences, verdict
+
+    gains = runs[runs["algorithm"] == "optimum"]["exact_gain"].dropna()
+    if gains.empty:
+        return ""
+    gain = float(gains.iloc[0])
+
+    def ratios(algorithm: str) -> dict[int, float]:
+        g = runs[runs["algorithm"] == algorithm]
+        return {
+            int(s): float(r) / gain for s, r in zip(g["seed"], g["average_reward"], strict=True)
+        }
+
+    lines = [
+        f"| learner | seeds | median ratio | mean ratio [95% interval] | minus "
+        f"{plots.label(reference)} [95% interval] | {plots.label(reference)} better |",
+        "|---|---|---|---|---|---|",
+    ]
+    base = ratios(reference)
+    for algorithm in [reference, *[a for a in learners if a != reference]]:
+        mine = ratios(algorithm)
+        if not mine:
+            continue
+        found = interval(list(mine.values()))
+        median = pd.Series(list(mine.values())).median()
+        cells = [f"{median:.3f}", f"{found.mean:.3f} [{found.low:.3f}, {found.high:.3f}]"]
+        if algorithm == reference or not base:
+            cells += ["", ""]
+        else:
+            differences = paired_differences(mine, base)
+            paired = interval(differences)
+            claim = verdict([-d for d in differences], "greater")
+            cells += [f"{paired.mean:+.3f} [{paired.low:+.3f}, {paired.high:+.3f}]", claim]
+        lines.append(f"| {plots.label(algorithm)} | {len(mine)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
