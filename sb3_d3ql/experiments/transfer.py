@@ -39,9 +39,11 @@ from sb3_d3ql.zoo.tuning import StorageError
 
 #: scenario -> target MDP.
 SCENARIOS: dict[int, str] = {1: "M_T1", 2: "M_T2"}
-#: The schemes of Fig. 11: (name, algorithm, experiences).
+#: The schemes of Fig. 11: (name, algorithm, experiences). "D3QL, first step" is the control:
+#: D3QL from scratch that, like the transfer learners, learns from its first step.
 SCHEMES: tuple[tuple[str, str, int], ...] = (
     ("D3QL", "d3ql", 0),
+    ("D3QL, first step", "d3ql_from_start", 0),
     ("ET-50", "tl_experience", 50),
     ("ET-1000", "tl_experience", 1000),
     ("PT", "tl_policy", 0),
@@ -77,7 +79,7 @@ def build_grid(scenario: int, preset: Preset) -> dict[str, list[RunSpec]]:
                 curve_points=preset.transfer_curve_points,
                 curve_eval_slots=preset.curve_eval_slots,
                 hyperparameters=hyperparameters,
-                source_budget=preset.train_steps if algorithm != "d3ql" else 0,
+                source_budget=preset.train_steps if algorithm.startswith("tl_") else 0,
                 scenario=SCENARIOS[scenario],
                 n_experiences=n,
             )
