@@ -355,3 +355,17 @@ def test_set_env_refuses_a_decision_env_for_a_per_slot_learner():
     model = D3QL("MlpPolicy", UAVDataCollectionEnv())
     with pytest.raises(ValueError, match="semi_mdp=False with a decision-level env"):
         model.set_env(decision_env())
+
+
+def test_the_models_decision_env_stays_the_object_passed_and_saves(tmp_path):
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    venv = VecNormalize(DummyVecEnv([decision_env]))
+    model = _varied_model(venv)
+    assert model.get_env() is venv  # same object and type: SB3's type checks, attributes
+    venv.training = False
+    obs = venv.reset()
+    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], _network(model, obs))
+    venv.save(tmp_path / "normalize.pkl")  # VecNormalize pickles itself
+    loaded = VecNormalize.load(tmp_path / "normalize.pkl", DummyVecEnv([decision_env]))
+    assert loaded.reset().shape == (1, 3) and not loaded.training

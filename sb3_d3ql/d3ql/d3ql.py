@@ -30,8 +30,7 @@ from stable_baselines3.common.type_aliases import (
     ReplayBufferSamples,
     Schedule,
 )
-from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
-from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
+from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.dqn.policies import DQNPolicy
 from torch.nn import functional as F
 
@@ -68,8 +67,9 @@ class D3QL(DQN):
     - observations of the model's own decision-level env (the ones :meth:`get_env` returned
       last, e.g. in ``evaluate_policy(model, model.get_env())`` or SB3's
       ``obs = vec_env.reset(); model.predict(obs)`` loop): one call, one decision, as in the
-      learner's own rollouts. To mark them, the model keeps its decision-level env in a thin
-      ``VecEnvWrapper`` (``get_env()`` returns it; attributes and methods reach the env);
+      learner's own rollouts. The model knows them by identity: its decision-level env's
+      ``reset`` and ``step_wait`` keep what they returned (:data:`LAST_OBSERVATIONS`, an
+      attribute of that VecEnv, which stays the user's object and type);
     - any other observations are the plain per-slot env's (one step, one slot): ``predict``
       replays each decision for its slots through SB3's recurrent-policy protocol (``state``
       carries the current decision and its progress, ``episode_start`` ends it at a reset;
@@ -486,7 +486,7 @@ class D3QL(DQN):
         """
         if self.decision_format is None or self._deciding:
             return super().predict(observation, state, episode_start, deterministic)
-        if isinstance(self.env, _DecisionLevelVecEnv) and observation is self.env.last_observations:
+        if self.env is not None and observation is getattr(self.env, LAST_OBSERVATIONS, None):
             return self.predict_decision(observation, deterministic)
         if state is None and (episode_start is None or not np.all(episode_start)):
             self._warn_once(
@@ -540,13 +540,10 @@ class D3QL(DQN):
         return self._replay
 
     def _mark_decision_env(self) -> None:
-        """Wrap a decision-level :attr:`env` so that ``predict`` knows its observations."""
-        if (
-            self.env is not None
-            and not isinstance(self.env, _DecisionLevelVecEnv)
-            and self._env_decision_format(self.env) is not None
-        ):
-            self.env = _DecisionLevelVecEnv(self.env)
+        """Make a decision-level :attr:`env` keep the observations it returns last, so that
+        ``predict`` knows them."""
+        if self._env_decision_format(self.env) is not None:
+            _keep_last_observations(self.env)  # type: ignore[arg-type]
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         """Set the env to learn on: SB3's checks (spaces, number of envs) and those of
@@ -633,22 +630,31 @@ class _DecisionPolicy:
         return self.model.predict_decision(observation, deterministic)
 
 
-class _DecisionLevelVecEnv(VecEnvWrapper):
-    """A model's own decision-level env: keeps the observations it returned last (the
-    object), so that the model's ``predict`` takes one decision per call on them."""
+#: The attribute of a model's decision-level VecEnv that holds the observations it returned
+#: last (by :meth:`VecEnv.reset` or :meth:`VecEnv.step_wait`).
+LAST_OBSERVATIONS = "_d3ql_last_observations"
 
-    def __init__(self, venv: VecEnv) -> None:
-        super().__init__(venv)
-        self.last_observations: VecEnvObs | None = None
 
-    def reset(self) -> VecEnvObs:
-        self.last_observations = self.venv.reset()
-        return self.last_observations
+class _KeepingLastObservations:
+    """A VecEnv's ``reset`` or ``step_wait`` (its class's) that also keeps the observations
+    it returns in the env's :data:`LAST_OBSERVATIONS`. An instance attribute of the env: the
+    env keeps its type, and pickles (the env with it) as any module-level object."""
 
-    def step_wait(self) -> VecEnvStepReturn:
-        observations, rewards, dones, infos = self.venv.step_wait()
-        self.last_observations = observations
-        return observations, rewards, dones, infos
+    def __init__(self, env: VecEnv, method: str) -> None:
+        self.env, self.method = env, method
+
+    def __call__(self) -> Any:
+        result = getattr(type(self.env), self.method)(self.env)
+        setattr(self.env, LAST_OBSERVATIONS, result if self.method == "reset" else result[0])
+        return result
+
+
+def _keep_last_observations(env: VecEnv) -> None:
+    """Make ``env`` keep the observations that its ``reset`` and ``step_wait`` return."""
+    if LAST_OBSERVATIONS not in vars(env):  # (a VecEnvWrapper forwards getattr inwards)
+        setattr(env, LAST_OBSERVATIONS, None)
+        for method in ("reset", "step_wait"):
+            setattr(env, method, _KeepingLastObservations(env, method))
 
 
 def _check_saved_by_d3ql(path: str | pathlib.Path | io.BufferedIOBase) -> None:
