@@ -69,9 +69,7 @@ class DecisionCycle(gym.Env):
 
 
 def _decision_model(**kwargs):
-    return D3QL(
-        "MlpPolicy",
-        gym.wrappers.TimeLimit(DecisionCycle(), 200),
+    settings = dict(
         gamma=DecisionCycle.GAMMA,
         semi_mdp=True,
         learning_starts=100,
@@ -81,8 +79,8 @@ def _decision_model(**kwargs):
         learning_rate=1e-3,
         policy_kwargs={"net_arch": [32]},
         seed=0,
-        **kwargs,
     )
+    return D3QL("MlpPolicy", gym.wrappers.TimeLimit(DecisionCycle(), 200), **{**settings, **kwargs})
 
 
 def _model(**kwargs):
@@ -131,7 +129,10 @@ def test_the_average_reward_ends_near_the_gain_whatever_its_initial_value():
     estimates = []
     for initial in (3.0, -2.0):
         model = _decision_model(
-            reward_centering=True, centering_step_size=0.05, initial_average_reward=initial
+            reward_centering=True,
+            centering_step_size=0.05,
+            initial_average_reward=initial,
+            batch_size=256,  # the estimate's noise about 0.007, the tolerance below 0.05
         )
         model.learn(600)
         estimates.append(model.average_reward)
