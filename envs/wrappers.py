@@ -287,7 +287,9 @@ class HoldPolicy:
         progress[~working] = limit  # a new decision once back on the loop
         new = working & (progress >= limit)
         if new.any():
-            actions, _ = self.policy.predict(observation[new], deterministic=deterministic)
+            # A model that decides at the decision level says so (D3QL's predict_decision).
+            decide = getattr(self.policy, "predict_decision", self.policy.predict)
+            actions, _ = decide(observation[new], deterministic=deterministic)
             last[new] = np.asarray(actions).reshape(-1)
             progress[new] = 0
         progress[working] += self._metres[last[working]] if self.segment else 1

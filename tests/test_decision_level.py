@@ -369,3 +369,22 @@ def test_the_models_decision_env_stays_the_object_passed_and_saves(tmp_path):
     venv.save(tmp_path / "normalize.pkl")  # VecNormalize pickles itself
     loaded = VecNormalize.load(tmp_path / "normalize.pkl", DummyVecEnv([decision_env]))
     assert loaded.reset().shape == (1, 3) and not loaded.training
+
+
+def test_hold_policy_asks_a_decision_level_model_for_decisions_without_a_warning():
+    import warnings
+
+    from envs import UAVConfig, UAVDataCollectionEnv
+    from envs.wrappers import HoldPolicy, make_decision_env
+    from sb3_d3ql import D3QL
+
+    model = D3QL("MlpPolicy", make_decision_env(), gamma=0.995, learning_starts=10, seed=0)
+    env = UAVDataCollectionEnv(UAVConfig.source())
+    obs, _ = env.reset(seed=0)
+    hold = HoldPolicy(model, segment=15, config=UAVConfig.source())
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        action, _ = hold.predict(obs[None], deterministic=True)
+    assert int(np.asarray(action).reshape(-1)[0]) == int(
+        model.predict_decision(obs[None], True)[0][0]
+    )

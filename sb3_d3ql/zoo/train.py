@@ -426,6 +426,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sb3-d3ql train: error: {error}", file=sys.stderr)
         return 2
 
+    peek, _ = _peek_parser().parse_known_args(rest)
+    if peek.optimize_hyperparameters and "--no-optim-plots" not in rest:
+        import importlib.util
+
+        if importlib.util.find_spec("plotly") is None:
+            print(
+                "sb3-d3ql train: plotly is not installed: rl-zoo3 skips the optimization plots "
+                "(pip install 'sb3-d3ql[plots]', or pass --no-optim-plots)",
+                file=sys.stderr,
+            )
+
     def manager(*args: Any, **kwargs: Any) -> ExperimentManager:
         return ExperimentManager(
             *args, max_slots=own.max_slots, progress=not own.no_progress, **kwargs
