@@ -303,3 +303,14 @@ def test_the_paired_table_gives_each_variant_its_interval_and_verdict():
     assert lines["dueling only (max target)"].rstrip(" |").endswith("holds")
     assert lines["D3QL, uniform replay"].rstrip(" |").endswith("inconclusive")
     assert "0.960" in lines["D3QL"]  # the median ratio 0.48 / 0.5
+
+
+def test_the_model_figures_are_drawn_from_the_config(tmp_path):
+    from sb3_d3ql.experiments import plots
+
+    result = reproduce.run_experiment("model", PRESETS["quick"], tmp_path)
+    assert [p.name for p in result["files"]] == ["fig4_return_reward.png", "fig5_scenarios.png"]
+    assert all(p.read_bytes()[:4] == b"\x89PNG" for p in result["files"])
+    # Fig. 4 is eq. 4 of the config: another floor draws another picture.
+    plots.plot_return_reward(UAVConfig.source(r_b_floor=-3.0), tmp_path / "other.png")
+    assert (tmp_path / "other.png").read_bytes() != result["files"][0].read_bytes()

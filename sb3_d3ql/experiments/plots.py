@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -280,4 +281,43 @@ def plot_discount(runs: pd.DataFrame, path: Path) -> Path:
     ax.set_title(r"$M_S$: the $\gamma$-discounted optimum vs the average-reward optimum")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
+    return save(fig, path)
+
+
+def plot_return_reward(config: Any, path: Path) -> Path:
+    """Fig. 4: the battery replacement reward (eq. 4, clipped at ``r_b_floor``) over the
+    residual energy ``e`` (units) and the distance ``l`` to the station (m, up to the loop's
+    farthest point), with its zero contour and the distances of the loop's positions."""
+    from envs.model import return_reward
+
+    energy = np.arange(config.E + 1)
+    farthest = float(config.model.distance.max())
+    distance = np.linspace(0.0, farthest, 200)
+    reward = return_reward(config, energy[None, :], distance[:, None])
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    mesh = ax.pcolormesh(energy, distance, reward, shading="auto", cmap="viridis")
+    fig.colorbar(mesh, ax=ax, label="return reward $r_b$")
+    if reward.min() < 0 < reward.max():
+        contour = ax.contour(energy, distance, reward, levels=[0.0], colors="white")
+        ax.clabel(contour, fmt="$r_b = 0$", fontsize=8)
+    ax.set_xlabel("residual energy $e$ (units)")
+    ax.set_ylabel("distance to the station $l$ (m)")
+    ax.set_title("Fig. 4: the battery replacement reward (eq. 4)")
+    return save(fig, path)
+
+
+def plot_scenarios(configs: dict[str, Any], path: Path) -> Path:
+    """Fig. 5: the layout of each scenario (loop by zone with its arrival probability, the
+    station, the UAV at its start ``s = 0, e = E``), one panel per ``{name: UAVConfig}``."""
+    from envs import UAVDataCollectionEnv
+    from envs.rendering import render_frame
+
+    fig, axes = plt.subplots(1, len(configs), figsize=(4.2 * len(configs), 4.4))
+    for ax, (name, config) in zip(np.atleast_1d(axes), configs.items(), strict=True):
+        env = UAVDataCollectionEnv(config)
+        env.reset(seed=0)
+        ax.imshow(render_frame(env, size_px=400))
+        ax.set_title(name)
+        ax.set_axis_off()
+    fig.suptitle("Fig. 5: the source MDP and the two target MDPs")
     return save(fig, path)

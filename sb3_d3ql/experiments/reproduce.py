@@ -3,6 +3,8 @@
 Experiments (each writes ``OUT/<name>.csv`` with one row per run, the PNG of its paper
 figure and ``OUT/<name>.md``, a summary table):
 
+- ``model`` (Figs. 4 and 5): the battery replacement reward over energy and distance, and the
+  layouts of ``M_S``, ``M_T1`` and ``M_T2`` (no runs);
 - ``convergence`` (Fig. 6a): average reward vs training steps of the learners on ``M_S``,
   with the exact optimum and the best fixed speed as reference lines
   (also ``convergence_curves.csv``);
@@ -35,6 +37,7 @@ from typing import Any
 
 import pandas as pd
 
+from envs import UAVConfig
 from sb3_d3ql.experiments import plots, transfer
 from sb3_d3ql.experiments.grid import collect, default_storage, run_grid
 from sb3_d3ql.experiments.options import add_n_jobs, check_output
@@ -64,7 +67,7 @@ DISCOUNTS = (0.9, 0.95, 0.99, 0.995, 0.999)
 SWEEP_LEARNERS = ("d3ql", "d3ql_tl")
 #: Exact references of the convergence plot and the sweeps.
 OPTIMA = ("optimum", "optimum_nora")
-EXPERIMENTS = ("convergence", "ablation", "policy", *SWEEP_AXES, "discount", "transfer")
+EXPERIMENTS = ("model", "convergence", "ablation", "policy", *SWEEP_AXES, "discount", "transfer")
 
 
 # ---------------------------------------------------------------------- grids
@@ -93,6 +96,8 @@ def build_grid(
     """
     if experiment not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {experiment!r}; accepted: {[*EXPERIMENTS, 'all']}")
+    if experiment == "model":
+        return []  # figures of the model itself, no runs
     for name in algorithms or ():
         get_algorithm(name)
 
@@ -211,6 +216,15 @@ def run_experiment(
     out = Path(out)
     if experiment == "transfer":
         return _transfer(preset, out, storage, n_jobs, progress, report_only)
+    if experiment == "model":
+        files = [
+            plots.plot_return_reward(UAVConfig.source(), out / "fig4_return_reward.png"),
+            plots.plot_scenarios(
+                {name: UAVConfig.scenario(name) for name in ("M_S", "M_T1", "M_T2")},
+                out / "fig5_scenarios.png",
+            ),
+        ]
+        return {"records": {}, "pending": [], "files": files}
     specs = build_grid(experiment, preset, algorithms)
     if report_only:
         records = collect(specs, out, storage or default_storage(out), experiment)
