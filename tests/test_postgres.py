@@ -157,3 +157,29 @@ def test_two_grid_workers_on_one_postgresql_grid_lose_and_repeat_nothing(tmp_pat
                 process.kill()
         with contextlib.suppress(KeyError):
             optuna.delete_study(study_name=name, storage=URL)
+
+
+@pytest.mark.postgres
+def test_the_readmes_bare_postgresql_url_works(tmp_path):
+    """``--storage postgresql://user:pw@host/db`` as the README writes it (SQLAlchemy reads a
+    bare URL as psycopg 3; the installed driver is psycopg2)."""
+    bare = "postgresql://" + URL.split("://", 1)[1]
+    conf = tmp_path / "tiny_d3ql.yml"
+    conf.write_text(yaml.safe_dump({"UAVDataCollection-v0": {
+        "env_wrapper": "sb3_d3ql.zoo.PerSlotEpisodeStatistics", "n_timesteps": 100,
+        "policy": "MlpPolicy"}}))  # fmt: skip
+    name = f"test_bare_url_{uuid.uuid4().hex[:12]}"
+    command = [
+        sys.executable, "-m", "sb3_d3ql.zoo.train", "--algo", "d3ql", "--env",
+        "UAVDataCollection-v0", "-optimize", "--conf-file", str(conf), "--storage", bare,
+        "--study-name", name, "--n-trials", "1", "-n", "100", "--n-evaluations", "1",
+        "--eval-episodes", "1", "--no-optim-plots", "--num-threads", "1",
+    ]  # fmt: skip
+    try:
+        done = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path, timeout=180)
+        assert done.returncode == 0, done.stderr[-3000:]
+        trials = optuna.load_study(study_name=name, storage=URL).trials
+        assert [t.state for t in trials] == [TrialState.COMPLETE]
+    finally:
+        with contextlib.suppress(KeyError):
+            optuna.delete_study(study_name=name, storage=URL)
