@@ -19,15 +19,6 @@ N_ACTIONS = 4
 GAMMA = 0.9
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """Small networks train faster on one thread, and do not fight other tests for the cores."""
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
-
-
 # ----------------------------------------------------------------------------- by hand
 def linear_model(**kwargs) -> D3QL:
     """A D3QL on the UAV env whose dueling streams are single linear layers of the observation."""

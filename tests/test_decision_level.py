@@ -21,15 +21,6 @@ from sb3_d3ql import D3QL
 from sb3_d3ql.common.buffers import SemiMDPReplayBuffer
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """Small networks train faster on one thread, and do not fight other tests for the cores."""
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
-
-
 def decision_env(gamma=0.99, **kwargs):
     return DecisionWrapper(UAVDataCollectionEnv(**kwargs), segment=15, gamma=gamma)
 

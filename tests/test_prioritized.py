@@ -12,16 +12,6 @@ from sb3_d3ql import D3QL
 from sb3_d3ql.common.buffers import SemiMDPReplayBuffer
 from sb3_d3ql.common.prioritized import PrioritizedReplayBuffer, SumTree
 
-
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """Small networks train faster on one thread, and do not fight other tests for the cores."""
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
-
-
 OBS = gym.spaces.Box(-10.0, 10.0, shape=(2,), dtype=np.float32)
 ACT = gym.spaces.Discrete(3)
 

@@ -10,15 +10,6 @@ import torch as th
 from sb3_d3ql import D3QL
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """Small networks train faster on one thread, and do not fight other tests for the cores."""
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
-
-
 class Cycle(gym.Env):
     """States 0..3 in a cycle, one action; rewards 1, 0, 0, 2: any policy's gain is 0.75."""
 
