@@ -19,7 +19,7 @@ and the table gives each wall time as a ratio to it. Every run's row goes to
 ``<out>/optimality.csv`` (merged with the rows of earlier invocations: one row per algorithm
 and seed).
 
-Run: ``python benchmarks/optimality.py --seeds 0 1 2 3 4 [--algos d3ql d3ql-tl dqn qrdqn]
+Run: ``python benchmarks/optimality.py --seeds 0 1 2 3 4 [--algos d3ql d3ql_tl dqn qrdqn]
 [--max-slots 150000] [--n-jobs 2] [--out runs/optimality] [--params KEY:VALUE ...]``.
 Reruns reuse the models in ``<out>/models`` (their wall time is that of the training that made
 them).
@@ -46,8 +46,8 @@ from sb3_d3ql.experiments.options import add_n_jobs
 from sb3_d3ql.experiments.presets import PAPER_BUDGET
 from sb3_d3ql.experiments.runners import RunContext, RunSpec
 
-#: Benchmark name -> the runner's algorithm on M_S.
-ALGORITHMS = {"d3ql": "d3ql", "d3ql-tl": "d3ql_tl", "dqn": "dqn", "qrdqn": "qrdqn"}
+#: The learners this benchmark compares (the runner's names).
+ALGORITHMS = ("d3ql", "d3ql_tl", "dqn", "qrdqn")
 #: ``--transfer-mode`` -> the runner's transfer learner on a target scenario.
 TRANSFER = {"experience": "tl_experience", "policy": "tl_policy", "hybrid": "tl_hybrid"}
 
@@ -65,9 +65,9 @@ def parse_params(items: list[str]) -> dict[str, Any]:
 
 def make_spec(args: argparse.Namespace, algo: str, seed: int) -> RunSpec:
     """The runner's spec of benchmark algorithm ``algo`` and ``seed``."""
-    d3ql = algo in ("d3ql", "d3ql-tl")
-    algorithm = ALGORITHMS[algo]
-    if algo == "d3ql-tl" and args.scenario != "M_S":
+    d3ql = algo in ("d3ql", "d3ql_tl")
+    algorithm = algo
+    if algo == "d3ql_tl" and args.scenario != "M_S":
         algorithm = TRANSFER[args.transfer_mode]
     budget = (args.max_slots or learner_budget("d3ql")) if d3ql else args.budget_dqn
     tl = algorithm.startswith(("tl_", "d3ql_tl"))
@@ -132,9 +132,7 @@ def _median(values: list[Any], fmt: str) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument(
-        "--algos", nargs="+", default=["d3ql", "d3ql-tl", "dqn", "qrdqn"], choices=ALGORITHMS
-    )
+    parser.add_argument("--algos", nargs="+", default=list(ALGORITHMS), choices=ALGORITHMS)
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
     parser.add_argument("--scenario", default="M_S", choices=["M_S", "M_T1", "M_T2"])
     parser.add_argument("--transfer-mode", default="hybrid", choices=list(TRANSFER))
@@ -173,7 +171,7 @@ def main() -> None:
     started = time.perf_counter()
     rows = []
     # A transfer learner trains its source first (reused if done): D3QL before D3QL-TL.
-    stages = [[a for a in args.algos if a != "d3ql-tl"], [a for a in args.algos if a == "d3ql-tl"]]
+    stages = [[a for a in args.algos if a != "d3ql_tl"], [a for a in args.algos if a == "d3ql_tl"]]
     for stage in stages:
         jobs = [(a, s) for a in stage for s in args.seeds]
         specs = [make_spec(args, a, s) for a, s in jobs]
