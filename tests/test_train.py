@@ -119,10 +119,25 @@ def test_an_unreachable_postgresql_is_one_line(tmp_path, capsys):
     pytest.importorskip("psycopg2")
     argv = ["train", "--algo", "d3ql", "--env", ENV_ID, "-f", str(tmp_path), "-optimize",
             "--n-trials", "1", "--storage", "postgresql://u:pw@127.0.0.1:9/optuna",
-            "--no-progress"]  # fmt: skip
+            "--no-progress", "--no-optim-plots"]  # fmt: skip
     assert cli_main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "cannot open the storage postgresql+psycopg2://u:***@" in err[0]
+
+
+def test_optimizing_without_plotly_says_the_plots_are_skipped(tmp_path, capsys, monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda n, *a: None if n == "plotly" else real(n, *a)
+    )
+    argv = ["train", "--algo", "d3ql", "--env", ENV_ID, "-f", str(tmp_path), "-optimize",
+            "--n-trials", "1", "--storage", "postgresql://u:pw@127.0.0.1:9/optuna"]  # fmt: skip
+    assert cli_main(argv) == 2
+    assert "plotly is not installed" in capsys.readouterr().err
+    assert cli_main([*argv, "--no-optim-plots"]) == 2
+    assert "plotly" not in capsys.readouterr().err
 
 
 def test_a_bare_postgresql_url_uses_the_installed_driver(monkeypatch):
