@@ -232,9 +232,14 @@ def run_experiment(
         records = run_grid(specs, out, experiment, storage, n_jobs, progress)
     ordered = [records[s.key] for s in specs if s.key in records]
     pending = [s.key for s in specs if s.key not in records]
-    notes = [f"preset `{preset.name}`: train steps {preset.train_steps} "
-             f"(sweeps {preset.sweep_steps}), evaluation {preset.eval_slots} slots, "
-             f"seeds {list(preset.seeds)}"]  # fmt: skip
+    if experiment in SWEEP_AXES:
+        notes = [f"preset `{preset.name}`: D3QL {preset.sweep_steps} training slots, D3QL-TL "
+                 f"{preset.sweep_tl_steps} (its source: the D3QL run of the same setting and "
+                 f"seed), seeds {list(preset.sweep_seed_list)}, evaluation {preset.eval_slots} "
+                 "slots"]  # fmt: skip
+    else:
+        notes = [f"preset `{preset.name}`: {preset.train_steps} training slots per learner, "
+                 f"seeds {list(preset.seeds)}, evaluation {preset.eval_slots} slots"]  # fmt: skip
     if pending:
         notes.append(f"{len(pending)} run(s) without a result yet (running elsewhere?)")
     files = write_outputs(experiment, ordered, out, notes)
