@@ -314,3 +314,25 @@ def test_the_model_figures_are_drawn_from_the_config(tmp_path):
     # Fig. 4 is eq. 4 of the config: another floor draws another picture.
     plots.plot_return_reward(UAVConfig.source(r_b_floor=-3.0), tmp_path / "other.png")
     assert (tmp_path / "other.png").read_bytes() != result["files"][0].read_bytes()
+
+
+def test_the_cycle_strip_shows_each_policy_up_to_its_first_return(tmp_path, monkeypatch):
+    import pandas as pd
+
+    from sb3_d3ql.experiments import plots
+
+    import envs.rendering
+
+    shown = []
+
+    def render(env, size_px=400):
+        shown.append(env.state)
+        return np.zeros((8, 8, 3), dtype=np.uint8)
+
+    monkeypatch.setattr(envs.rendering, "render_frame", render)
+    rows = [{"algorithm": "optimum", "slot": t, "position": 2 * t, "energy": 300 - t, "speed": 2,
+             "voluntary_return": t == 50, "forced_return": False} for t in range(100)]  # fmt: skip
+    path = plots.plot_cycle_strip(pd.DataFrame(rows), UAVConfig.source(), tmp_path / "s.png", 6)
+    assert path.read_bytes()[:4] == b"\x89PNG"
+    # Six frames from slot 0 to the first return (slot 50), at the traced states.
+    assert [s[:2] for s in shown] == [(2 * t, 300 - t) for t in (0, 10, 20, 30, 40, 50)]

@@ -321,3 +321,33 @@ def plot_scenarios(configs: dict[str, Any], path: Path) -> Path:
         ax.set_axis_off()
     fig.suptitle("Fig. 5: the source MDP and the two target MDPs")
     return save(fig, path)
+
+
+def plot_cycle_strip(trace: pd.DataFrame, config: Any, path: Path, frames: int = 6) -> Path:
+    """A frame strip per traced policy (Fig. 6b's trace): the env's own ``rgb_array`` picture
+    at ``frames`` slots evenly spaced over its first battery cycle (from slot 0 to its first
+    return, voluntary or forced), one row per algorithm, the learner beside the optimum.
+
+    :param trace: rows of :func:`~sb3_d3ql.experiments.runners.policy_trace` with a column
+        ``algorithm``.
+    """
+    from envs import UAVDataCollectionEnv
+    from envs.rendering import render_frame
+
+    algorithms = list(dict.fromkeys(trace["algorithm"]))
+    fig, axes = plt.subplots(
+        len(algorithms), frames, figsize=(2.6 * frames, 2.9 * len(algorithms)), squeeze=False
+    )
+    env = UAVDataCollectionEnv(config)
+    for row, algorithm in zip(axes, algorithms, strict=True):
+        rows = trace[trace["algorithm"] == algorithm].sort_values("slot")
+        returns = rows[rows["voluntary_return"] | rows["forced_return"]]
+        end = int(returns["slot"].iloc[0]) if len(returns) else int(rows["slot"].max())
+        for ax, slot in zip(row, np.linspace(0, end, frames).round().astype(int), strict=True):
+            at = rows[rows["slot"] == slot].iloc[0]
+            env.reset(options={"state": (int(at["position"]), max(int(at["energy"]), 0))})
+            ax.imshow(render_frame(env, size_px=260))
+            ax.set_title(f"{label(algorithm)}\nslot {slot}, {int(at['speed'])} m/slot", fontsize=8)
+            ax.set_axis_off()
+    fig.suptitle("One battery cycle, slot 0 to the first return")
+    return save(fig, path)

@@ -12,7 +12,8 @@ figure and ``OUT/<name>.md``, a summary table):
   dueling only, uniform replay, no exploring starts, learning from the first step, the paper's
   settings), each under the entry's conditions, with learning curves (``fig6a_ablation.png``)
   and each one's paired per-seed difference to D3QL with its 95% interval and verdict;
-- ``policy`` (Fig. 6b): energy vs time slot of the trained D3QL-TL next to the exact optimum
+- ``policy`` (Fig. 6b): energy vs time slot of the trained D3QL-TL next to the exact optimum,
+  and a frame strip of each over its first battery cycle (``fig6b_cycle.png``)
   (also ``policy_trace.csv``);
 - ``t_b``, ``v_r``, ``p3``, ``E`` (Figs. 7-10): the sweeps, for the fixed speeds, the learners
   and the exact optimum;
@@ -180,6 +181,8 @@ def write_outputs(
         written.append(out / "policy_trace.csv")
         if len(trace):
             written.append(plots.plot_policy(trace, out / "fig6b_policy.png"))
+            strip = out / "fig6b_cycle.png"
+            written.append(plots.plot_cycle_strip(trace, UAVConfig.source(), strip))
             extra = "\n" + policy_table(trace)
     elif experiment in SWEEP_AXES and len(runs):
         figure = SWEEP_AXES[experiment][0].replace(". ", "").lower()
