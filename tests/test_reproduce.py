@@ -319,9 +319,8 @@ def test_the_model_figures_are_drawn_from_the_config(tmp_path):
 def test_the_cycle_strip_shows_each_policy_up_to_its_first_return(tmp_path, monkeypatch):
     import pandas as pd
 
-    from sb3_d3ql.experiments import plots
-
     import envs.rendering
+    from sb3_d3ql.experiments import plots
 
     shown = []
 
