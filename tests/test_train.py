@@ -72,6 +72,14 @@ def test_an_env_kwargs_override_is_merged_too(tmp_path):
     assert hyperparams["env_kwargs"] == {**entry, "random_start": False, "t_b": 30}
 
 
+def test_a_budget_override_keeps_the_entrys_other_budget_arguments(tmp_path):
+    budget = {"sb3_d3ql.common.callbacks.StopTrainingOnSlotBudget": {"max_slots": 10, "verbose": 1}}
+    manager = _manager(tmp_path, max_slots=500, hyperparams={"callback": [budget]})
+    hyperparams, _ = manager.read_hyperparameters()
+    (item,) = hyperparams["callback"]
+    assert next(iter(item.values())) == {"max_slots": 500, "verbose": 1}
+
+
 def test_a_budget_above_the_entrys_raises_n_timesteps_in_proportion(tmp_path):
     entry = zoo.entry("d3ql", ENV_ID)
     steps, budget = float(entry["n_timesteps"]), zoo.slot_budget(entry)

@@ -169,12 +169,14 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
                 )
             return
         self.slot_budget = self.max_slots
-        item = {SLOT_BUDGET: {"max_slots": self.max_slots}}
         index = _budget_index(callbacks)
         if index is None:
-            callbacks.append(item)
+            callbacks.append({SLOT_BUDGET: {"max_slots": self.max_slots}})
         else:
-            callbacks[index] = item
+            # Only the budget changes; the entry's other arguments of the callback stay.
+            given = callbacks[index]
+            kwargs = dict(next(iter(given.values())) or {}) if isinstance(given, dict) else {}
+            callbacks[index] = {SLOT_BUDGET: {**kwargs, "max_slots": self.max_slots}}
         hyperparams["callback"] = callbacks
         if not explicit_steps:
             steps = int(hyperparams["n_timesteps"])
