@@ -143,20 +143,40 @@ class StopTrainingOnSlotBudget(BaseCallback):
     and ``n_timesteps`` at least as many model steps as needed.
 
     :param max_slots: Budget in time slots, an integer >= 1.
+    :param progress: ``True`` makes the learner's training progress ``slots / max_slots``
+        instead of ``num_timesteps / total_timesteps`` (its exploration schedule, PER's beta
+        and learning-rate schedules then run over the slot budget, whatever the decisions
+        last); needs a learner with a ``progress_source`` attribute (``D3QL``).
     :param verbose: Verbosity level: 0 for no output, 1 to print when the budget stops training.
     """
 
-    def __init__(self, max_slots: int, verbose: int = 0) -> None:
+    def __init__(self, max_slots: int, progress: bool = False, verbose: int = 0) -> None:
         super().__init__(verbose)
         if isinstance(max_slots, bool) or not isinstance(max_slots, int) or max_slots < 1:
             raise ValueError(f"max_slots must be an integer >= 1, got {max_slots!r}")
         self.max_slots = max_slots
+        self.progress = bool(progress)
         self.slots = 0
+
+    def progress_remaining(self) -> float:
+        """``1 - slots / max_slots``, at least 0."""
+        return max(0.0, 1.0 - self.slots / self.max_slots)
 
     def _on_training_start(self) -> None:
         # learn(reset_num_timesteps=False) continues the count of the previous call.
         if self.model.num_timesteps == 0:
             self.slots = 0
+        if self.progress:
+            if not hasattr(self.model, "progress_source"):
+                raise ValueError(
+                    f"StopTrainingOnSlotBudget(progress=True) needs a learner with a "
+                    f"progress_source (D3QL), got {type(self.model).__name__}"
+                )
+            self.model.progress_source = self.progress_remaining
+
+    def _on_training_end(self) -> None:
+        if self.progress:
+            self.model.progress_source = None
 
     def _on_step(self) -> bool:
         self.slots += step_slots(self.locals.get("infos", ()))

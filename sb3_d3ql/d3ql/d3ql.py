@@ -83,7 +83,8 @@ class D3QL(DQN):
         sum(w D)`` (``delta = G - Q(s, a)``, ``w`` the importance weights or 1). Needs
         ``gamma < 1``. The estimate is ``average_reward`` (saved with the model, logged as
         ``train/average_reward``).
-    :param centering_step_size: step size of ``r_bar``, in ``(0, 1]``.
+    :param centering_step_size: step size of ``r_bar``, in ``[0, 1]``; ``0``: not learned,
+        ``average_reward`` is set from outside (a callback of :mod:`sb3_d3ql.common.reward_rate`).
     :param initial_average_reward: the first ``r_bar``.
     :param exploration_weights: relative probabilities of the actions when exploring (the
         ``learning_starts`` warm-up and epsilon-greedy draws); ``None`` is uniform, as in DQN.
@@ -164,10 +165,10 @@ class D3QL(DQN):
         if not (
             isinstance(centering_step_size, numbers.Real)
             and not isinstance(centering_step_size, bool)
-            and 0.0 < centering_step_size <= 1.0
+            and 0.0 <= centering_step_size <= 1.0
         ):
             raise ValueError(
-                f"centering_step_size must be a number in (0, 1], got {centering_step_size!r}"
+                f"centering_step_size must be a number in [0, 1], got {centering_step_size!r}"
             )
         if self.reward_centering and not gamma < 1.0:
             raise ValueError(f"reward_centering needs gamma < 1, got gamma={gamma!r}")
@@ -184,6 +185,10 @@ class D3QL(DQN):
         self.decision_format: dict[str, Any] | None = None
         self._deciding = False
         self._replay: Any = None
+        #: ``None``, or a callable giving the training progress remaining in ``[0, 1]`` that
+        #: replaces SB3's ``1 - num_timesteps / total_timesteps`` (exploration, PER's beta,
+        #: schedules): e.g. ``StopTrainingOnSlotBudget(progress=True)`` sets one in slots.
+        self.progress_source: Any = None
         self.exploration_weights = (
             None if exploration_weights is None else tuple(float(w) for w in exploration_weights)
         )
@@ -384,7 +389,7 @@ class D3QL(DQN):
                 self.replay_buffer.update_priorities(  # type: ignore[union-attr]
                     replay_data.indices, td_errors.cpu().numpy().reshape(-1)
                 )
-            if self.reward_centering:
+            if self.reward_centering and self.centering_step_size > 0:
                 w = th.ones_like(td_errors) if weights is None else weights
                 self.average_reward += self.centering_step_size * float(
                     (w * td_errors).sum() / (w * self._durations(replay_data)).sum()
@@ -444,8 +449,13 @@ class D3QL(DQN):
         finally:
             self._deciding = False
 
+    def _update_current_progress_remaining(self, num_timesteps: int, total_timesteps: int) -> None:
+        super()._update_current_progress_remaining(num_timesteps, total_timesteps)
+        if self.progress_source is not None:
+            self._current_progress_remaining = float(self.progress_source())
+
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_replay", "_deciding"]
+        return [*super()._excluded_save_params(), "_replay", "_deciding", "progress_source"]
 
     def learn(
         self: SelfD3QL,

@@ -103,7 +103,8 @@ def experiment_manager_class(
     :param hyperparams: overrides of the entry applied like rl-zoo3's ``-params`` (after the
         YAML), whose values may be Python objects (e.g. a ``callback`` list holding a
         ``TransferCallback``), which a command line cannot carry.
-    :param max_slots: the budget of the entry's ``StopTrainingOnSlotBudget`` (added if absent).
+    :param max_slots: the budget of the entry's ``StopTrainingOnSlotBudget`` (added if absent;
+        its ``progress`` is kept).
     :param progress: add a :class:`~sb3_d3ql.common.callbacks.SlotProgressBar`.
     """
     from rl_zoo3.exp_manager import ExperimentManager
@@ -123,8 +124,11 @@ def experiment_manager_class(
                 entry
             )
             if max_slots is not None:
-                callbacks = [c for c in callbacks if not isinstance(c, StopTrainingOnSlotBudget)]
-                callbacks.append(StopTrainingOnSlotBudget(max_slots))
+                budgets = [c for c in callbacks if isinstance(c, StopTrainingOnSlotBudget)]
+                callbacks = [c for c in callbacks if c not in budgets]
+                # The entry's progress option stays: only the budget changes.
+                progress_in_slots = any(c.progress for c in budgets)
+                callbacks.append(StopTrainingOnSlotBudget(max_slots, progress=progress_in_slots))
             if progress and not self.optimize_hyperparameters:
                 callbacks.append(SlotProgressBar())
             return processed, env_wrapper, callbacks, vec_env_wrapper

@@ -1,0 +1,281 @@
+"""Screen option sets of the D3QL zoo entry over UAV settings and seeds (robust-learner screen).
+
+Each run trains the shipped ``zoo_configs/d3ql.yml`` entry with an option set's overrides
+(:data:`OPTION_SETS`) at one setting (:data:`SETTINGS`: a scenario, or ``M_S`` with one sweep
+parameter changed, passed as config overrides merged into the entry's own ``env_kwargs``)
+through the one zoo runner (:class:`sb3_d3ql.experiments.zoo_run.ZooRun`, a fresh child process,
+one torch thread, ``--jobs`` at a time). Its final model is scored per slot with
+``envs.evaluate(model, config, n_slots=--eval-slots, seed=1000 + seed)`` from ``s = 0, e = E``,
+divided by the setting's exact optimum ``envs.solve(config).gain`` (the yardstick only: no
+option reads it).
+
+One row per run is appended to ``--csv`` as it finishes (``option, setting, seed, ratio,
+average_reward, exact_gain, training_slots, decisions, average_reward_used, voluntary_returns,
+forced_returns``); runs with a row are skipped, so an interrupted screen resumes. Prints the
+per-option, per-setting median and min ratio of the rows asked for.
+
+Run: ``python benchmarks/screen.py --options base smart --settings M_S M_T2 t_b=40 p3=0.1 v_r=4
+E=800 --seeds 0 1 --jobs 2``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import contextlib
+import csv
+import multiprocessing
+import os
+import statistics
+from pathlib import Path
+from typing import Any
+
+from envs import ENV_IDS, UAVConfig, solve
+from sb3_d3ql import zoo
+from sb3_d3ql.experiments.presets import sweep_config
+
+ENTRY_ENV_ID = "UAVDataCollection-v0"
+BUDGET = "sb3_d3ql.common.callbacks.StopTrainingOnSlotBudget"
+METRICS = "sb3_d3ql.common.callbacks.UAVMetricsCallback"
+GREEDY = "sb3_d3ql.common.reward_rate.GreedyRewardRate"
+FIXED = "sb3_d3ql.common.reward_rate.FixedPolicyRewardRate"
+WRAPPER = "envs.wrappers.DecisionWrapper"
+FIELDS = [
+    "option",
+    "setting",
+    "seed",
+    "ratio",
+    "average_reward",
+    "exact_gain",
+    "training_slots",
+    "decisions",
+    "average_reward_used",
+    "voluntary_returns",
+    "forced_returns",
+]
+#: The lowest-speed rollout of the fixed-policy rate (slots, outside the training budget: the
+#: option sets that use it train for this many slots less).
+ROLLOUT_SLOTS = 5_000
+
+
+def setting(name: str) -> tuple[str, dict[str, Any], UAVConfig]:
+    """``(zoo env id, config overrides, config)`` of a setting: ``M_S``, ``M_T1``, ``M_T2`` or
+    ``<sweep>=<value>`` (``M_S`` with one parameter changed, :func:`sweep_config`)."""
+    ids = {scenario: env_id for env_id, scenario in ENV_IDS.items()}
+    if name in ids:
+        return ids[name], {}, UAVConfig.scenario(name)
+    sweep, sep, value = name.partition("=")
+    if not sep:
+        raise ValueError(f"a setting is M_S, M_T1, M_T2 or SWEEP=VALUE, got {name!r}")
+    source, config = UAVConfig.source(), sweep_config(sweep, float(value))
+    overrides = {
+        k: getattr(config, k)
+        for k in config.__dataclass_fields__
+        if getattr(config, k) != getattr(source, k)
+    }
+    return ids["M_S"], overrides, config
+
+
+def _wrappers(entry: dict[str, Any], offset: float) -> list[Any]:
+    """The entry's ``env_wrapper`` list with the decision wrapper's ``reward_offset`` set."""
+    out = []
+    for item in entry["env_wrapper"]:
+        if isinstance(item, dict) and WRAPPER in item:
+            item = {WRAPPER: {**item[WRAPPER], "reward_offset": offset}}
+        out.append(item)
+    return out
+
+
+def _callbacks(entry: dict[str, Any], *extra: Any, progress: bool = False, less: int = 0):
+    """The entry's callbacks (its budget ``less`` slots, in slots of progress if ``progress``),
+    then ``extra``."""
+    out = []
+    for item in zoo.entry_callbacks(entry):
+        if isinstance(item, dict) and BUDGET in item:
+            kwargs = {**item[BUDGET], "max_slots": int(item[BUDGET]["max_slots"]) - less}
+            item = {BUDGET: {**kwargs, **({"progress": True} if progress else {})}}
+        out.append(item)
+    return [*out, *extra]
+
+
+def _centered(entry: dict[str, Any], rate: Any, progress: bool = False, less: int = 0) -> dict:
+    """Overrides that replace the wrapper's fixed offset by a callback's reward rate."""
+    return {
+        "env_wrapper": _wrappers(entry, 0.0),
+        "reward_centering": True,
+        "centering_step_size": 0.0,
+        "callback": _callbacks(entry, rate, progress=progress, less=less),
+    }
+
+
+def option_sets(entry: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """Option set name -> zoo overrides of ``entry`` (``{}``: the shipped entry)."""
+    smart = {GREEDY: {"horizon": 20_000}}
+    fixed = {FIXED: {"level": "lowest", "slots": ROLLOUT_SLOTS, "factor": 1.0}}
+    # 1.118 = 0.4086 / 0.3654: the shipped offset over the lowest speed's rate on M_S.
+    fixed_f = {FIXED: {"level": "lowest", "slots": ROLLOUT_SLOTS, "factor": 1.118}}
+    return {
+        "base": {},
+        "smart": _centered(entry, smart),
+        "smart_cum": _centered(entry, {GREEDY: {"horizon": None}}),
+        "fixed_low": _centered(entry, fixed, less=ROLLOUT_SLOTS),
+        "fixed_low_x1.118": _centered(entry, fixed_f, less=ROLLOUT_SLOTS),
+        "slotprog": {"callback": _callbacks(entry, progress=True)},
+        "smart_slotprog": _centered(entry, smart, progress=True),
+    }
+
+
+def make_run(out: Path, option: str, name: str, seed: int, overrides: dict[str, Any]) -> Any:
+    from sb3_d3ql.experiments.zoo_run import ZooRun
+
+    entry = zoo.entry("d3ql", ENTRY_ENV_ID)
+    env_id, config_overrides, _ = setting(name)
+    hyperparams = {
+        "env_kwargs": {**entry.get("env_kwargs", {}), **config_overrides},
+        **overrides,
+    }
+    return ZooRun(
+        algo="d3ql",
+        env_id=env_id,
+        seed=seed,
+        folder=out / option / name / f"seed{seed}",
+        hyperparams=hyperparams,
+        eval_slots=0,
+        save_replay_buffer=True,
+        progress=False,
+    )
+
+
+def execute(run: Any, config: UAVConfig, eval_slots: int) -> dict[str, Any]:
+    """Train ``run`` (a child process, one torch thread) and score its final model."""
+    import torch
+
+    import envs
+    from sb3_d3ql.experiments.zoo_run import load_model, train, training_slots
+
+    torch.set_num_threads(1)
+    with open(os.devnull, "w") as quiet, contextlib.redirect_stdout(quiet):
+        model = load_model(run.algo, train(run))
+    result = envs.evaluate(model, config, n_slots=eval_slots, seed=1000 + run.seed)
+    # The slots of every stored decision (the monitor files miss the idle slots that finish a
+    # replacement cut by the time limit, and the last episode's).
+    slots = training_slots(run.run_folder)
+    buffer_file = run.run_folder / "replay_buffer.pkl"
+    if buffer_file.is_file():
+        from stable_baselines3.common.save_util import load_from_pkl
+
+        buffer = load_from_pkl(buffer_file)
+        if not buffer.full:
+            slots = int(buffer.slots[: buffer.pos].sum())
+        buffer_file.unlink()
+    return {
+        "average_reward": result.average_reward,
+        "training_slots": slots,
+        "decisions": int(model.num_timesteps),
+        "average_reward_used": float(getattr(model, "average_reward", 0.0)),
+        "voluntary_returns": result.voluntary_returns,
+        "forced_returns": result.forced_returns,
+    }
+
+
+def read_rows(path: Path) -> list[dict[str, str]]:
+    if not path.is_file():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def append_row(path: Path, row: dict[str, Any]) -> None:
+    new = not path.is_file()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=FIELDS)
+        if new:
+            writer.writeheader()
+        writer.writerow(row)
+
+
+def summary(rows: list[dict[str, str]], options: list[str], settings: list[str], seeds) -> str:
+    """A Markdown table: option, per-setting median ratio (min) and the seeds."""
+    seeds = {str(s) for s in seeds}
+    lines = ["| option | " + " | ".join(settings) + " | all: median (min) | runs |"]
+    lines.append("|---" * (len(settings) + 3) + "|")
+    for option in options:
+        cells, every = [], []
+        for name in settings:
+            ratios = [
+                float(r["ratio"])
+                for r in rows
+                if r["option"] == option and r["setting"] == name and r["seed"] in seeds
+            ]
+            every += ratios
+            cells.append(f"{statistics.median(ratios):.3f} ({min(ratios):.3f})" if ratios else "-")
+        total = f"{statistics.median(every):.3f} ({min(every):.3f})" if every else "-"
+        lines.append(f"| {option} | " + " | ".join(cells) + f" | {total} | {len(every)} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--options", nargs="+", required=True)
+    parser.add_argument("--settings", nargs="+", required=True)
+    parser.add_argument("--seeds", nargs="+", type=int, required=True)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--eval-slots", type=int, default=50_000)
+    parser.add_argument("--csv", type=Path, default=Path("docs/results/screens/robust.csv"))
+    parser.add_argument("--out", type=Path, default=Path("runs/screen"))
+    parser.add_argument("--summary-only", action="store_true")
+    args = parser.parse_args()
+    zoo.register()
+    entry = zoo.entry("d3ql", ENTRY_ENV_ID)
+    sets = option_sets(entry)
+    unknown = sorted(set(args.options) - set(sets))
+    if unknown:
+        parser.error(f"unknown option sets {unknown}; known: {sorted(sets)}")
+    configs = {name: setting(name)[2] for name in args.settings}
+
+    done = {(r["option"], r["setting"], r["seed"]) for r in read_rows(args.csv)}
+    # Seed-major, then setting: every option set gets the same settings and seeds first.
+    todo = [
+        (option, name, seed)
+        for seed in args.seeds
+        for name in args.settings
+        for option in args.options
+        if (option, name, str(seed)) not in done
+    ]
+    if todo and not args.summary_only:
+        gains = {name: float(solve(config).gain) for name, config in configs.items()}
+        context = multiprocessing.get_context("spawn")
+        with concurrent.futures.ProcessPoolExecutor(
+            max_workers=args.jobs, mp_context=context, max_tasks_per_child=1
+        ) as pool:
+            futures = {
+                pool.submit(
+                    execute,
+                    make_run(args.out, option, name, seed, sets[option]),
+                    configs[name],
+                    args.eval_slots,
+                ): (option, name, seed)
+                for option, name, seed in todo
+            }
+            for future in concurrent.futures.as_completed(futures):
+                option, name, seed = futures[future]
+                try:
+                    record = future.result()
+                except Exception as error:  # one failed run does not stop the screen
+                    print(f"FAILED {option} {name} seed {seed}: {error!r}", flush=True)
+                    continue
+                row = {"option": option, "setting": name, "seed": seed, **record}
+                row["exact_gain"] = gains[name]
+                row["ratio"] = record["average_reward"] / gains[name]
+                append_row(args.csv, row)
+                print(
+                    f"{option} {name} seed {seed}: ratio {row['ratio']:.3f} "
+                    f"({row['training_slots']} slots, {row['decisions']} decisions)",
+                    flush=True,
+                )
+    print(summary(read_rows(args.csv), args.options, args.settings, args.seeds))
+
+
+if __name__ == "__main__":
+    main()

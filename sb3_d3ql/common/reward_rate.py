@@ -1,0 +1,180 @@
+"""Reward rates (reward per slot) measured in the setting itself, for the semi-MDP targets.
+
+D3QL with ``reward_centering=True`` subtracts ``average_reward`` per (discounted) slot from every
+sample's reward in its targets, ``G = R - rho D + gamma^k Q_target(s', a*)``. With
+``centering_step_size=0`` it does not learn ``rho`` itself: one of the callbacks here sets it.
+
+- :class:`GreedyRewardRate` (SMART, Das, Gosavi, Mahadevan and Marchalleck, 1999): ``rho`` is the
+  reward per slot of the greedy (non-exploratory) decisions of the training rollouts, a
+  cumulative ratio ``sum R / sum k`` or one with exponential forgetting over ``horizon`` slots;
+- :class:`FixedPolicyRewardRate`: ``rho`` measured once, before learning, from a rollout of one
+  of the setting's fixed-speed policies (:func:`envs.fixed_speed_policies`), times ``factor``.
+
+Neither reads the exact solver. :class:`RewardRate` is the estimator itself: a ratio of
+rewards to slots over a stream of decisions, so a decision of ``k`` slots weighs ``k`` times one
+of a slot.
+
+With rl-zoo3, in the entry: ``reward_centering: true``, ``centering_step_size: 0.0`` and
+``callback: [..., {sb3_d3ql.common.reward_rate.GreedyRewardRate: {horizon: 20000}}]``; the
+decision wrapper's ``reward_offset`` is then best 0 (a wrapper offset is taken into account:
+the rate is of the rewards the learner sees).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+
+class RewardRate:
+    """Reward per slot of a stream of decisions ``(reward, slots)``.
+
+    ``value = sum_i w_i R_i / sum_i w_i k_i`` with ``w_i = 1`` (``horizon=None``: the cumulative
+    ratio of SMART) or ``w_i = exp(-(slots after decision i) / horizon)`` (exponential
+    forgetting, so the rate follows a policy that changes). Before the first decision it is
+    ``initial``; after it the initial value plays no part.
+
+    :param horizon: forgetting time in slots (> 0), or ``None`` (no forgetting).
+    :param initial: the value before any decision.
+    """
+
+    def __init__(self, horizon: float | None = None, initial: float = 0.0) -> None:
+        if horizon is not None and not (
+            isinstance(horizon, (int, float)) and not isinstance(horizon, bool) and horizon > 0
+        ):
+            raise ValueError(f"horizon must be None or a number > 0 (slots), got {horizon!r}")
+        if not (isinstance(initial, (int, float)) and math.isfinite(initial)):
+            raise ValueError(f"initial must be a finite number, got {initial!r}")
+        self.horizon = None if horizon is None else float(horizon)
+        self.initial = float(initial)
+        self.reward_sum = 0.0
+        self.slot_sum = 0.0
+        #: Decisions seen.
+        self.count = 0
+
+    def update(self, reward: float, slots: int) -> float:
+        """Add one decision of ``slots`` slots (>= 1) and total reward ``reward``; the new rate."""
+        if slots < 1:
+            raise ValueError(f"a decision lasts >= 1 slot, got {slots!r}")
+        if self.horizon is not None:
+            decay = math.exp(-slots / self.horizon)
+            self.reward_sum *= decay
+            self.slot_sum *= decay
+        self.reward_sum += float(reward)
+        self.slot_sum += float(slots)
+        self.count += 1
+        return self.value
+
+    @property
+    def value(self) -> float:
+        return self.reward_sum / self.slot_sum if self.slot_sum > 0 else self.initial
+
+
+def _check_centering(model: Any) -> None:
+    if not getattr(model, "reward_centering", False) or getattr(
+        model, "centering_step_size", None
+    ) not in (0, 0.0):
+        raise ValueError(
+            "a reward-rate callback sets D3QL's average_reward: train with "
+            "reward_centering=True and centering_step_size=0 (no learned rate on top)"
+        )
+
+
+def _reward_offset(model: Any) -> float:
+    """The per-slot offset the env already takes from the rewards (a decision wrapper's)."""
+    decision_format = getattr(model, "decision_format", None) or {}
+    return float(decision_format.get("reward_offset") or 0.0)
+
+
+class GreedyRewardRate(BaseCallback):
+    """Set D3QL's ``average_reward`` to the reward per slot of its greedy training decisions.
+
+    After each rollout step, each env's decision counts if its action is the greedy one of the
+    Q-network at the observation it was taken in (an exploratory draw that happens to be greedy
+    counts too, as in SMART) and the learner is past ``learning_starts``. Its reward is
+    ``info["slot_reward_sum"]`` less the wrapper's offset per slot (else the step's reward) over
+    ``info["slots"]`` slots (else 1). The rate (:class:`RewardRate`) is logged as
+    ``train/average_reward`` and saved with the model.
+
+    :param horizon: forgetting time in slots, or ``None`` (cumulative).
+    :param initial: ``average_reward`` until the first greedy decision.
+    """
+
+    def __init__(self, horizon: float | None = 20_000, initial: float = 0.0, verbose: int = 0):
+        super().__init__(verbose)
+        self.rate = RewardRate(horizon, initial)
+
+    def _on_training_start(self) -> None:
+        _check_centering(self.model)
+        self._offset = _reward_offset(self.model)
+        if self.rate.count == 0:
+            self.model.average_reward = self.rate.value
+
+    def _on_step(self) -> bool:
+        model = self.model
+        if model.num_timesteps <= model.learning_starts:
+            return True  # the warm-up draws at random: no greedy decision yet
+        actions = np.asarray(self.locals["actions"]).reshape(-1)
+        greedy, _ = model.policy.predict(model._last_obs, deterministic=True)
+        greedy = np.asarray(greedy).reshape(-1)
+        infos = self.locals.get("infos", ())
+        rewards = np.asarray(self.locals["rewards"], dtype=np.float64).reshape(-1)
+        for i in np.flatnonzero(actions == greedy):
+            info = infos[i]
+            slots = int(info.get("slots", 1))
+            if "slot_reward_sum" in info:
+                reward = float(info["slot_reward_sum"]) - self._offset * slots
+            else:
+                reward = float(rewards[i])
+            self.rate.update(reward, slots)
+        model.average_reward = self.rate.value
+        self.logger.record("train/average_reward", model.average_reward)
+        return True
+
+
+class FixedPolicyRewardRate(BaseCallback):
+    """Set D3QL's ``average_reward`` once, before learning: ``factor`` times the reward per slot
+    of a fixed-speed policy of the training env's own scenario over a ``slots``-slot rollout
+    from ``s = 0, e = E`` (:func:`envs.evaluate`; the slots are extra env interaction, counted
+    in ``rollout_slots``, not in the training budget).
+
+    :param level: ``"lowest"``, ``"middle"`` or ``"highest"`` (:func:`envs.fixed_speed_policies`).
+    :param slots: rollout length (>= 1).
+    :param factor: multiplies the measured rate.
+    :param seed: seed of the rollout's packet arrivals.
+    """
+
+    def __init__(
+        self,
+        level: str = "lowest",
+        slots: int = 5_000,
+        factor: float = 1.0,
+        seed: int = 0,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        if level not in ("lowest", "middle", "highest"):
+            raise ValueError(f"level must be 'lowest', 'middle' or 'highest', got {level!r}")
+        if not isinstance(slots, int) or slots < 1:
+            raise ValueError(f"slots must be an integer >= 1, got {slots!r}")
+        self.level, self.slots, self.factor, self.seed = level, slots, float(factor), seed
+        self.rollout_slots = 0
+        self.measured: float | None = None
+
+    def _on_training_start(self) -> None:
+        from envs import evaluate, fixed_speed_policies
+
+        _check_centering(self.model)
+        if self.measured is None:
+            config = self.training_env.get_attr("config")[0]
+            policy = fixed_speed_policies(config)[self.level]
+            result = evaluate(policy, config, n_slots=self.slots, seed=self.seed)
+            self.measured = float(result.average_reward)
+            self.rollout_slots = self.slots
+        self.model.average_reward = self.factor * self.measured - _reward_offset(self.model)
+
+    def _on_step(self) -> bool:
+        return True
