@@ -82,7 +82,7 @@ def test_the_average_reward_is_saved_and_logged(tmp_path):
     [
         ({"reward_centering": 1}, "reward_centering must be True or False"),
         ({"reward_centering": True, "gamma": 1.0}, "reward_centering needs gamma < 1"),
-        ({"centering_step_size": 0.0}, r"centering_step_size must be a number in \(0, 1\]"),
+        ({"centering_step_size": -0.1}, r"centering_step_size must be a number in \[0, 1\]"),
         ({"initial_average_reward": float("nan")}, "initial_average_reward must be a finite"),
     ],
 )

@@ -1,0 +1,175 @@
+"""Reward rates from the setting itself (sb3_d3ql.common.reward_rate) and progress in slots."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from sb3_d3ql import D3QL, StopTrainingOnSlotBudget
+from sb3_d3ql.common.reward_rate import FixedPolicyRewardRate, GreedyRewardRate, RewardRate
+
+
+class DecisionCycle(gym.Env):
+    """Decisions of several slots: states 0, 1 in a cycle, one action; the decision from state
+    0 lasts 1 slot and earns 2, from state 1 it lasts 3 slots and earns 3. Per slot the gain is
+    5 / 4 = 1.25 (per decision 2.5; the mean of the decisions' rates, 1.5)."""
+
+    observation_space = gym.spaces.Box(0.0, 1.0, shape=(2,), dtype=np.float32)
+    action_space = gym.spaces.Discrete(1)
+    DECISIONS = ((2.0, 1), (3.0, 3))
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.s = 0
+        return self._obs(), {}
+
+    def step(self, action):
+        reward, slots = self.DECISIONS[self.s]
+        self.s = 1 - self.s
+        info = {"slots": slots, "slot_reward_sum": reward}
+        return self._obs(), reward, False, False, info
+
+    def _obs(self):
+        return np.eye(2, dtype=np.float32)[self.s]
+
+
+class TwoActions(DecisionCycle):
+    """One state, two actions: action 0 earns 2 in 1 slot (rate 2), action 1 earns 3 in 3 slots
+    (rate 1); both taken at random the rate of all decisions is 5 / 4."""
+
+    observation_space = gym.spaces.Box(0.0, 1.0, shape=(1,), dtype=np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+    def step(self, action):
+        reward, slots = self.DECISIONS[int(action)]
+        info = {"slots": slots, "slot_reward_sum": reward}
+        return self._obs(), reward, False, False, info
+
+    def _obs(self):
+        return np.ones(1, dtype=np.float32)
+
+
+def _model(env, **kwargs):
+    options = {
+        "gamma": 0.9,
+        "learning_starts": 20,
+        "batch_size": 16,
+        "train_freq": 1,
+        "target_update_interval": 50,
+        "policy_kwargs": {"net_arch": [16]},
+        "seed": 0,
+        "semi_mdp": True,
+        "reward_centering": True,
+        "centering_step_size": 0.0,
+    }
+    return D3QL("MlpPolicy", gym.wrappers.TimeLimit(env, 100), **{**options, **kwargs})
+
+
+def test_reward_rate_is_reward_over_slots_and_forgets_its_initial_value():
+    rates = [RewardRate(initial=initial) for initial in (-3.0, 0.0, 7.0)]
+    for rate in rates:
+        assert rate.value == rate.initial
+        for _ in range(10):
+            for reward, slots in DecisionCycle.DECISIONS:
+                rate.update(reward, slots)
+    assert [r.value for r in rates] == pytest.approx([1.25] * 3)
+    forgetting = RewardRate(horizon=4.0)
+    forgetting.update(10.0, 1)
+    forgetting.update(0.0, 4)  # weights exp(-4 / 4) = 1/e on the first decision
+    assert forgetting.value == pytest.approx(10 / np.e / (1 / np.e + 4))
+
+
+@pytest.mark.parametrize("horizon", [None, 500.0])
+def test_greedy_rate_converges_to_the_gain_per_slot_from_any_initial_value(horizon):
+    found = []
+    for initial in (-2.0, 0.0, 5.0):
+        model = _model(DecisionCycle())
+        model.learn(300, callback=GreedyRewardRate(horizon=horizon, initial=initial))
+        found.append(model.average_reward)
+    # The decisions' durations weigh them: not 2.5 (per decision) nor 1.5 (mean of rates).
+    assert found == pytest.approx([1.25] * 3, abs=0.02)
+
+
+def test_greedy_rate_counts_only_greedy_decisions():
+    # Always exploring, a frozen network: half the decisions take the greedy action.
+    model = _model(
+        TwoActions(), learning_rate=0.0, exploration_initial_eps=1.0, exploration_final_eps=1.0
+    )
+    model.learn(400, callback=GreedyRewardRate(horizon=None))
+    greedy, _ = model.policy.predict(np.ones((1, 1), dtype=np.float32), deterministic=True)
+    reward, slots = TwoActions.DECISIONS[int(greedy[0])]
+    assert model.average_reward == pytest.approx(reward / slots)
+
+
+def test_the_external_rate_is_used_in_the_targets_and_not_learned():
+    model = _model(DecisionCycle(), initial_average_reward=0.7)
+    model.learn(200)
+    assert model.average_reward == 0.7
+    data = model.replay_buffer.sample(8)
+    plain = _model(DecisionCycle(), reward_centering=False)
+    plain.policy.load_state_dict(model.policy.state_dict())
+    durations = (1 - data.discounts) / (1 - model.gamma)
+    difference = plain.compute_target_q_values(data) - model.compute_target_q_values(data)
+    np.testing.assert_allclose(difference.numpy(), 0.7 * durations.numpy(), rtol=1e-5)
+
+
+def test_rate_callbacks_need_an_external_rate():
+    model = _model(DecisionCycle(), centering_step_size=0.05)
+    with pytest.raises(ValueError, match="centering_step_size=0"):
+        model.learn(50, callback=GreedyRewardRate())
+    with pytest.raises(ValueError, match="reward_centering=True"):
+        _model(DecisionCycle(), reward_centering=False).learn(50, callback=GreedyRewardRate())
+
+
+def test_fixed_policy_rate_is_measured_on_the_training_scenario():
+    from envs import UAVConfig, evaluate, fixed_speed_policies
+    from envs.wrappers import make_decision_env
+
+    config = UAVConfig.source().replace(t_b=40)
+    env = make_decision_env(config, reward_offset=0.1)
+    model = D3QL(
+        "MlpPolicy",
+        env,
+        gamma=0.995,
+        learning_starts=10,
+        reward_centering=True,
+        centering_step_size=0.0,
+        seed=0,
+    )
+    callback = FixedPolicyRewardRate(slots=2_000, factor=1.5, seed=3)
+    model.learn(20, callback=callback)
+    lowest = evaluate(fixed_speed_policies(config)["lowest"], config, n_slots=2_000, seed=3)
+    # The wrapper already takes 0.1 per slot.
+    assert model.average_reward == pytest.approx(1.5 * lowest.average_reward - 0.1)
+    assert callback.rollout_slots == 2_000
+
+
+def test_progress_in_slots_anneals_exploration_and_beta_over_the_slot_budget():
+    def run(progress):
+        model = _model(
+            DecisionCycle(),
+            reward_centering=False,
+            prioritized_replay=True,
+            exploration_fraction=0.5,
+            exploration_final_eps=0.1,
+        )
+        # 400 slots are 200 decisions, a tenth of total_timesteps.
+        model.learn(2_000, callback=StopTrainingOnSlotBudget(400, progress=progress))
+        return model
+
+    slots, decisions = run(True), run(False)
+    assert slots._current_progress_remaining == pytest.approx(0.0, abs=0.01)
+    assert slots.exploration_rate == pytest.approx(0.1)
+    assert slots.replay_buffer.beta == pytest.approx(1.0, abs=0.01)
+    assert slots.progress_source is None  # dropped when training ends
+    assert decisions._current_progress_remaining == pytest.approx(0.9, abs=0.01)
+    assert decisions.exploration_rate > 0.5
+
+
+def test_progress_in_slots_needs_a_learner_with_a_progress_source():
+    from stable_baselines3 import DQN
+
+    model = DQN("MlpPolicy", gym.wrappers.TimeLimit(DecisionCycle(), 100), learning_starts=10)
+    with pytest.raises(ValueError, match="progress_source"):
+        model.learn(50, callback=StopTrainingOnSlotBudget(100, progress=True))
