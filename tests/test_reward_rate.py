@@ -173,3 +173,14 @@ def test_progress_in_slots_needs_a_learner_with_a_progress_source():
     model = DQN("MlpPolicy", gym.wrappers.TimeLimit(DecisionCycle(), 100), learning_starts=10)
     with pytest.raises(ValueError, match="progress_source"):
         model.learn(50, callback=StopTrainingOnSlotBudget(100, progress=True))
+
+
+def test_gradient_steps_per_slot_scale_the_updates_with_the_slots():
+    from sb3_d3ql.common.callbacks import GradientStepsPerSlot
+
+    model = _model(DecisionCycle(), reward_centering=False, learning_starts=20)
+    # 200 decisions after the warm-up alternate 1 and 3 slots: 400 slots, 200 updates.
+    model.learn(220, callback=GradientStepsPerSlot(0.5))
+    assert model._n_updates == pytest.approx(200, abs=2)
+    with pytest.raises(ValueError, match="per_slot"):
+        GradientStepsPerSlot(0)

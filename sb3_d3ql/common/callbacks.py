@@ -191,6 +191,38 @@ class StopTrainingOnSlotBudget(BaseCallback):
         return True
 
 
+class GradientStepsPerSlot(BaseCallback):
+    """Give an off-policy learner ``per_slot`` gradient steps per training slot collected.
+
+    An off-policy learner trains ``gradient_steps`` times per rollout of ``train_freq``
+    steps; on a decision-level env (:class:`envs.wrappers.DecisionWrapper`) a step is a
+    decision of ``info["slots"]`` slots, so with a fixed ``gradient_steps`` a setting of long
+    decisions (slow speeds, long replacements) gets fewer updates from the same slot budget.
+    This callback sets the learner's ``gradient_steps`` before each training phase to
+    ``per_slot`` times the slots of the rollout just collected (after ``learning_starts``),
+    carrying the fraction to the next one; e.g. 0.27 is the shipped 4 steps per decision at
+    ``M_S``'s 15 slots per decision.
+
+    :param per_slot: gradient steps per slot (> 0).
+    """
+
+    def __init__(self, per_slot: float, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if isinstance(per_slot, bool) or not isinstance(per_slot, (int, float)) or per_slot <= 0:
+            raise ValueError(f"per_slot must be a number > 0, got {per_slot!r}")
+        self.per_slot = float(per_slot)
+        self._owed = 0.0  # gradient steps earned and not yet taken (the fraction carried)
+
+    def _on_rollout_start(self) -> None:
+        self._owed -= int(self._owed)  # the previous rollout's whole steps were taken
+
+    def _on_step(self) -> bool:
+        if self.model.num_timesteps > self.model.learning_starts:
+            self._owed += self.per_slot * step_slots(self.locals.get("infos", ()))
+        self.model.gradient_steps = int(self._owed)
+        return True
+
+
 class SlotProgressBar(BaseCallback):
     """A progress bar of the training slots (tqdm), with the last greedy evaluation.
 
