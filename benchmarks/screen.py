@@ -40,6 +40,7 @@ METRICS = "sb3_d3ql.common.callbacks.UAVMetricsCallback"
 GREEDY = "sb3_d3ql.common.reward_rate.GreedyRewardRate"
 FIXED = "sb3_d3ql.common.reward_rate.FixedPolicyRewardRate"
 WRAPPER = "envs.wrappers.DecisionWrapper"
+GPS = "sb3_d3ql.common.callbacks.GradientStepsPerSlot"
 FIELDS = [
     "option",
     "setting",
@@ -98,19 +99,22 @@ def _callbacks(entry: dict[str, Any], *extra: Any, progress: bool = False, less:
     return [*out, *extra]
 
 
-def _centered(entry: dict[str, Any], rate: Any, progress: bool = False, less: int = 0) -> dict:
+def _centered(
+    entry: dict[str, Any], rate: Any, progress: bool = False, less: int = 0, extra: tuple = ()
+) -> dict:
     """Overrides that replace the wrapper's fixed offset by a callback's reward rate."""
     return {
         "env_wrapper": _wrappers(entry, 0.0),
         "reward_centering": True,
         "centering_step_size": 0.0,
-        "callback": _callbacks(entry, rate, progress=progress, less=less),
+        "callback": _callbacks(entry, rate, *extra, progress=progress, less=less),
     }
 
 
 def option_sets(entry: dict[str, Any]) -> dict[str, dict[str, Any]]:
     """Option set name -> zoo overrides of ``entry`` (``{}``: the shipped entry)."""
     smart = {GREEDY: {"horizon": 20_000}}
+    gps = {GPS: {"per_slot": 0.27}}
     fixed = {FIXED: {"level": "lowest", "slots": ROLLOUT_SLOTS, "factor": 1.0}}
     # 1.118 = 0.4086 / 0.3654: the shipped offset over the lowest speed's rate on M_S.
     fixed_f = {FIXED: {"level": "lowest", "slots": ROLLOUT_SLOTS, "factor": 1.118}}
@@ -122,6 +126,10 @@ def option_sets(entry: dict[str, Any]) -> dict[str, dict[str, Any]]:
         "fixed_low_x1.118": _centered(entry, fixed_f, less=ROLLOUT_SLOTS),
         "slotprog": {"callback": _callbacks(entry, progress=True)},
         "smart_slotprog": _centered(entry, smart, progress=True),
+        # 0.27 gradient steps per slot: the entry's 4 per decision at M_S's 15 slots a decision.
+        "gps": {"callback": _callbacks(entry, gps)},
+        "smart_gps": _centered(entry, smart, extra=(gps,)),
+        "smart_gps_slotprog": _centered(entry, smart, progress=True, extra=(gps,)),
     }
 
 
