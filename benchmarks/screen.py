@@ -1,7 +1,8 @@
 """Screen option sets of the D3QL zoo entry over UAV settings and seeds (robust-learner screen).
 
-Each run trains the shipped ``zoo_configs/d3ql.yml`` entry with an option set's overrides
-(:data:`OPTION_SETS`) at one setting (:data:`SETTINGS`: a scenario, or ``M_S`` with one sweep
+Each run trains the ``zoo_configs/d3ql.yml`` entry with an option set's overrides
+(:func:`option_sets`, each stated against the original entry, :data:`ORIGINAL`, so ``base`` is
+that entry whatever the shipped one is) at one setting (:data:`SETTINGS`: a scenario, or ``M_S`` with one sweep
 parameter changed, passed as config overrides merged into the entry's own ``env_kwargs``)
 through the one zoo runner (:class:`sb3_d3ql.experiments.zoo_run.ZooRun`, a fresh child process,
 one torch thread, ``--jobs`` at a time). Its final model is scored per slot with
@@ -77,21 +78,36 @@ def setting(name: str) -> tuple[str, dict[str, Any], UAVConfig]:
     return ids["M_S"], overrides, config
 
 
-def _wrappers(entry: dict[str, Any], offset: float) -> list[Any]:
-    """The entry's ``env_wrapper`` list with the decision wrapper's ``reward_offset`` set."""
+#: The parts of the original entry (commit 95da30f, ``reward_offset`` 0.4086, 4 gradient steps
+#: per decision, progress in decisions) that the option sets change: ``base`` restores them, so
+#: every option set means the same runs whatever the shipped entry is.
+ORIGINAL = {
+    "env_wrapper": [
+        {WRAPPER: {"segment": 15, "reward_offset": 0.4086}},
+        "sb3_d3ql.zoo.PerSlotEpisodeStatistics",
+    ],
+    "reward_centering": False,
+    "centering_step_size": 0.05,
+    "gradient_steps": 4,
+    "callback": [METRICS, {BUDGET: {"max_slots": 150_000}}],
+}
+
+
+def _wrappers(offset: float) -> list[Any]:
+    """The original ``env_wrapper`` list with the decision wrapper's ``reward_offset`` set."""
     out = []
-    for item in entry["env_wrapper"]:
+    for item in ORIGINAL["env_wrapper"]:
         if isinstance(item, dict) and WRAPPER in item:
             item = {WRAPPER: {**item[WRAPPER], "reward_offset": offset}}
         out.append(item)
     return out
 
 
-def _callbacks(entry: dict[str, Any], *extra: Any, progress: bool = False, less: int = 0):
-    """The entry's callbacks (its budget ``less`` slots, in slots of progress if ``progress``),
-    then ``extra``."""
+def _callbacks(*extra: Any, progress: bool = False, less: int = 0) -> list[Any]:
+    """The original callbacks (the budget ``less`` slots, in slots of progress if
+    ``progress``), then ``extra``."""
     out = []
-    for item in zoo.entry_callbacks(entry):
+    for item in ORIGINAL["callback"]:
         if isinstance(item, dict) and BUDGET in item:
             kwargs = {**item[BUDGET], "max_slots": int(item[BUDGET]["max_slots"]) - less}
             item = {BUDGET: {**kwargs, **({"progress": True} if progress else {})}}
@@ -99,37 +115,36 @@ def _callbacks(entry: dict[str, Any], *extra: Any, progress: bool = False, less:
     return [*out, *extra]
 
 
-def _centered(
-    entry: dict[str, Any], rate: Any, progress: bool = False, less: int = 0, extra: tuple = ()
-) -> dict:
+def _centered(rate: Any, progress: bool = False, less: int = 0, extra: tuple = ()) -> dict:
     """Overrides that replace the wrapper's fixed offset by a callback's reward rate."""
     return {
-        "env_wrapper": _wrappers(entry, 0.0),
+        **ORIGINAL,
+        "env_wrapper": _wrappers(0.0),
         "reward_centering": True,
         "centering_step_size": 0.0,
-        "callback": _callbacks(entry, rate, *extra, progress=progress, less=less),
+        "callback": _callbacks(rate, *extra, progress=progress, less=less),
     }
 
 
-def option_sets(entry: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    """Option set name -> zoo overrides of ``entry`` (``{}``: the shipped entry)."""
+def option_sets() -> dict[str, dict[str, Any]]:
+    """Option set name -> zoo overrides of the entry (``base``: the original entry)."""
     smart = {GREEDY: {"horizon": 20_000}}
+    # 0.27 gradient steps per slot: the original 4 per decision at M_S's 15 slots a decision.
     gps = {GPS: {"per_slot": 0.27}}
     fixed = {FIXED: {"level": "lowest", "slots": ROLLOUT_SLOTS, "factor": 1.0}}
-    # 1.118 = 0.4086 / 0.3654: the shipped offset over the lowest speed's rate on M_S.
+    # 1.118 = 0.4086 / 0.3654: the original offset over the lowest speed's rate on M_S.
     fixed_f = {FIXED: {"level": "lowest", "slots": ROLLOUT_SLOTS, "factor": 1.118}}
     return {
-        "base": {},
-        "smart": _centered(entry, smart),
-        "smart_cum": _centered(entry, {GREEDY: {"horizon": None}}),
-        "fixed_low": _centered(entry, fixed, less=ROLLOUT_SLOTS),
-        "fixed_low_x1.118": _centered(entry, fixed_f, less=ROLLOUT_SLOTS),
-        "slotprog": {"callback": _callbacks(entry, progress=True)},
-        "smart_slotprog": _centered(entry, smart, progress=True),
-        # 0.27 gradient steps per slot: the entry's 4 per decision at M_S's 15 slots a decision.
-        "gps": {"callback": _callbacks(entry, gps)},
-        "smart_gps": _centered(entry, smart, extra=(gps,)),
-        "smart_gps_slotprog": _centered(entry, smart, progress=True, extra=(gps,)),
+        "base": dict(ORIGINAL),
+        "smart": _centered(smart),
+        "smart_cum": _centered({GREEDY: {"horizon": None}}),
+        "fixed_low": _centered(fixed, less=ROLLOUT_SLOTS),
+        "fixed_low_x1.118": _centered(fixed_f, less=ROLLOUT_SLOTS),
+        "slotprog": {**ORIGINAL, "callback": _callbacks(progress=True)},
+        "smart_slotprog": _centered(smart, progress=True),
+        "gps": {**ORIGINAL, "callback": _callbacks(gps)},
+        "smart_gps": _centered(smart, extra=(gps,)),
+        "smart_gps_slotprog": _centered(smart, progress=True, extra=(gps,)),
     }
 
 
@@ -235,8 +250,7 @@ def main() -> None:
     parser.add_argument("--summary-only", action="store_true")
     args = parser.parse_args()
     zoo.register()
-    entry = zoo.entry("d3ql", ENTRY_ENV_ID)
-    sets = option_sets(entry)
+    sets = option_sets()
     unknown = sorted(set(args.options) - set(sets))
     if unknown:
         parser.error(f"unknown option sets {unknown}; known: {sorted(sets)}")
