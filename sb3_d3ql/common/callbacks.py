@@ -143,20 +143,40 @@ class StopTrainingOnSlotBudget(BaseCallback):
     and ``n_timesteps`` at least as many model steps as needed.
 
     :param max_slots: Budget in time slots, an integer >= 1.
+    :param progress: ``True`` makes the learner's training progress ``slots / max_slots``
+        instead of ``num_timesteps / total_timesteps`` (its exploration schedule, PER's beta
+        and learning-rate schedules then run over the slot budget, whatever the decisions
+        last); needs a learner with a ``progress_source`` attribute (``D3QL``).
     :param verbose: Verbosity level: 0 for no output, 1 to print when the budget stops training.
     """
 
-    def __init__(self, max_slots: int, verbose: int = 0) -> None:
+    def __init__(self, max_slots: int, progress: bool = False, verbose: int = 0) -> None:
         super().__init__(verbose)
         if isinstance(max_slots, bool) or not isinstance(max_slots, int) or max_slots < 1:
             raise ValueError(f"max_slots must be an integer >= 1, got {max_slots!r}")
         self.max_slots = max_slots
+        self.progress = bool(progress)
         self.slots = 0
+
+    def progress_remaining(self) -> float:
+        """``1 - slots / max_slots``, at least 0."""
+        return max(0.0, 1.0 - self.slots / self.max_slots)
 
     def _on_training_start(self) -> None:
         # learn(reset_num_timesteps=False) continues the count of the previous call.
         if self.model.num_timesteps == 0:
             self.slots = 0
+        if self.progress:
+            if not hasattr(self.model, "progress_source"):
+                raise ValueError(
+                    f"StopTrainingOnSlotBudget(progress=True) needs a learner with a "
+                    f"progress_source (D3QL), got {type(self.model).__name__}"
+                )
+            self.model.progress_source = self.progress_remaining
+
+    def _on_training_end(self) -> None:
+        if self.progress:
+            self.model.progress_source = None
 
     def _on_step(self) -> bool:
         self.slots += step_slots(self.locals.get("infos", ()))
@@ -168,6 +188,38 @@ class StopTrainingOnSlotBudget(BaseCallback):
                     f"{self.max_slots} after {self.model.num_timesteps} model steps"
                 )
             return False
+        return True
+
+
+class GradientStepsPerSlot(BaseCallback):
+    """Give an off-policy learner ``per_slot`` gradient steps per training slot collected.
+
+    An off-policy learner trains ``gradient_steps`` times per rollout of ``train_freq``
+    steps; on a decision-level env (:class:`envs.wrappers.DecisionWrapper`) a step is a
+    decision of ``info["slots"]`` slots, so with a fixed ``gradient_steps`` a setting of long
+    decisions (slow speeds, long replacements) gets fewer updates from the same slot budget.
+    This callback sets the learner's ``gradient_steps`` before each training phase to
+    ``per_slot`` times the slots of the rollout just collected (after ``learning_starts``),
+    carrying the fraction to the next one; e.g. 0.27 is the shipped 4 steps per decision at
+    ``M_S``'s 15 slots per decision.
+
+    :param per_slot: gradient steps per slot (> 0).
+    """
+
+    def __init__(self, per_slot: float, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if isinstance(per_slot, bool) or not isinstance(per_slot, (int, float)) or per_slot <= 0:
+            raise ValueError(f"per_slot must be a number > 0, got {per_slot!r}")
+        self.per_slot = float(per_slot)
+        self._owed = 0.0  # gradient steps earned and not yet taken (the fraction carried)
+
+    def _on_rollout_start(self) -> None:
+        self._owed -= int(self._owed)  # the previous rollout's whole steps were taken
+
+    def _on_step(self) -> bool:
+        if self.model.num_timesteps > self.model.learning_starts:
+            self._owed += self.per_slot * step_slots(self.locals.get("infos", ()))
+        self.model.gradient_steps = int(self._owed)
         return True
 
 

@@ -120,7 +120,8 @@ class D3QL(DQN):
         continuing task any constant offset leaves the optimal policy unchanged; with
         terminations it is a cost per slot. Needs ``gamma < 1``. The estimate is
         ``average_reward`` (saved with the model, logged as ``train/average_reward``).
-    :param centering_step_size: step size of ``r_bar``, in ``(0, 1]``.
+    :param centering_step_size: step size of ``r_bar``, in ``[0, 1]``; ``0``: not learned,
+        ``average_reward`` is set from outside (a callback of :mod:`sb3_d3ql.common.reward_rate`).
     :param initial_average_reward: the first ``r_bar``.
     :param exploration_weights: relative probabilities of the actions when exploring (the
         ``learning_starts`` warm-up and epsilon-greedy draws); ``None`` is uniform, as in DQN.
@@ -201,10 +202,10 @@ class D3QL(DQN):
         if not (
             isinstance(centering_step_size, numbers.Real)
             and not isinstance(centering_step_size, bool)
-            and 0.0 < centering_step_size <= 1.0
+            and 0.0 <= centering_step_size <= 1.0
         ):
             raise ValueError(
-                f"centering_step_size must be a number in (0, 1], got {centering_step_size!r}"
+                f"centering_step_size must be a number in [0, 1], got {centering_step_size!r}"
             )
         if self.reward_centering and not gamma < 1.0:
             raise ValueError(f"reward_centering needs gamma < 1, got gamma={gamma!r}")
@@ -222,6 +223,10 @@ class D3QL(DQN):
         self._deciding = False
         self._replay: Any = None
         self._warned: set[str] = set()
+        #: ``None``, or a callable giving the training progress remaining in ``[0, 1]`` that
+        #: replaces SB3's ``1 - num_timesteps / total_timesteps`` (exploration, PER's beta,
+        #: schedules): e.g. ``StopTrainingOnSlotBudget(progress=True)`` sets one in slots.
+        self.progress_source: Any = None
         self.exploration_weights = (
             None if exploration_weights is None else tuple(float(w) for w in exploration_weights)
         )
@@ -435,7 +440,7 @@ class D3QL(DQN):
                 self.replay_buffer.update_priorities(  # type: ignore[union-attr]
                     replay_data.indices, td_errors.cpu().numpy().reshape(-1)
                 )
-            if self.reward_centering:
+            if self.reward_centering and self.centering_step_size > 0:
                 # The batch's reward per discounted slot (importance-weighted): r_bar tracks
                 # the reward rate of the replayed experience, whatever the Q-values.
                 w = th.ones_like(td_errors) if weights is None else weights
@@ -566,8 +571,19 @@ class D3QL(DQN):
         finally:
             self._deciding = False
 
+    def _update_current_progress_remaining(self, num_timesteps: int, total_timesteps: int) -> None:
+        super()._update_current_progress_remaining(num_timesteps, total_timesteps)
+        if self.progress_source is not None:
+            self._current_progress_remaining = float(self.progress_source())
+
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_replay", "_deciding", "_warned"]
+        return [
+            *super()._excluded_save_params(),
+            "_replay",
+            "_deciding",
+            "_warned",
+            "progress_source",
+        ]
 
     @classmethod
     def load(  # type: ignore[override]
