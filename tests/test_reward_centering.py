@@ -31,32 +31,22 @@ class Cycle(gym.Env):
         return np.eye(4, dtype=np.float32)[self.s]
 
 
-class DecisionCycle(gym.Env):
+class DecisionCycle(Cycle):
     """States 0..3 in a cycle, one action, as decisions of several slots: decision ``i`` lasts
     ``SLOTS[i]`` slots (``info["slots"]``) of reward ``RATES[i]`` each, the reward returned
     being their sum discounted by ``GAMMA`` within the decision (as ``DecisionWrapper``'s).
     The gain, reward per slot, is ``sum(RATES * SLOTS) / sum(SLOTS)`` = 0.7."""
 
-    observation_space = gym.spaces.Box(0.0, 1.0, shape=(4,), dtype=np.float32)
-    action_space = gym.spaces.Discrete(1)
     SLOTS = (1, 3, 2, 4)
     RATES = (1.0, 0.0, 2.0, 0.5)
     GAMMA = 0.9
     GAIN = float(np.dot(RATES, SLOTS) / np.sum(SLOTS))
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.s = 0
-        return self._obs(), {}
 
     def step(self, action):
         slots = self.SLOTS[self.s]
         reward = self.RATES[self.s] * sum(self.GAMMA**j for j in range(slots))
         self.s = (self.s + 1) % 4
         return self._obs(), reward, False, False, {"slots": slots}
-
-    def _obs(self):
-        return np.eye(4, dtype=np.float32)[self.s]
 
 
 def _decision_model(**kwargs):
