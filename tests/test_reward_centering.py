@@ -49,35 +49,26 @@ class DecisionCycle(Cycle):
         return self._obs(), reward, False, False, {"slots": slots}
 
 
+#: The learner of both cycles (the decision cycle's gamma is its own).
+SETTINGS = dict(
+    gamma=0.9,
+    learning_starts=100,
+    batch_size=64,
+    train_freq=1,
+    target_update_interval=50,
+    learning_rate=1e-3,
+    policy_kwargs={"net_arch": [32]},
+    seed=0,
+)
+
+
 def _decision_model(**kwargs):
-    settings = dict(
-        gamma=DecisionCycle.GAMMA,
-        semi_mdp=True,
-        learning_starts=100,
-        batch_size=64,
-        train_freq=1,
-        target_update_interval=50,
-        learning_rate=1e-3,
-        policy_kwargs={"net_arch": [32]},
-        seed=0,
-    )
+    settings = {**SETTINGS, "gamma": DecisionCycle.GAMMA, "semi_mdp": True}
     return D3QL("MlpPolicy", gym.wrappers.TimeLimit(DecisionCycle(), 200), **{**settings, **kwargs})
 
 
 def _model(**kwargs):
-    return D3QL(
-        "MlpPolicy",
-        gym.wrappers.TimeLimit(Cycle(), 200),
-        gamma=0.9,
-        learning_starts=100,
-        batch_size=64,
-        train_freq=1,
-        target_update_interval=50,
-        learning_rate=1e-3,
-        policy_kwargs={"net_arch": [32]},
-        seed=0,
-        **kwargs,
-    )
+    return D3QL("MlpPolicy", gym.wrappers.TimeLimit(Cycle(), 200), **{**SETTINGS, **kwargs})
 
 
 def test_the_learned_average_reward_converges_to_the_gain_of_the_policy():

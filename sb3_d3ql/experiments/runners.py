@@ -297,14 +297,15 @@ def train(training: Training) -> tuple[Path, float]:
     A folder left by an interrupted training is started afresh; a training whose
     ``n_timesteps`` ended before its slot budget leaves no model (the error is raised).
     """
-    from sb3_d3ql.zoo.train import BudgetNotMetError, train_timed
+    from sb3_d3ql.zoo.train import BudgetNotMetError, train_model
 
     seconds_path = training.run_folder / "train_seconds.txt"
     if not training.model_path.is_file():
         if training.run_folder.exists():
             shutil.rmtree(training.run_folder)
+        started = time.perf_counter()
         try:
-            _, seconds = train_timed(
+            train_model(
                 algo=training.algo,
                 env_id=ZOO_ENV_ID,
                 seed=training.seed,
@@ -319,6 +320,7 @@ def train(training: Training) -> tuple[Path, float]:
         except BudgetNotMetError:
             shutil.rmtree(training.run_folder, ignore_errors=True)
             raise
+        seconds = time.perf_counter() - started
         atomic_write_text(seconds_path, f"{seconds!r}\n")
     try:
         seconds = float(seconds_path.read_text())

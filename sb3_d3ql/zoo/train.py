@@ -45,7 +45,6 @@ import argparse
 import math
 import os
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -120,8 +119,6 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
             raise ValueError(f"max_slots must be an integer >= 1, got {max_slots!r}")
         self.max_slots = max_slots
         self.progress = progress
-        #: The slot budget of the run (``None``: its budget is ``n_timesteps`` model steps).
-        self.slot_budget: int | None = None
 
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
         # rl-zoo3 replaces the entry's env_kwargs by an override's (-params, Python) and then by
@@ -156,19 +153,16 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
         entry_budget = _budget_of(callbacks)
         explicit_steps = self.n_timesteps > 0 or "n_timesteps" in (self.custom_hyperparams or {})
         if self.max_slots is None:
-            self.slot_budget = entry_budget
             index = _budget_index(callbacks)
             if index is not None and self.n_timesteps > 0 and not self.optimize_hyperparameters:
                 # -n alone: the budget asked for is n model steps, not the entry's slots.
                 del callbacks[index]
                 hyperparams["callback"] = callbacks
-                self.slot_budget = None
                 print(
                     f"Budget: n_timesteps={self.n_timesteps} model steps (-n); the entry's slot "
                     f"budget of {entry_budget} slots is not applied (--max-slots N sets one)"
                 )
             return
-        self.slot_budget = self.max_slots
         index = _budget_index(callbacks)
         if index is None:
             callbacks.append({SLOT_BUDGET: {"max_slots": self.max_slots}})
@@ -319,13 +313,6 @@ def train_model(
     manager.learn(model)
     manager.save_trained_model(model)
     return Path(manager.save_path) / f"{env_id}.zip"
-
-
-def train_timed(**kwargs: Any) -> tuple[Path, float]:
-    """:func:`train_model` and its wall time in seconds."""
-    started = time.perf_counter()
-    path = train_model(**kwargs)
-    return path, time.perf_counter() - started
 
 
 # ---------------------------------------------------------------------- the command line
