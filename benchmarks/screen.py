@@ -135,7 +135,7 @@ def option_sets() -> dict[str, dict[str, Any]]:
     fixed = {FIXED: {"level": "lowest", "slots": ROLLOUT_SLOTS, "factor": 1.0}}
     # 1.118 = 0.4086 / 0.3654: the original offset over the lowest speed's rate on M_S.
     fixed_f = {FIXED: {"level": "lowest", "slots": ROLLOUT_SLOTS, "factor": 1.118}}
-    return {
+    sets = {
         "base": dict(ORIGINAL),
         "smart": _centered(smart),
         "smart_cum": _centered({GREEDY: {"horizon": None}}),
@@ -147,6 +147,14 @@ def option_sets() -> dict[str, dict[str, Any]]:
         "smart_gps": _centered(smart, extra=(gps,)),
         "smart_gps_slotprog": _centered(smart, progress=True, extra=(gps,)),
     }
+    # A longer discount horizon: per-slot gamma 0.998 and 0.999 (the original 0.995), whose
+    # discounted optima are within 0.002 of the average-reward optimum at every screen setting.
+    for gamma in ("0.998", "0.999"):
+        sets[f"smart_gps_slotprog_g{gamma[2:]}"] = {
+            **sets["smart_gps_slotprog"],
+            "gamma": float(gamma),
+        }
+    return sets
 
 
 def make_run(out: Path, option: str, name: str, seed: int, overrides: dict[str, Any]) -> dict:
