@@ -154,6 +154,11 @@ def option_sets() -> dict[str, dict[str, Any]]:
             **sets["smart_gps_slotprog"],
             "gamma": float(gamma),
         }
+    # More exploration after the schedule: a final epsilon of 0.1 (the original 0.0205), or the
+    # schedule over 30% of the slot budget (the original 11.3%).
+    g998 = sets["smart_gps_slotprog_g998"]
+    sets["smart_gps_slotprog_g998_eps10"] = {**g998, "exploration_final_eps": 0.1}
+    sets["smart_gps_slotprog_g998_frac30"] = {**g998, "exploration_fraction": 0.3}
     return sets
 
 
