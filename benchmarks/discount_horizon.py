@@ -7,9 +7,9 @@ changed) and each ``gamma``, ``envs.solve(config, "discounted", gamma=gamma).pol
 over ``envs.solve(config).gain``. One row per (setting, gamma) in ``--out``/discount_horizon.csv
 and a Markdown table in discount_horizon.md.
 
-Run: ``python benchmarks/discount_horizon.py --settings M_S M_T1 M_T2 t_b=40 p3=0.1 p3=0.25
-v_r=3 E=200 E=800 --gammas 0.99 0.995 0.998 0.999 --out docs/results`` (exact solves, about
-7 CPU-minutes for these 9 settings).
+Run: ``python benchmarks/discount_horizon.py --settings M_S M_T1 M_T2 t_b=30 t_b=40 p3=0.1
+p3=0.25 v_r=3 v_r=4 E=200 E=550 E=800 --gammas 0.99 0.995 0.998 0.999 --out docs/results``
+(exact solves, one core, about 10 minutes for these 12 settings).
 """
 
 from __future__ import annotations
@@ -22,6 +22,12 @@ from envs import UAVConfig, solve
 from sb3_d3ql.experiments.presets import sweep_config
 
 FIELDS = ["setting", "gamma", "ratio", "policy_gain", "exact_gain"]
+HEADER = (
+    "## The exact gamma-discounted optimum over the average-reward optimum\n\n"
+    'Each cell: `envs.solve(config, "discounted", gamma=gamma).policy_gain()` over '
+    "`envs.solve(config).gain` (`benchmarks/discount_horizon.py`; rows in "
+    "`discount_horizon.csv`).\n\n"
+)
 
 
 def setting_config(name: str) -> UAVConfig:
@@ -85,7 +91,7 @@ def main() -> None:
         writer.writeheader()
         writer.writerows(records)
     text = table(records)
-    (args.out / "discount_horizon.md").write_text(text + "\n")
+    (args.out / "discount_horizon.md").write_text(HEADER + text + "\n")
     print(text)
 
 

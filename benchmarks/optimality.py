@@ -20,7 +20,8 @@ and the table gives each wall time as a ratio to it. Every run's row goes to
 and seed).
 
 Run: ``python benchmarks/optimality.py --seeds 0 1 2 3 4 [--algos d3ql d3ql_tl dqn qrdqn]
-[--max-slots 150000] [--n-jobs 2] [--out runs/optimality] [--params KEY:VALUE ...]``.
+[--max-slots 150000] [--source-slots 150000] [--n-jobs 2] [--out runs/optimality]
+[--params KEY:VALUE ...]``.
 Reruns reuse the models in ``<out>/models`` (their wall time is that of the training that made
 them).
 """
@@ -82,7 +83,7 @@ def make_spec(args: argparse.Namespace, algo: str, seed: int) -> RunSpec:
         hyperparameters=tuple(sorted(args.params.items())) if d3ql else (),
         scenario=args.scenario,
         n_experiences=args.n_experiences if tl and args.transfer_mode != "policy" else 0,
-        source_budget=(args.max_slots or learner_budget("d3ql")) if tl else 0,
+        source_budget=(args.source_slots or args.max_slots or learner_budget("d3ql")) if tl else 0,
     )
 
 
@@ -110,13 +111,18 @@ def measure(algo: str, record: dict[str, Any], optimum: float) -> dict[str, Any]
 
 def write_rows(path: Path, rows: list[dict]) -> None:
     """Merge ``rows`` into the CSV at ``path``: a row replaces the earlier row of its
-    (algorithm, seed), rows of other runs stay (an invocation for one seed keeps the others').
-    Written atomically (``atomic_write_text``): a crash never leaves half a file."""
-    merged: dict[tuple[str, str], dict] = {}
+    (setting, algorithm, seed), rows of other runs stay (an invocation for one seed or one
+    scenario keeps the others'). Written atomically (``atomic_write_text``): a crash never
+    leaves half a file."""
+
+    def key(row: dict) -> tuple[str, str, str]:
+        return str(row.get("setting", "")), str(row["algo"]), str(row["seed"])
+
+    merged: dict[tuple[str, str, str], dict] = {}
     if path.is_file():
         with open(path, newline="") as f:
-            merged = {(r["algo"], r["seed"]): r for r in csv.DictReader(f)}
-    merged.update({(r["algo"], str(r["seed"])): r for r in rows})
+            merged = {key(r): r for r in csv.DictReader(f)}
+    merged.update({key(r): r for r in rows})
     fields = list(rows[0]) + [k for r in merged.values() for k in r if k not in rows[0]]
     text = io.StringIO(newline="")
     writer = csv.DictWriter(text, fieldnames=list(dict.fromkeys(fields)), restval="")
@@ -152,6 +158,11 @@ def main() -> None:
         help="overrides of the D3QL and D3QL-TL entry, values as YAML (e.g. gamma:0.995)",
     )  # fmt: skip
     parser.add_argument(
+        "--source-slots", type=int, default=None,
+        help="training slots of a transfer's source D3QL run (default: --max-slots, else the "
+        "entry's)",
+    )  # fmt: skip
+    parser.add_argument(
         "--no-reference", dest="reference", action="store_false",
         help="skip the SB3 DQN reference run (the wall-time baseline)",
     )  # fmt: skip
@@ -162,6 +173,8 @@ def main() -> None:
         args.params = parse_params(args.params)
     except ValueError as error:
         parser.error(str(error))
+    if args.source_slots is not None and args.source_slots < 1:
+        parser.error(f"--source-slots must be >= 1, got {args.source_slots}")
     for name in ("eval_slots", "curve_points", "curve_eval_slots", "budget_dqn"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")

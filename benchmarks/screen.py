@@ -147,8 +147,8 @@ def option_sets() -> dict[str, dict[str, Any]]:
         "smart_gps": _centered(smart, extra=(gps,)),
         "smart_gps_slotprog": _centered(smart, progress=True, extra=(gps,)),
     }
-    # A longer discount horizon: per-slot gamma 0.998 and 0.999 (the original 0.995), whose
-    # discounted optima are within 0.002 of the average-reward optimum at every screen setting.
+    # A longer discount horizon: per-slot gamma 0.998 and 0.999 (the original 0.995; the exact
+    # discounted optima per setting: benchmarks/discount_horizon.py).
     for gamma in ("0.998", "0.999"):
         sets[f"smart_gps_slotprog_g{gamma[2:]}"] = {
             **sets["smart_gps_slotprog"],
@@ -248,6 +248,20 @@ def summary(rows: list[dict[str, str]], options: list[str], settings: list[str],
     return "\n".join(lines)
 
 
+def per_seed(rows: list[dict[str, str]], options: list[str], settings: list[str], seeds) -> str:
+    """A Markdown table: one row per option set and seed, the ratio at each setting."""
+    lines = ["| option set, seed | " + " | ".join(settings) + " |"]
+    lines.append("|---" * (len(settings) + 1) + "|")
+    ratio = {(r["option"], r["setting"], r["seed"]): float(r["ratio"]) for r in rows}
+    for option in options:
+        for seed in seeds:
+            cells = [ratio.get((option, name, str(seed))) for name in settings]
+            if any(c is not None for c in cells):
+                text = " | ".join("" if c is None else f"{c:.3f}" for c in cells)
+                lines.append(f"| {option}, {seed} | {text} |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--options", nargs="+", required=True)
@@ -258,6 +272,7 @@ def main() -> None:
     parser.add_argument("--csv", type=Path, default=Path("docs/results/screens/robust.csv"))
     parser.add_argument("--out", type=Path, default=Path("runs/screen"))
     parser.add_argument("--summary-only", action="store_true")
+    parser.add_argument("--per-seed", action="store_true", help="also a table of every run")
     args = parser.parse_args()
     zoo.register()
     sets = option_sets()
@@ -306,7 +321,11 @@ def main() -> None:
                     f"({row['training_slots']} slots, {row['decisions']} decisions)",
                     flush=True,
                 )
-    print(summary(read_rows(args.csv), args.options, args.settings, args.seeds))
+    rows = read_rows(args.csv)
+    print(summary(rows, args.options, args.settings, args.seeds))
+    if args.per_seed:
+        print()
+        print(per_seed(rows, args.options, args.settings, args.seeds))
 
 
 if __name__ == "__main__":

@@ -7,8 +7,8 @@ Importing this package registers the Gymnasium ids (``--gym-packages envs`` for 
 - ``UAVDataCollectionArrival-v0``: target ``M_T2`` (arrival probabilities changed).
 
 - ``UAVDataCollectionDecisions-v0``: ``M_S`` as decisions for learning
-  (:func:`envs.wrappers.make_decision_env`: 15-m decisions, reward offset 0.4086 per slot,
-  exploring starts, 300 slots per episode); ``config="M_T1"`` etc. and config fields as kwargs.
+  (:func:`envs.wrappers.make_decision_env`: 15-m decisions, exploring starts, 300 slots per
+  episode); ``config="M_T1"`` etc. and config fields as kwargs.
 
 The first three truncate after :data:`MAX_EPISODE_STEPS` slots; ``gym.make(id, t_b=20)`` overrides a
 config field and ``gym.make(id, max_episode_steps=N)`` the time limit.

@@ -304,18 +304,19 @@ def make_decision_env(
     segment: int | None = 15,
     hold: int = 1,
     gamma: float | None = None,
-    reward_offset: float = 0.4086,
+    reward_offset: float = 0.0,
     random_start: bool = True,
     max_episode_steps: int | None = 300,
     **overrides: Any,
 ) -> DecisionWrapper:
     """The decision-level UAV env of the shipped D3QL setting (``UAVDataCollectionDecisions-v0``).
 
-    :class:`DecisionWrapper` (15-m decisions, the learner's ``gamma``, offset 0.4086 per slot)
-    over the per-slot env with exploring starts, cut after ``max_episode_steps`` slots (the
-    time limit counts slots, inside the wrapper; a cut that would fall inside a battery
-    replacement comes at its last slot). For training; evaluate the trained model on
-    the plain per-slot env (e.g. ``UAVDataCollection-v0``), where its ``predict`` replays the
+    :class:`DecisionWrapper` (15-m decisions, the learner's ``gamma``, no reward offset: the
+    shipped learner subtracts a reward rate of its own, ``GreedyRewardRate``) over the per-slot
+    env with exploring starts, cut after ``max_episode_steps`` slots (the time limit counts
+    slots, inside the wrapper; a cut that would fall inside a battery replacement comes at its
+    last slot). For training; evaluate the trained model on the plain per-slot env (e.g.
+    ``UAVDataCollection-v0``), where its ``predict`` replays the
     decisions. ``overrides`` are config fields (``t_b=20``).
     """
     env: gym.Env = UAVDataCollectionEnv(config, random_start=random_start, **overrides)

@@ -4,10 +4,12 @@ from envs.selection import NearStationSelector  # noqa: F401
 from sb3_d3ql.cli import version as _installed_version
 from sb3_d3ql.common import PrioritizedReplayBuffer, SemiMDPReplayBuffer  # noqa: F401
 from sb3_d3ql.common.callbacks import (  # noqa: F401
+    GradientStepsPerSlot,
     SlotProgressBar,
     StopTrainingOnSlotBudget,
     UAVMetricsCallback,
 )
+from sb3_d3ql.common.reward_rate import GreedyRewardRate  # noqa: F401
 from sb3_d3ql.d3ql import D3QL, DuelingDQNPolicy, DuelingQNetwork  # noqa: F401
 from sb3_d3ql.experiments.learning_curve import LearningCurveCallback  # noqa: F401
 from sb3_d3ql.qlearning import QLearning  # noqa: F401

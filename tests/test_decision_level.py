@@ -204,7 +204,8 @@ def test_the_registered_decision_level_id_is_the_shipped_setting():
 
     entry = yaml.safe_load((config_dir() / "d3ql.yml").read_text())["UAVDataCollection-v0"]
     wrapper = entry["env_wrapper"][0]["envs.wrappers.DecisionWrapper"]
-    assert decision_format["reward_offset"] == wrapper["reward_offset"]  # the zoo entry's
+    # The zoo entry's offset (none given: the wrapper's default, 0).
+    assert decision_format["reward_offset"] == wrapper.get("reward_offset", 0.0)
     assert decision_format["replay_kwargs"]["segment"] == 15
     assert env.unwrapped.config == envs.UAVConfig.trajectory(t_b=20)
     assert env.unwrapped.random_start

@@ -65,6 +65,11 @@ KEYS = (
     "dueling_aggregation",
     "random_start",
     "max_episode_steps",
+    "reward_centering",
+    "centering_step_size",
+    "rate_horizon",
+    "per_slot",
+    "slot_progress",
 )
 
 #: Prose phrases -> the key whose value they state (group 1: the number).
@@ -72,6 +77,7 @@ PROSE: tuple[tuple[str, str], ...] = (
     (r"reward\s+offset\s+(?:of\s+)?(\d+(?:\.\d+)?)", "reward_offset"),
     (r"\b(\d+)[-\s]m\s+(?:segment\s+)?decisions", "segment"),
     (r"\b(\d+)-slot\s+(?:training\s+)?episodes", "max_episode_steps"),
+    (r"(\d+(?:\.\d+)?)\s+gradient\s+steps\s+per\s+(?:training\s+)?slot", "per_slot"),
     (r"\bstops?\s+at\s+(\d[\d\s,_]*(?:\.\d+)?(?:e\d+)?)\s+(?:training\s+)?slots", "max_slots"),
 )
 
@@ -107,8 +113,13 @@ def shipped() -> dict[str, Any]:
     values["net_arch"] = policy_kwargs["net_arch"]
     values["dueling_aggregation"] = policy_kwargs.get("dueling_aggregation", "mean")
     wrapper = _item(entry["env_wrapper"], ".DecisionWrapper")
-    values["segment"], values["reward_offset"] = wrapper["segment"], wrapper["reward_offset"]
-    values["max_slots"] = _item(entry["callback"], ".StopTrainingOnSlotBudget")["max_slots"]
+    values["segment"] = wrapper["segment"]
+    values["reward_offset"] = wrapper.get("reward_offset", 0.0)  # the wrapper's default
+    budget = _item(entry["callback"], ".StopTrainingOnSlotBudget")
+    values["max_slots"] = budget["max_slots"]
+    values["slot_progress"] = budget.get("progress", False)
+    values["rate_horizon"] = _item(entry["callback"], ".GreedyRewardRate")["horizon"]
+    values["per_slot"] = _item(entry["callback"], ".GradientStepsPerSlot")["per_slot"]
     values["random_start"] = entry["env_kwargs"]["random_start"]
     values["max_episode_steps"] = entry["env_kwargs"]["max_episode_steps"]
     return values
@@ -117,7 +128,8 @@ def shipped() -> dict[str, Any]:
 def test_the_entry_has_every_value():
     values = shipped()
     assert sorted(values) == sorted(KEYS)
-    assert values["segment"] and values["reward_offset"] and values["max_slots"]
+    assert values["segment"] and values["max_slots"] and values["per_slot"]
+    assert values["reward_offset"] is not None
 
 
 # ------------------------------------------------------------------ the copies
@@ -199,6 +211,32 @@ def _first_int(call: ast.Call) -> Any:
     return value if ok and isinstance(value, int) and not isinstance(value, bool) else None
 
 
+#: Callbacks of the entry -> {argument: key}; the first positional argument is the first.
+CALLBACK_KEYS = {
+    "GreedyRewardRate": {"horizon": "rate_horizon"},
+    "GradientStepsPerSlot": {"per_slot": "per_slot"},
+    "StopTrainingOnSlotBudget": {"max_slots": None, "progress": "slot_progress"},
+}
+
+
+def _callback_copies(path: Path, line: int, calls: list[ast.Call]) -> list[Copy]:
+    """The entry's callback arguments stated in a block with a D3QL copy (``max_slots`` is
+    read apart: a transfer's budget is the target's)."""
+    found = []
+    for call in calls:
+        arguments = CALLBACK_KEYS.get(_name(call.func) or "")
+        if arguments is None:
+            continue
+        where = f"{path.relative_to(ROOT)}:{line + call.lineno - 1} {_name(call.func)}(...)"
+        given = dict(zip(arguments, call.args, strict=False))
+        given.update({k.arg: k.value for k in call.keywords if k.arg in arguments})
+        for argument, node in given.items():
+            ok, value = _literal(node)
+            if ok and arguments[argument] is not None:
+                found.append(Copy(where, arguments[argument], value))
+    return found
+
+
 def copies(path: Path, every_d3ql: bool) -> tuple[list[Copy], list[Copy], int]:
     """The values stated by ``path``'s python blocks: ``(plain copies, D3QL-TL copies, number
     of D3QL copies)``. ``every_d3ql``: every ``D3QL(...)`` call is a copy (README.md), else only
@@ -235,6 +273,8 @@ def copies(path: Path, every_d3ql: bool) -> tuple[list[Copy], list[Copy], int]:
                     block_copies += _keywords(inner, f"{where} (the wrapped env)")
             elif name == "make" and call.args and _is_decision_env(call.args[0], bound):
                 block_copies += _keywords(call, where)
+        if has_d3ql:
+            block_copies += _callback_copies(path, line, calls)
         if has_d3ql and not is_transfer:
             for call in calls:
                 where = f"{path.relative_to(ROOT)}:{line + call.lineno - 1} {_name(call.func)}(N)"
@@ -298,16 +338,24 @@ def test_the_known_copies_are_found():
     """The parser sees the copies it guards (so a change of layout cannot hide them)."""
     plain, transfer, n_d3ql = copies(README, every_d3ql=True)
     assert n_d3ql >= 2  # "D3QL, the SB3 way" and the transfer example
-    for key in ("learning_rate", "gamma", "net_arch", "max_slots", "n_timesteps"):
+    for key in (
+        "learning_rate",
+        "gamma",
+        "net_arch",
+        "max_slots",
+        "n_timesteps",
+        "reward_centering",
+        "rate_horizon",
+        "per_slot",
+        "slot_progress",
+    ):
         assert any(c.key == key for c in plain), key
-    assert {c.key for c in transfer} >= {"gamma", "learning_starts", "gradient_steps"}
+    assert {c.key for c in transfer} >= {"gamma", "learning_starts", "reward_centering", "per_slot"}
     plain, _, n_d3ql = copies(ROOT / "docs" / "d3ql.md", every_d3ql=False)
     assert n_d3ql >= 1
-    assert {"segment", "reward_offset", "random_start", "max_episode_steps"} <= {
-        c.key for c in plain
-    }
+    assert {"segment", "random_start", "max_episode_steps"} <= {c.key for c in plain}
     prose = prose_copies(README) + prose_copies(ROOT / "docs" / "d3ql.md")
-    assert {"reward_offset", "segment", "max_episode_steps", "max_slots"} <= {c.key for c in prose}
+    assert {"per_slot", "segment", "max_episode_steps", "max_slots"} <= {c.key for c in prose}
 
 
 @pytest.mark.parametrize("path", [README, *DOCS], ids=lambda p: p.name)

@@ -21,9 +21,17 @@ README = ROOT / "README.md"
 SUBSTITUTIONS: tuple[tuple[str, str, str], ...] = (
     ("n_slots=100_000", "n_slots=2_000", "envs.evaluate of a fixed-speed policy: 2000 slots"),
     ("n_slots=50_000", "n_slots=2_000", "envs.evaluate of a trained model: 2000 slots"),
-    ("20_000", "400", "learn(): at most 400 decisions instead of the entry's 20 000"),
-    ("StopTrainingOnSlotBudget(150_000)", "StopTrainingOnSlotBudget(3_000)", "source: 3000 slots"),
-    ("StopTrainingOnSlotBudget(50_000)", "StopTrainingOnSlotBudget(2_000)", "target: 2000 slots"),
+    ("    50_000,\n", "    400,\n", "learn(): at most 400 decisions instead of the entry's 50 000"),
+    (
+        "StopTrainingOnSlotBudget(150_000, progress=True)",
+        "StopTrainingOnSlotBudget(3_000, progress=True)",
+        "source: 3000 slots",
+    ),
+    (
+        "StopTrainingOnSlotBudget(50_000, progress=True)",
+        "StopTrainingOnSlotBudget(2_000, progress=True)",
+        "target: 2000 slots",
+    ),
     ("learning_starts=1000", "learning_starts=50", "gradient steps within the short budget"),
     ("max_episode_steps=10_000", "max_episode_steps=1_000", "evaluate_policy: 1000-slot episodes"),
     (

@@ -278,6 +278,10 @@ def test_the_ablation_grid_runs_each_variant_under_its_own_key():
     overrides = ALGORITHMS["d3ql_paper"].overrides(paper)
     assert overrides["gamma"] == 0.9 and overrides["n_timesteps"] == paper.budget
     assert not any("DecisionWrapper" in str(w) for w in overrides["env_wrapper"])
+    # The paper's rewards as they are and one gradient step per slot: no rate, no steps per slot.
+    assert overrides["reward_centering"] is False and overrides["gradient_steps"] == 1
+    assert not any("RewardRate" in str(c) or "PerSlot" in str(c) for c in overrides["callback"])
+    assert any("StopTrainingOnSlotBudget" in str(c) for c in overrides["callback"])
 
 
 def test_the_paired_table_gives_each_variant_its_interval_and_verdict():

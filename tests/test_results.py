@@ -40,3 +40,50 @@ def test_the_readmes_main_job_table_is_the_committed_output():
     readme = _table((ROOT / "README.md").read_text())
     evaluate = _table((RESULTS / "evaluate.md").read_text())
     assert evaluate and all(row in readme for row in evaluate)
+
+
+def _benchmark(name: str):
+    """A module of ``benchmarks/`` (not a package) by file name."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_discount_horizon_table_is_its_csv():
+    import csv
+
+    module = _benchmark("discount_horizon")
+    with open(RESULTS / "discount_horizon.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    expected = module.HEADER + module.table(rows) + "\n"
+    assert (RESULTS / "discount_horizon.md").read_text() == expected
+
+
+def test_the_screen_tables_in_the_write_up_are_its_csv():
+    """Each summary and per-seed table of ``screens/robust.md`` is what ``screen.py
+    --summary-only [--per-seed]`` prints from the committed CSV for the command beside it."""
+    import re
+
+    module = _benchmark("screen")
+    text = (RESULTS / "screens" / "robust.md").read_text()
+    rows = module.read_rows(RESULTS / "screens" / "robust.csv")
+    commands = re.findall(r"`python benchmarks/screen\.py --summary-only([^`]*)`", text)
+    assert len(commands) >= 2
+    for command in commands:
+        words = command.split()
+        groups: dict[str, list[str]] = {}
+        flag = None
+        for word in words:
+            if word.startswith("--"):
+                flag = word[2:]
+                groups.setdefault(flag, [])
+            else:
+                groups[flag].append(word)
+        options, settings, seeds = groups["options"], groups["settings"], groups["seeds"]
+        table = module.summary(rows, options, settings, seeds)
+        assert table in text, f"stale summary for {command}"
+        if "per-seed" in groups:
+            assert module.per_seed(rows, options, settings, seeds) in text, command

@@ -43,7 +43,8 @@ def test_env_kwargs_from_the_command_line_are_merged_over_the_entrys(tmp_path):
     assert model.decision_format["replay_kwargs"]["config"]["t_b"] == 30
     # config.yml records the budget trained with, not the entry's.
     callbacks = _config(tmp_path)["callback"]
-    assert {"sb3_d3ql.common.callbacks.StopTrainingOnSlotBudget": {"max_slots": 400}} in callbacks
+    budget = {"max_slots": 400, "progress": True}  # the entry's other arguments kept
+    assert {"sb3_d3ql.common.callbacks.StopTrainingOnSlotBudget": budget} in callbacks
 
 
 def test_n_alone_is_a_budget_of_model_steps_and_the_bar_counts_them(tmp_path, capsys):

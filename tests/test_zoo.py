@@ -201,8 +201,14 @@ def test_configs_have_every_uav_entry_and_build_their_model(algo):
             names = [type(c).__name__ for c in callbacks]
             assert names[0] == "UAVMetricsCallback"
             if algo == "d3ql":  # the paper's budget, in slots (not decisions)
-                assert names[1:] == ["StopTrainingOnSlotBudget"]
-                assert callbacks[1].max_slots == 150_000
+                # The reward rate and the gradient steps come from the setting's own slots.
+                assert names[1:] == [
+                    "StopTrainingOnSlotBudget",
+                    "GreedyRewardRate",
+                    "GradientStepsPerSlot",
+                ]
+                assert callbacks[1].max_slots == 150_000 and callbacks[1].progress
+                assert hyperparams["reward_centering"] and hyperparams["centering_step_size"] == 0
             else:
                 assert names == ["UAVMetricsCallback"]
         if "buffer_size" in hyperparams:

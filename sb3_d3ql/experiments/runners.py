@@ -450,15 +450,29 @@ def _plain_q_network(spec: RunSpec) -> dict[str, Any]:
     return {"policy": "stable_baselines3.dqn.policies.DQNPolicy", "policy_kwargs": kwargs}
 
 
+#: Callbacks of the entry that the paper's settings do not have: the reward rate and the
+#: gradient steps per slot (the paper takes one gradient step per slot, the rewards as they are).
+_NOT_THE_PAPERS = ("GreedyRewardRate", "GradientStepsPerSlot")
+
+
 def _paper_settings(spec: RunSpec) -> dict[str, Any]:
     """The paper's own D3QL settings on the entry's network and exploration: per-slot steps
-    (no decision wrapper, so no reward offset), gamma 0.9, learning rate 1e-4, target update
-    every 1e4 steps, uniform replay, no exploring starts, ``spec.budget`` steps."""
+    (no decision wrapper), the rewards as they are (no reward rate), one gradient step per
+    slot, gamma 0.9, learning rate 1e-4, target update every 1e4 steps, uniform replay, no
+    exploring starts, ``spec.budget`` steps."""
     entry = zoo.entry("d3ql", ZOO_ENV_ID)
     wrappers = zoo.per_slot_hyperparams(entry).get("env_wrapper", [])
+    callbacks = [
+        c
+        for c in zoo.entry_callbacks(entry)
+        if not (isinstance(c, dict) and str(next(iter(c))).rpartition(".")[2] in _NOT_THE_PAPERS)
+    ]
     return {
         "env_wrapper": wrappers,
+        "callback": callbacks,
         "semi_mdp": False,
+        "reward_centering": False,
+        "gradient_steps": 1,
         "gamma": 0.9,
         "learning_rate": 1e-4,
         "target_update_interval": 10_000,
