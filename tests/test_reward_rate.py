@@ -185,3 +185,28 @@ def test_gradient_steps_per_slot_scale_the_updates_with_the_slots():
     assert model._n_updates == pytest.approx(200, abs=2)
     with pytest.raises(ValueError, match="per_slot"):
         GradientStepsPerSlot(0)
+
+
+def test_a_prior_weighs_the_initial_value_as_slots_of_decisions():
+    rate = RewardRate(initial=2.0, prior_slots=10.0)
+    assert rate.value == 2.0
+    rate.update(0.0, 10)  # 10 slots at rate 0 against 10 prior slots at rate 2
+    assert rate.value == pytest.approx(1.0)
+    forgetting = RewardRate(horizon=10.0, initial=2.0, prior_slots=10.0)
+    forgetting.update(0.0, 10)  # the prior, one decision earlier, weighs 1/e
+    assert forgetting.value == pytest.approx(20 / np.e / (10 / np.e + 10))
+    assert RewardRate(initial=2.0).update(0.0, 1) == 0.0  # no prior: the first decision replaces
+    for bad in (-1.0, float("nan"), True, "10"):
+        with pytest.raises(ValueError, match="prior_slots"):
+            RewardRate(prior_slots=bad)
+
+
+def test_greedy_rate_without_initial_starts_from_the_models_rate():
+    model = _model(DecisionCycle(), initial_average_reward=0.8)
+    callback = GreedyRewardRate(horizon=None, prior_slots=1e9)
+    model.learn(300, callback=callback)
+    # A prior of 1e9 slots at 0.8 outweighs 300 decisions of the cycle's 1.25.
+    assert callback.rate.initial == 0.8 and model.average_reward == pytest.approx(0.8, abs=1e-3)
+    model = _model(DecisionCycle(), initial_average_reward=0.8)
+    model.learn(300, callback=GreedyRewardRate(horizon=None))  # no prior: the cycle's rate
+    assert model.average_reward == pytest.approx(1.25, abs=0.02)

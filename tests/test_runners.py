@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import envs
-from sb3_d3ql import D3QL, LearningCurveCallback
+from sb3_d3ql import D3QL, LearningCurveCallback, zoo
 from sb3_d3ql.experiments import runners
 from sb3_d3ql.experiments.runners import RunContext, RunSpec, execute
 
@@ -117,3 +117,17 @@ def test_runs_in_child_processes_give_the_records_of_this_process(tmp_path):
     assert child["train_seconds"] == here["train_seconds"]  # the time of the training
     with pytest.raises(ValueError, match="n_jobs must be an integer >= 1"):
         runners.execute_many([spec], context, n_jobs=0)
+
+
+def test_a_policy_transfer_keeps_the_transferred_rate_for_the_rates_horizon():
+    from sb3_d3ql.experiments.runners import keep_transferred_rate
+
+    rate = "sb3_d3ql.common.reward_rate.GreedyRewardRate"
+    budget = {"sb3_d3ql.common.callbacks.StopTrainingOnSlotBudget": {"max_slots": 10}}
+    kept = keep_transferred_rate(["Metrics", budget, {rate: {"horizon": 500}}])
+    assert kept[:2] == ["Metrics", budget]
+    assert kept[2] == {rate: {"horizon": 500, "initial": None, "prior_slots": 500}}
+    # The entry's own callbacks, as D3QL-TL by policy or hybrid transfer trains with them.
+    entry = zoo.entry("d3ql", runners.ZOO_ENV_ID)
+    (item,) = [c for c in keep_transferred_rate(zoo.entry_callbacks(entry)) if rate in str(c)]
+    assert item[rate]["initial"] is None and item[rate]["prior_slots"] > 0

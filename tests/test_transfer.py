@@ -529,3 +529,32 @@ def test_n_experiences_is_compared_with_transitions_not_rows(source):
         small.learn(
             2, callback=TransferCallback(mode="experience", experiences=source, n_experiences=400)
         )
+
+
+@pytest.mark.parametrize("as_file", [False, True], ids=["live", "zip"])
+def test_policy_transfer_gives_a_centering_target_the_sources_reward_rate(tmp_path, as_file):
+    """The transferred Q-values are relative to the source's reward rate, so a target that
+    centers its rewards starts from it, and GreedyRewardRate(initial=None) keeps it."""
+    from sb3_d3ql import GreedyRewardRate
+
+    centering = {"reward_centering": True, "centering_step_size": 0.0}
+    source = _model(D3QL, learning_starts=100, **centering).learn(20)  # 20 experiences
+    source.average_reward = 0.4321
+    if as_file:
+        source.save(tmp_path / "source")
+    given = str(tmp_path / "source.zip") if as_file else source
+    for mode in ("policy", "hybrid"):
+        target = _model(D3QL, learning_starts=1_000, **centering)
+        transfer = TransferCallback(given, mode=mode, experiences=source, n_experiences=1)
+        # learning_starts not reached: no greedy decision, the rate stays the transferred one.
+        target.learn(5, callback=[transfer, GreedyRewardRate(horizon=100)])
+        assert transfer.rate_transferred and target.average_reward == pytest.approx(0.4321)
+    # Experience transfer copies no Q-values, hence no rate; nor does a non-centering target.
+    target = _model(D3QL, learning_starts=1_000, **centering)
+    transfer = TransferCallback(source, mode="experience", n_experiences=1)
+    target.learn(5, callback=[transfer, GreedyRewardRate(horizon=100)])
+    assert not transfer.rate_transferred and target.average_reward == 0.0
+    target = _model(D3QL, learning_starts=1_000)
+    transfer = TransferCallback(given, mode="policy")
+    target.learn(5, callback=transfer)
+    assert not transfer.rate_transferred and target.average_reward == 0.0

@@ -40,19 +40,32 @@ class RewardRate:
 
     :param horizon: forgetting time in slots (> 0), or ``None`` (no forgetting).
     :param initial: the value before any decision.
+    :param prior_slots: the weight of ``initial`` in the ratio, in slots (>= 0): ``initial``
+        counts as a decision of that many slots at that rate, seen before the first one
+        (forgotten like one). ``0``: the first decision replaces it.
     """
 
-    def __init__(self, horizon: float | None = None, initial: float = 0.0) -> None:
+    def __init__(
+        self, horizon: float | None = None, initial: float = 0.0, prior_slots: float = 0.0
+    ) -> None:
         if horizon is not None and not (
             isinstance(horizon, (int, float)) and not isinstance(horizon, bool) and horizon > 0
         ):
             raise ValueError(f"horizon must be None or a number > 0 (slots), got {horizon!r}")
         if not (isinstance(initial, (int, float)) and math.isfinite(initial)):
             raise ValueError(f"initial must be a finite number, got {initial!r}")
+        if not (
+            isinstance(prior_slots, (int, float))
+            and not isinstance(prior_slots, bool)
+            and math.isfinite(prior_slots)
+            and prior_slots >= 0
+        ):
+            raise ValueError(f"prior_slots must be a number >= 0 (slots), got {prior_slots!r}")
         self.horizon = None if horizon is None else float(horizon)
         self.initial = float(initial)
-        self.reward_sum = 0.0
-        self.slot_sum = 0.0
+        self.prior_slots = float(prior_slots)
+        self.reward_sum = self.initial * self.prior_slots
+        self.slot_sum = self.prior_slots
         #: Decisions seen.
         self.count = 0
 
@@ -101,17 +114,35 @@ class GreedyRewardRate(BaseCallback):
     ``train/average_reward`` and saved with the model.
 
     :param horizon: forgetting time in slots, or ``None`` (cumulative).
-    :param initial: ``average_reward`` until the first greedy decision.
+    :param initial: ``average_reward`` until the first greedy decision; ``None``: the model's
+        own when training starts (``initial_average_reward`` of a new D3QL, or the source's
+        rate after a policy or hybrid :class:`~sb3_d3ql.transfer.TransferCallback` placed
+        before this callback).
+    :param prior_slots: the weight of the initial value in the rate, in slots (>= 0; see
+        :class:`RewardRate`). ``0``: the first greedy decision replaces it; a transferred rate
+        is best kept for about ``horizon`` slots, so that the transferred Q-values, which are
+        relative to it, are not shifted by the noise of the first decisions.
     """
 
-    def __init__(self, horizon: float | None = 20_000, initial: float = 0.0, verbose: int = 0):
+    def __init__(
+        self,
+        horizon: float | None = 20_000,
+        initial: float | None = None,
+        prior_slots: float = 0.0,
+        verbose: int = 0,
+    ):
         super().__init__(verbose)
-        self.rate = RewardRate(horizon, initial)
+        self.initial = initial
+        # Validated here; built again from the model's rate at training start if initial=None.
+        self.rate = RewardRate(horizon, 0.0 if initial is None else initial, prior_slots)
 
     def _on_training_start(self) -> None:
         check_centering(self.model)
         self._offset = reward_offset(self.model)
         if self.rate.count == 0:
+            if self.initial is None:
+                initial = float(self.model.average_reward)
+                self.rate = RewardRate(self.rate.horizon, initial, self.rate.prior_slots)
             self.model.average_reward = self.rate.value
 
     def _on_step(self) -> bool:

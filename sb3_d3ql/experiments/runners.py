@@ -535,6 +535,23 @@ def _scheme(mode: str) -> Callable[[RunSpec, RunContext], Result]:
     return run
 
 
+def keep_transferred_rate(callbacks: list[Any]) -> list[Any]:
+    """Zoo ``callback`` items with each ``GreedyRewardRate`` starting from the model's own rate
+    (``initial: None``: the source's, which a policy or hybrid transfer gives the target),
+    weighted as ``horizon`` slots of decisions (``prior_slots``), so that the transferred
+    Q-values, relative to that rate, are not shifted by the noise of the first decisions."""
+    out = []
+    for item in callbacks:
+        if isinstance(item, dict) and len(item) == 1:
+            ((name, kwargs),) = item.items()
+            if str(name).rpartition(".")[2] == "GreedyRewardRate":
+                kwargs = dict(kwargs or {})
+                horizon = kwargs.get("horizon", 20_000)
+                item = {name: {**kwargs, "initial": None, "prior_slots": horizon or 20_000}}
+        out.append(item)
+    return out
+
+
 def _transfer_run(spec: RunSpec, context: RunContext, source_spec: RunSpec, mode: str) -> Result:
     """Train ``source_spec`` (unless done), then a new D3QL on ``spec``'s setting that starts
     with a transfer of ``mode`` from it (experiences within :data:`TL_RADIUS` m of the
@@ -549,7 +566,12 @@ def _transfer_run(spec: RunSpec, context: RunContext, source_spec: RunSpec, mode
         kwargs["experiences"] = str(source.replay_buffer_path)
         kwargs["n_experiences"] = spec.n_experiences or None
         kwargs["selector"] = NearStationSelector.from_config(source_spec.config(), TL_RADIUS)
-    trained = _train(spec, "d3ql", context, True, (TransferCallback(**kwargs),), TL_OVERRIDES)
+    overrides = dict(TL_OVERRIDES)
+    if mode != "experience":
+        overrides["callback"] = keep_transferred_rate(
+            zoo.entry_callbacks(zoo.entry("d3ql", ZOO_ENV_ID))
+        )
+    trained = _train(spec, "d3ql", context, True, (TransferCallback(**kwargs),), overrides)
     extra = {"source_key": source_spec.key, **trained.record()}
     return trained.model, spec.config(), extra, trained.curve
 

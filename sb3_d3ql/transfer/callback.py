@@ -204,7 +204,9 @@ class TransferCallback(BaseCallback):
 
     After training started: ``n_transferred`` (experiences), ``selected_indices`` (their
     indices in the loaded source experiences), ``buffer_positions`` (the buffer rows they fill)
-    and ``policy_transferred``.
+    and ``policy_transferred``. A policy or hybrid transfer between two learners that center
+    their rewards (``reward_centering``) also gives the target the source's
+    ``average_reward``, the rate its Q-values are relative to (``rate_transferred``).
     """
 
     def __init__(
@@ -247,6 +249,7 @@ class TransferCallback(BaseCallback):
         self.selected_indices: np.ndarray | None = None
         self.buffer_positions: np.ndarray | None = None
         self.policy_transferred = False
+        self.rate_transferred = False
         self._applied_to: Any = None
 
     def _on_training_start(self) -> None:
@@ -256,7 +259,7 @@ class TransferCallback(BaseCallback):
         # Check everything first: a refused transfer leaves the model untouched.
         policy_state = None
         if self.mode in ("policy", "hybrid"):
-            _, policy_state = policy_transfer_state(self.source, model)
+            loaded, policy_state = policy_transfer_state(self.source, model)
         selected = None
         if self.mode in ("experience", "hybrid"):
             experiences = load_experiences(self.experiences)
@@ -269,6 +272,11 @@ class TransferCallback(BaseCallback):
         if policy_state is not None:
             model.policy.load_state_dict(policy_state)
             self.policy_transferred = True
+            # The Q-values are relative to the source's reward rate: a target that also
+            # centers its rewards starts from that rate (see GreedyRewardRate(initial=None)).
+            if loaded.average_reward is not None and getattr(model, "reward_centering", False):
+                model.average_reward = loaded.average_reward
+                self.rate_transferred = True
         if selected is not None:
             start = buffer.pos
             insert_experiences(buffer, selected)
@@ -279,6 +287,8 @@ class TransferCallback(BaseCallback):
         self._applied_to = model
         self.logger.record("transfer/n_experiences", self.n_transferred)
         self.logger.record("transfer/policy", int(self.policy_transferred))
+        if self.rate_transferred:
+            self.logger.record("transfer/average_reward", model.average_reward)
         if self.verbose:
             print(
                 f"TransferCallback({self.mode}): policy "

@@ -29,12 +29,15 @@ ONLINE_TARGET_PAIRS = (
 
 @dataclass(frozen=True)
 class SourcePolicy:
-    """What policy transfer needs from a source: its spaces and policy parameters."""
+    """What policy transfer needs from a source: its spaces and policy parameters, and the
+    reward rate its Q-values are relative to (``average_reward`` of a D3QL trained with
+    ``reward_centering``; ``None`` otherwise)."""
 
     observation_space: spaces.Space
     action_space: spaces.Space
     state_dict: dict[str, th.Tensor]
     name: str
+    average_reward: float | None = None
 
 
 def load_source_policy(source: Any) -> SourcePolicy:
@@ -49,7 +52,11 @@ def load_source_policy(source: Any) -> SourcePolicy:
         if data is None or "policy" not in params:
             raise ValueError(f"source: {str(path)!r} is not a saved SB3 model with a policy")
         return SourcePolicy(
-            data["observation_space"], data["action_space"], params["policy"], str(path)
+            data["observation_space"],
+            data["action_space"],
+            params["policy"],
+            str(path),
+            _centered_rate(data),
         )
     policy = getattr(source, "policy", None)
     if policy is None or not hasattr(policy, "state_dict"):
@@ -58,7 +65,18 @@ def load_source_policy(source: Any) -> SourcePolicy:
             f"got {type(source).__name__}"
         )
     state = {k: v.detach().clone() for k, v in policy.state_dict().items()}
-    return SourcePolicy(source.observation_space, source.action_space, state, type(source).__name__)
+    rate = _centered_rate(vars(source))
+    return SourcePolicy(
+        source.observation_space, source.action_space, state, type(source).__name__, rate
+    )
+
+
+def _centered_rate(data: dict[str, Any]) -> float | None:
+    """The ``average_reward`` of a model's attributes (or saved data) if it learned with
+    ``reward_centering``, else ``None``."""
+    if not data.get("reward_centering", False) or data.get("average_reward") is None:
+        return None
+    return float(data["average_reward"])
 
 
 def check_spaces(
