@@ -159,6 +159,8 @@ def option_sets() -> dict[str, dict[str, Any]]:
     g998 = sets["smart_gps_slotprog_g998"]
     sets["smart_gps_slotprog_g998_eps10"] = {**g998, "exploration_final_eps": 0.1}
     sets["smart_gps_slotprog_g998_frac30"] = {**g998, "exploration_fraction": 0.3}
+    # Returns over 3 decisions (semi-MDP n-step targets): faster credit assignment.
+    sets["smart_gps_slotprog_g998_n3"] = {**g998, "n_steps": 3}
     return sets
 
 
