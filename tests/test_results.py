@@ -24,7 +24,10 @@ def _table(text: str) -> list[str]:
 @pytest.mark.parametrize(
     "experiment", ["convergence", "policy", "discount", "t_b", "v_r", "p3", "E"]
 )
-def test_a_summary_is_regenerated_from_the_committed_records(tmp_path, experiment):
+def test_a_summary_is_regenerated_from_the_committed_records(tmp_path, monkeypatch, experiment):
+    # The records were trained with the zoo entries kept beside them (their digests are in the
+    # run keys), not necessarily the shipped ones.
+    monkeypatch.setenv("SB3_D3QL_ZOO_CONFIGS", str(RESULTS / "zoo_configs"))
     shutil.copytree(RESULTS / "runs", tmp_path / "runs")
     result = reproduce.run_experiment(
         experiment, PRESETS["paper"], tmp_path, progress=False, report_only=True
