@@ -18,8 +18,8 @@ import argparse
 import csv
 from pathlib import Path
 
-from envs import UAVConfig, solve
-from sb3_d3ql.experiments.presets import sweep_config
+from envs import solve
+from sb3_d3ql.experiments.presets import setting_config
 
 FIELDS = ["setting", "gamma", "ratio", "policy_gain", "exact_gain"]
 HEADER = (
@@ -28,16 +28,6 @@ HEADER = (
     "`envs.solve(config).gain` (`benchmarks/discount_horizon.py`; rows in "
     "`discount_horizon.csv`).\n\n"
 )
-
-
-def setting_config(name: str) -> UAVConfig:
-    """``M_S``, ``M_T1``, ``M_T2`` or ``SWEEP=VALUE`` (``M_S`` with one parameter changed)."""
-    if name.upper().startswith("M_"):
-        return UAVConfig.scenario(name)
-    sweep, sep, value = name.partition("=")
-    if not sep:
-        raise ValueError(f"a setting is M_S, M_T1, M_T2 or SWEEP=VALUE, got {name!r}")
-    return sweep_config(sweep, float(value))
 
 
 def rows(settings: list[str], gammas: list[float]) -> list[dict[str, object]]:

@@ -34,7 +34,7 @@ from typing import Any
 from envs import ENV_IDS, UAVConfig, solve
 from sb3_d3ql import zoo
 from sb3_d3ql.experiments.options import add_n_jobs
-from sb3_d3ql.experiments.presets import sweep_config
+from sb3_d3ql.experiments.presets import setting_config
 
 ENTRY_ENV_ID = "UAVDataCollection-v0"
 BUDGET = "sb3_d3ql.common.callbacks.StopTrainingOnSlotBudget"
@@ -63,14 +63,12 @@ ROLLOUT_SLOTS = 5_000
 
 def setting(name: str) -> tuple[str, dict[str, Any], UAVConfig]:
     """``(zoo env id, config overrides, config)`` of a setting: ``M_S``, ``M_T1``, ``M_T2`` or
-    ``<sweep>=<value>`` (``M_S`` with one parameter changed, :func:`sweep_config`)."""
+    ``<sweep>=<value>`` (``M_S`` with one parameter changed, :func:`setting_config`)."""
     ids = {scenario: env_id for env_id, scenario in ENV_IDS.items()}
+    config = setting_config(name)
     if name in ids:
-        return ids[name], {}, UAVConfig.scenario(name)
-    sweep, sep, value = name.partition("=")
-    if not sep:
-        raise ValueError(f"a setting is M_S, M_T1, M_T2 or SWEEP=VALUE, got {name!r}")
-    source, config = UAVConfig.source(), sweep_config(sweep, float(value))
+        return ids[name], {}, config
+    source = UAVConfig.source()
     overrides = {
         k: getattr(config, k)
         for k in config.__dataclass_fields__

@@ -29,6 +29,9 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+#: The forgetting time of :class:`GreedyRewardRate` by default, in slots.
+DEFAULT_HORIZON = 20_000
+
 
 class RewardRate:
     """Reward per slot of a stream of decisions ``(reward, slots)``.
@@ -126,7 +129,7 @@ class GreedyRewardRate(BaseCallback):
 
     def __init__(
         self,
-        horizon: float | None = 20_000,
+        horizon: float | None = DEFAULT_HORIZON,
         initial: float | None = None,
         prior_slots: float = 0.0,
         verbose: int = 0,

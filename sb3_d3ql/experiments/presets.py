@@ -12,7 +12,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-from envs import UAVConfig
+from envs import SCENARIOS, UAVConfig
 
 #: The paper's training budget (slots) of every learner (Section V).
 PAPER_BUDGET = 150_000
@@ -54,6 +54,17 @@ def sweep_config(sweep: str, value: float, base: UAVConfig | None = None) -> UAV
     if sweep == "v_r":
         return base.replace(v_r=float(value))
     raise ValueError(f"unknown sweep {sweep!r}; accepted: {sorted(SWEEP_AXES)}")
+
+
+def setting_config(name: str) -> UAVConfig:
+    """The config of a setting named ``M_S``, ``M_T1``, ``M_T2`` (case-insensitive) or
+    ``SWEEP=VALUE`` (``M_S`` with one sweep parameter changed, :func:`sweep_config`)."""
+    if name.upper() in {s.upper() for s in SCENARIOS}:
+        return UAVConfig.scenario(name)
+    sweep, sep, value = name.partition("=")
+    if not sep:
+        raise ValueError(f"a setting is M_S, M_T1, M_T2 or SWEEP=VALUE, got {name!r}")
+    return sweep_config(sweep, float(value))
 
 
 @dataclass(frozen=True)

@@ -41,6 +41,7 @@ from envs.solver import build_transition_table, policy_gain
 from sb3_d3ql import zoo
 from sb3_d3ql.common.callbacks import SlotCounter
 from sb3_d3ql.common.files import atomic_write_text
+from sb3_d3ql.common.reward_rate import DEFAULT_HORIZON
 from sb3_d3ql.experiments.learning_curve import LearningCurveCallback
 from sb3_d3ql.experiments.presets import sweep_config
 from sb3_d3ql.transfer import TransferCallback
@@ -463,9 +464,7 @@ def _paper_settings(spec: RunSpec) -> dict[str, Any]:
     entry = zoo.entry("d3ql", ZOO_ENV_ID)
     wrappers = zoo.per_slot_hyperparams(entry).get("env_wrapper", [])
     callbacks = [
-        c
-        for c in zoo.entry_callbacks(entry)
-        if not (isinstance(c, dict) and str(next(iter(c))).rpartition(".")[2] in _NOT_THE_PAPERS)
+        c for c in zoo.entry_callbacks(entry) if zoo.callback_name(c) not in _NOT_THE_PAPERS
     ]
     return {
         "env_wrapper": wrappers,
@@ -542,12 +541,12 @@ def keep_transferred_rate(callbacks: list[Any]) -> list[Any]:
     Q-values, relative to that rate, are not shifted by the noise of the first decisions."""
     out = []
     for item in callbacks:
-        if isinstance(item, dict) and len(item) == 1:
+        if isinstance(item, dict) and zoo.callback_name(item) == "GreedyRewardRate":
             ((name, kwargs),) = item.items()
-            if str(name).rpartition(".")[2] == "GreedyRewardRate":
-                kwargs = dict(kwargs or {})
-                horizon = kwargs.get("horizon", 20_000)
-                item = {name: {**kwargs, "initial": None, "prior_slots": horizon or 20_000}}
+            kwargs = dict(kwargs or {})
+            # A cumulative rate (horizon None) keeps the prior for the default horizon.
+            prior = kwargs.get("horizon", DEFAULT_HORIZON) or DEFAULT_HORIZON
+            item = {name: {**kwargs, "initial": None, "prior_slots": prior}}
         out.append(item)
     return out
 

@@ -107,14 +107,19 @@ def entry_callbacks(entry: dict[str, Any]) -> list[Any]:
     return list(callbacks) if isinstance(callbacks, list) else [callbacks]
 
 
+def callback_name(item: Any) -> str | None:
+    """The class name of a zoo ``callback`` item (``"pkg.mod.Name"`` or ``{"pkg.mod.Name":
+    kwargs}``: ``"Name"``); ``None`` for anything else (an instance)."""
+    path = next(iter(item)) if isinstance(item, dict) and len(item) == 1 else item
+    return path.rpartition(".")[2] if isinstance(path, str) else None
+
+
 def slot_budget(entry: dict[str, Any]) -> int | None:
     """The ``max_slots`` of the ``StopTrainingOnSlotBudget`` in a zoo entry's ``callback`` list
     (``None``: the entry has none, its budget is ``n_timesteps`` model steps)."""
     for callback in entry_callbacks(entry):
-        if isinstance(callback, dict):
-            name, kwargs = next(iter(callback.items()))
-            if str(name).rpartition(".")[2] == "StopTrainingOnSlotBudget":
-                return int(kwargs["max_slots"])
+        if isinstance(callback, dict) and callback_name(callback) == "StopTrainingOnSlotBudget":
+            return int(next(iter(callback.values()))["max_slots"])
     return None
 
 

@@ -72,8 +72,7 @@ def _budget_index(callbacks: list[Any]) -> int | None:
     for i, callback in enumerate(callbacks):
         if isinstance(callback, StopTrainingOnSlotBudget):
             return i
-        name = next(iter(callback)) if isinstance(callback, dict) else callback
-        if isinstance(name, str) and name.rpartition(".")[2] == "StopTrainingOnSlotBudget":
+        if zoo.callback_name(callback) == "StopTrainingOnSlotBudget":
             return i
     return None
 
