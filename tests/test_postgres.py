@@ -80,13 +80,17 @@ def test_two_workers_share_one_study(tmp_path):
             optuna.delete_study(study_name=name, storage=URL)
 
 
-GRID_WORKER = """
+#: Slots of each grid point's evaluation: about 4 s, so that the worker killed while it runs
+#: a point (the test polls every 0.05 s) is killed inside that point, not after it.
+GRID_EVAL_SLOTS = 300_000
+
+GRID_WORKER = f"""
 import sys
 from pathlib import Path
 from sb3_d3ql.experiments import grid
 from sb3_d3ql.experiments.runners import RunSpec
 grid.HEARTBEAT_INTERVAL, grid.GRACE_PERIOD = 1, 4
-specs = [RunSpec("t_b", name, 0, sweep="t_b", value=float(v), eval_slots=60_000)
+specs = [RunSpec("t_b", name, 0, sweep="t_b", value=float(v), eval_slots={GRID_EVAL_SLOTS})
          for v in (5, 10, 15, 20) for name in ("lowest", "middle", "highest")]
 grid.run_grid(specs, Path(sys.argv[1]), sys.argv[3], sys.argv[2], progress=False)
 """
@@ -96,7 +100,7 @@ def _grid_specs():
     from sb3_d3ql.experiments.runners import RunSpec
 
     return [
-        RunSpec("t_b", name, 0, sweep="t_b", value=float(v), eval_slots=60_000)
+        RunSpec("t_b", name, 0, sweep="t_b", value=float(v), eval_slots=GRID_EVAL_SLOTS)
         for v in (5, 10, 15, 20)
         for name in ("lowest", "middle", "highest")
     ]
