@@ -159,6 +159,14 @@ def option_sets() -> dict[str, dict[str, Any]]:
     sets["smart_gps_slotprog_g998_frac30"] = {**g998, "exploration_fraction": 0.3}
     # Returns over 3 decisions (semi-MDP n-step targets): faster credit assignment.
     sets["smart_gps_slotprog_g998_n3"] = {**g998, "n_steps": 3}
+    # A value anchor on the SMART rate (GreedyRewardRate's anchor_step): the rate corrected
+    # until the target network's values average 0 over the replay.
+    for step in ("1e-3", "1e-2"):
+        anchored = {GREEDY: {**smart[GREEDY], "anchor_step": float(step)}}
+        sets[f"smart_gps_slotprog_g998_anchor{step}"] = {
+            **_centered(anchored, progress=True, extra=(gps,)),
+            "gamma": 0.998,
+        }
     return sets
 
 

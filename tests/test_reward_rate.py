@@ -210,3 +210,47 @@ def test_greedy_rate_without_initial_starts_from_the_models_rate():
     model = _model(DecisionCycle(), initial_average_reward=0.8)
     model.learn(300, callback=GreedyRewardRate(horizon=None))  # no prior: the cycle's rate
     assert model.average_reward == pytest.approx(1.25, abs=0.02)
+
+
+def _anchored_rate(gamma: float) -> float:
+    """The rate at which DecisionCycle's centered values average 0 over its two states.
+
+    ``V0 = 2 - rho + gamma V1``, ``V1 = 3 - rho D3 + gamma^3 V0`` with
+    ``D3 = (1 - gamma^3) / (1 - gamma)``, and ``V0 + V1 = 0`` (the replay holds both states
+    equally often): linear in ``(V0, V1, rho)``.
+    """
+    d3 = (1 - gamma**3) / (1 - gamma)
+    a = np.array([[1.0, -gamma, 1.0], [-(gamma**3), 1.0, d3], [1.0, 1.0, 0.0]])
+    return float(np.linalg.solve(a, np.array([2.0, 3.0, 0.0]))[2])
+
+
+def test_the_value_anchor_identifies_the_rate_from_any_initial_value():
+    # The SMART part is frozen at a wrong initial value (a prior of 1e9 slots), so only the
+    # anchor can move the rate: from -2 and from 5 it ends at the one rate under which the
+    # values of the cycle's states (decisions of 1 and 3 slots) average 0.
+    expected = _anchored_rate(0.9)
+    found, values = [], []
+    for initial in (-2.0, 5.0):
+        model = _model(DecisionCycle(), learning_rate=3e-3, target_update_interval=20)
+        callback = GreedyRewardRate(
+            horizon=None, initial=initial, prior_slots=1e9, anchor_step=0.01, anchor_batch=32
+        )
+        model.learn(3000, callback=callback)
+        found.append(model.average_reward)
+        values.append(callback._mean_value())
+    assert found == pytest.approx([expected] * 2, abs=0.05)
+    assert values == pytest.approx([0.0, 0.0], abs=0.5)
+    # Without the anchor the values carry the rate's error: (gain - rho) / (1 - gamma) per state.
+    model = _model(DecisionCycle(), learning_rate=3e-3, target_update_interval=20)
+    callback = GreedyRewardRate(horizon=None, initial=-2.0, prior_slots=1e9)
+    model.learn(3000, callback=callback)
+    assert model.average_reward == pytest.approx(-2.0, abs=1e-3) and callback._mean_value() > 20
+
+
+def test_bad_anchor_options_are_refused():
+    for bad in (-0.1, float("nan"), True):
+        with pytest.raises(ValueError, match="anchor_step"):
+            GreedyRewardRate(anchor_step=bad)
+    for bad in (0, 2.5, True):
+        with pytest.raises(ValueError, match="anchor_batch"):
+            GreedyRewardRate(anchor_batch=bad)

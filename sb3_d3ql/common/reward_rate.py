@@ -6,7 +6,10 @@ sample's reward in its targets, ``G = R - rho D + gamma^k Q_target(s', a*)``. Wi
 
 - :class:`GreedyRewardRate` (SMART, Das, Gosavi, Mahadevan and Marchalleck, 1999): ``rho`` is the
   reward per slot of the greedy (non-exploratory) decisions of the training rollouts, a
-  cumulative ratio ``sum R / sum k`` or one with exponential forgetting over ``horizon`` slots;
+  cumulative ratio ``sum R / sum k`` or one with exponential forgetting over ``horizon`` slots,
+  optionally corrected by a value anchor (``anchor_step``): the rate moves until the target
+  network's values average 0 over the replay buffer, so the rate is identified (the centered
+  targets alone hold for any rate once every Q-value shifts by its error over ``1 - gamma``);
 - :class:`sb3_d3ql.experiments.fixed_policy_rate.FixedPolicyRewardRate` (UAV-specific, beside
   the experiments): ``rho`` measured once, before learning, from a rollout of one of the
   setting's fixed-speed policies, times ``factor``.
@@ -27,6 +30,7 @@ import math
 from typing import Any
 
 import numpy as np
+import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
 #: The forgetting time of :class:`GreedyRewardRate` by default, in slots.
@@ -125,6 +129,15 @@ class GreedyRewardRate(BaseCallback):
         :class:`RewardRate`). ``0``: the first greedy decision replaces it; a transferred rate
         is best kept for about ``horizon`` slots, so that the transferred Q-values, which are
         relative to it, are not shifted by the noise of the first decisions.
+    :param anchor_step: step size (>= 0) of a correction ``delta`` added to the rate, driven by
+        the values: after each rollout step ``delta += anchor_step * (1 - gamma) * mean V``,
+        ``V(s) = max_a Q_target(s, a)`` over ``anchor_batch`` observations drawn uniformly from
+        the replay buffer. The centered targets leave ``rho + (1 - gamma) mean V`` unchanged
+        (they hold as well for ``rho + c`` and every Q-value less ``c / (1 - gamma)``); the
+        correction moves ``rho`` until the values average 0 over the replay (a reference
+        function, as in relative value iteration), so ``rho`` ends at the greedy policy's gain
+        and the Q-values hold only the relative values. ``0``: no correction (SMART alone).
+    :param anchor_batch: observations per correction (>= 1).
     """
 
     def __init__(
@@ -132,10 +145,25 @@ class GreedyRewardRate(BaseCallback):
         horizon: float | None = DEFAULT_HORIZON,
         initial: float | None = None,
         prior_slots: float = 0.0,
+        anchor_step: float = 0.0,
+        anchor_batch: int = 256,
         verbose: int = 0,
     ):
         super().__init__(verbose)
+        if not (
+            isinstance(anchor_step, (int, float))
+            and not isinstance(anchor_step, bool)
+            and math.isfinite(anchor_step)
+            and anchor_step >= 0
+        ):
+            raise ValueError(f"anchor_step must be a number >= 0, got {anchor_step!r}")
+        if isinstance(anchor_batch, bool) or not isinstance(anchor_batch, int) or anchor_batch < 1:
+            raise ValueError(f"anchor_batch must be an integer >= 1, got {anchor_batch!r}")
         self.initial = initial
+        self.anchor_step = float(anchor_step)
+        self.anchor_batch = anchor_batch
+        #: The value anchor's correction to the rate, reward per slot.
+        self.correction = 0.0
         # Validated here; built again from the model's rate at training start if initial=None.
         self.rate = RewardRate(horizon, 0.0 if initial is None else initial, prior_slots)
 
@@ -165,6 +193,23 @@ class GreedyRewardRate(BaseCallback):
             else:
                 reward = float(rewards[i])
             self.rate.update(reward, slots)
-        model.average_reward = self.rate.value
+        if self.anchor_step > 0:
+            mean_value = self._mean_value()
+            self.correction += self.anchor_step * (1.0 - model.gamma) * mean_value
+            self.logger.record("train/anchor_mean_value", mean_value)
+            self.logger.record("train/rate_correction", self.correction)
+        model.average_reward = self.rate.value + self.correction
         self.logger.record("train/average_reward", model.average_reward)
         return True
+
+    def _mean_value(self) -> float:
+        """Mean of ``max_a Q_target(s, a)`` over ``anchor_batch`` replayed observations."""
+        buffer = self.model.replay_buffer
+        size = buffer.buffer_size if buffer.full else buffer.pos
+        rows = np.random.randint(0, size, size=self.anchor_batch)
+        envs = np.random.randint(0, buffer.n_envs, size=self.anchor_batch)
+        observations = buffer.observations[rows, envs]
+        with th.no_grad():
+            tensor = th.as_tensor(observations, device=self.model.device).float()
+            values = self.model.q_net_target(tensor).max(dim=1).values
+        return float(values.mean())
