@@ -206,8 +206,9 @@ class GreedyRewardRate(BaseCallback):
         """Mean of ``max_a Q_target(s, a)`` over ``anchor_batch`` replayed observations."""
         buffer = self.model.replay_buffer
         size = buffer.buffer_size if buffer.full else buffer.pos
-        rows = np.random.randint(0, size, size=self.anchor_batch)
-        envs = np.random.randint(0, buffer.n_envs, size=self.anchor_batch)
+        # The global RNG, as SB3's buffers: `set_random_seed` (the `seed` argument) seeds it.
+        rows = np.random.randint(0, size, size=self.anchor_batch)  # noqa: NPY002
+        envs = np.random.randint(0, buffer.n_envs, size=self.anchor_batch)  # noqa: NPY002
         observations = buffer.observations[rows, envs]
         with th.no_grad():
             tensor = th.as_tensor(observations, device=self.model.device).float()
