@@ -161,7 +161,7 @@ def option_sets() -> dict[str, dict[str, Any]]:
     sets["smart_gps_slotprog_g998_n3"] = {**g998, "n_steps": 3}
     # A value anchor on the SMART rate (GreedyRewardRate's anchor_step): the rate corrected
     # until the target network's values average 0 over the replay.
-    for step in ("1e-3", "1e-2"):
+    for step in ("3e-4", "1e-3", "1e-2"):
         anchored = {GREEDY: {**smart[GREEDY], "anchor_step": float(step)}}
         sets[f"smart_gps_slotprog_g998_anchor{step}"] = {
             **_centered(anchored, progress=True, extra=(gps,)),
@@ -270,6 +270,33 @@ def per_seed(rows: list[dict[str, str]], options: list[str], settings: list[str]
     return "\n".join(lines)
 
 
+def paired(rows: list[dict[str, str]], options: list[str], settings: list[str], seeds) -> str:
+    """A Markdown table: each option set against the first, over the (setting, seed) runs both
+    have: the mean paired difference of the ratios with its 95% t-interval
+    (:func:`sb3_d3ql.experiments.verdicts.interval`), and the runs it is above / below."""
+    from sb3_d3ql.experiments.verdicts import interval
+
+    ratio = {(r["option"], r["setting"], r["seed"]): float(r["ratio"]) for r in rows}
+    first = options[0]
+    lines = [f"| option - {first} | mean difference [95% interval] | above | below | runs |"]
+    lines.append("|---|---|---|---|---|")
+    for option in options[1:]:
+        keys = [(name, str(seed)) for name in settings for seed in seeds]
+        differences = [
+            ratio[(option, *key)] - ratio[(first, *key)]
+            for key in keys
+            if (option, *key) in ratio and (first, *key) in ratio
+        ]
+        if not differences:
+            continue
+        found = interval(differences)
+        bounds = "" if found.n < 2 else f" [{found.low:+.3f}, {found.high:+.3f}]"
+        above = sum(d > 0 for d in differences)
+        below = sum(d < 0 for d in differences)
+        lines.append(f"| {option} | {found.mean:+.3f}{bounds} | {above} | {below} | {found.n} |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--options", nargs="+", required=True)
@@ -281,6 +308,11 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/screen"))
     parser.add_argument("--summary-only", action="store_true")
     parser.add_argument("--per-seed", action="store_true", help="also a table of every run")
+    parser.add_argument(
+        "--paired",
+        action="store_true",
+        help="also each option set's paired difference to the first over the runs both have",
+    )
     args = parser.parse_args()
     zoo.register()
     sets = option_sets()
@@ -334,6 +366,9 @@ def main() -> None:
     if args.per_seed:
         print()
         print(per_seed(rows, args.options, args.settings, args.seeds))
+    if args.paired:
+        print()
+        print(paired(rows, args.options, args.settings, args.seeds))
 
 
 if __name__ == "__main__":
