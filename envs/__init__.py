@@ -18,6 +18,7 @@ from gymnasium.envs.registration import register, registry
 
 from envs.baselines import FixedSpeedPolicy, fixed_speed_policies
 from envs.config import SCENARIOS, UAVConfig
+from envs.decision_solver import DecisionSolution, solve_decisions
 from envs.evaluation import EvaluationResult, evaluate
 from envs.selection import NearStationSelector
 from envs.solver import SolverResult, solve
@@ -53,6 +54,7 @@ __all__ = [
     "MAX_EPISODE_STEPS",
     "RETURN",
     "SCENARIOS",
+    "DecisionSolution",
     "EvaluationResult",
     "FixedSpeedPolicy",
     "NearStationSelector",
@@ -62,4 +64,5 @@ __all__ = [
     "evaluate",
     "fixed_speed_policies",
     "solve",
+    "solve_decisions",
 ]

@@ -1,0 +1,56 @@
+"""The exact optimum of the decision view (envs.decision_solver)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from envs import UAVConfig, UAVDataCollectionEnv, solve, solve_decisions
+from envs.decision_solver import build_decision_table, decision_policy_gain
+from envs.wrappers import DecisionWrapper
+
+# A small loop with deterministic packets (p 0 or 1), so rewards can be compared exactly.
+SMALL = UAVConfig.source(E=60, p=(1.0, 0.0, 1.0, 0.0), t_b=3, v_r=2.0)
+
+
+@pytest.mark.parametrize("segment", [5, 15])
+def test_each_decision_ends_where_the_decision_wrapper_ends_it(segment):
+    table = build_decision_table(SMALL, segment)
+    slots = table.slots
+    rng = np.random.default_rng(0)
+    E = SMALL.E
+    for _ in range(60):
+        s, e = int(rng.integers(SMALL.loop_length)), int(rng.integers(0, E + 1))
+        for action in range(SMALL.n_actions):
+            env = DecisionWrapper(UAVDataCollectionEnv(SMALL), segment=segment, gamma=1.0)
+            env.reset(seed=0, options={"state": (s, e)})
+            _, _, _, _, info = env.step(action)
+            x = int(slots.working_index(s, e))
+            assert info["slots"] == table.duration[x, action]
+            assert info["slot_reward_sum"] == pytest.approx(table.reward[x, action])
+            s_next, e_next, slots_left = env.unwrapped.state
+            assert slots_left == 0
+            assert table.next_state[x, action] == slots.working_index(s_next, e_next)
+
+
+def test_one_metre_decisions_have_the_per_slot_optimum():
+    # Every speed decision lasts one slot: the decision view is the per-slot MDP.
+    assert solve_decisions(SMALL, segment=1).gain == pytest.approx(solve(SMALL).gain, abs=1e-9)
+
+
+def test_longer_decisions_are_a_restriction_and_the_optimum_is_a_cycle_ratio():
+    table = build_decision_table(SMALL, 15)
+    found = solve_decisions(SMALL, segment=15)
+    start = int(table.slots.working_index(0, SMALL.E))
+    assert found.gain <= solve(SMALL).gain + 1e-9
+    assert found.gain == pytest.approx(decision_policy_gain(table, found.policy, start))
+    # No single-speed decision policy does better.
+    for action in range(SMALL.n_actions):
+        policy = np.full(table.slots.n_states, action)
+        assert decision_policy_gain(table, policy, start) <= found.gain + 1e-9
+
+
+def test_a_bad_segment_is_refused():
+    for bad in (0, 2.5, True):
+        with pytest.raises(ValueError, match="segment"):
+            build_decision_table(SMALL, bad)
