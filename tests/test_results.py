@@ -90,3 +90,31 @@ def test_the_screen_tables_in_the_write_up_are_its_csv():
         assert table in text, f"stale summary for {command}"
         if "per-seed" in groups:
             assert module.per_seed(rows, options, settings, seeds) in text, command
+        if "paired" in groups:
+            assert module.paired(rows, options, settings, seeds) in text, command
+
+
+def test_the_write_ups_screen_medians_are_its_csv():
+    """The entry rows of RESULTS.md's robust-learner table: each "median (worst)" cell is the
+    screen's summary over the screen's or the validation's settings and seeds."""
+    import re
+
+    module = _benchmark("screen")
+    rows = module.read_rows(RESULTS / "screens" / "robust.csv")
+    text = (ROOT / "docs" / "RESULTS.md").read_text()
+    section = text.split("## One entry for every setting", 1)[1].split("\n## ", 1)[0]
+    groups = {
+        "screen": (["M_S", "M_T2", "t_b=40", "p3=0.1", "v_r=4", "E=800"], [0, 1]),
+        "validation": (["t_b=30", "p3=0.25", "v_r=3", "E=200", "E=550", "M_T1", "M_S"], [4, 5]),
+    }
+    checked = 0
+    for line in section.splitlines():
+        found = re.match(r"\| .*\(`(\w+)`\) \| ([\d.]+ \([\d.]+\)) \| ([\d.]+ \([\d.]+\)) \|", line)
+        if not found:
+            continue
+        option, *cells = found.groups()
+        for cell, (settings, seeds) in zip(cells, groups.values(), strict=True):
+            last = module.summary(rows, [option], settings, seeds).splitlines()[-1]
+            assert f"| {cell} |" in last, (option, cell, last)
+            checked += 1
+    assert checked >= 4
