@@ -167,16 +167,18 @@ def option_sets() -> dict[str, dict[str, Any]]:
             **_centered(anchored, progress=True, extra=(gps,)),
             "gamma": 0.998,
         }
-    # Decisions of 5 m instead of 15 m: 5 divides the zones and loops of M_S (60 m, 240 m) and
-    # M_T1 (80 m, 160 m); n_timesteps caps decisions, so it rises with their number.
-    sets["smart_gps_slotprog_g998_seg5"] = {
-        **g998,
-        "env_wrapper": [
-            {WRAPPER: {**item[WRAPPER], "segment": 5}} if isinstance(item, dict) else item
-            for item in g998["env_wrapper"]
-        ],
-        "n_timesteps": 150_000,
-    }
+    # Decisions of 5 or 10 m instead of 15 m: 5 divides the zones and loops of M_S (60 m,
+    # 240 m) and M_T1 (80 m, 160 m), 10 those of M_T1; n_timesteps caps decisions, so it rises
+    # with their number.
+    for segment in (5, 10):
+        sets[f"smart_gps_slotprog_g998_seg{segment}"] = {
+            **g998,
+            "env_wrapper": [
+                {WRAPPER: {**item[WRAPPER], "segment": segment}} if isinstance(item, dict) else item
+                for item in g998["env_wrapper"]
+            ],
+            "n_timesteps": 150_000,
+        }
     return sets
 
 

@@ -11,7 +11,7 @@ import pytest
 from envs import UAVConfig
 from sb3_d3ql.cli import COMMANDS
 from sb3_d3ql.cli import main as cli_main
-from sb3_d3ql.experiments import grid, reproduce, runners
+from sb3_d3ql.experiments import grid, reproduce, runners, transfer
 from sb3_d3ql.experiments.presets import PRESETS, SWEEP_AXES, Preset, get_preset, sweep_config
 from sb3_d3ql.experiments.reproduce import build_grid, run_experiment
 from sb3_d3ql.experiments.runners import ALGORITHMS, RunSpec, execute
@@ -86,6 +86,26 @@ def test_grids_cover_every_setting_algorithm_and_seed():
     # Fig. 6b's D3QL-TL is the convergence run itself (same key: trained once).
     policy = build_grid("policy", preset)
     assert {s.key for s in policy if s.algorithm == "d3ql_tl"} <= {s.key for s in convergence}
+
+
+def test_the_full_preset_gives_every_learner_the_papers_budget_and_five_seeds():
+    preset = PRESETS["full"]
+    seeds = {10, 11, 12, 13, 14}
+    for sweep in SWEEP_AXES:
+        learners = [s for s in build_grid(sweep, preset) if ALGORITHMS[s.algorithm].learner]
+        assert {s.budget for s in learners} == {150_000}
+        for name in ("d3ql", "d3ql_tl"):
+            for value in preset.sweeps[sweep]:
+                runs = [s for s in learners if s.algorithm == name and s.value == float(value)]
+                assert {s.seed for s in runs} == seeds
+    for experiment in ("convergence", "ablation"):
+        learners = [s for s in build_grid(experiment, preset) if s.budget]
+        assert {s.budget for s in learners} == {150_000}
+        assert {s.seed for s in learners} == seeds
+    for scenario in transfer.SCENARIOS:
+        for runs in transfer.build_grid(scenario, preset).values():
+            assert {s.budget for s in runs} == {150_000}
+            assert {s.seed for s in runs} == seeds
 
 
 @pytest.mark.slow

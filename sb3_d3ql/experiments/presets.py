@@ -1,9 +1,11 @@
-"""Scales of the paper's evaluation (Section V): the ``quick`` and ``paper`` presets.
+"""Scales of the paper's evaluation (Section V): the ``quick``, ``paper`` and ``full`` presets.
 
 A :class:`Preset` fixes every budget of ``sb3-d3ql reproduce``: training steps per learner run,
 evaluation slots, seeds, the points of the learning curve, and the values of each parameter
 sweep (Figs. 7-10). ``paper`` uses the paper's budgets (1.5e5 training steps, the full sweep
-ranges); ``quick`` runs in minutes on 2 cores and is what the tests use.
+ranges, D3QL-TL at half of D3QL's budget in the sweeps, 2 sweep seeds); ``full`` the paper's
+budget for every learner and 5 seeds in every figure; ``quick`` runs in minutes on 2 cores
+and is what the tests use.
 """
 
 from __future__ import annotations
@@ -191,6 +193,18 @@ PRESETS: dict[str, Preset] = {
         policy_slots=300,
         sweep_tl_train_steps=75_000,
         sweep_seeds=(10, 11),
+    ),
+    # Equal conditions everywhere: the paper's 1.5e5 training slots for every learner (the
+    # sweeps' D3QL-TL and Fig. 11's target learners too) and seeds 10-14 in every figure.
+    "full": Preset(
+        name="full",
+        train_steps=PAPER_BUDGET,
+        eval_slots=50_000,
+        seeds=(10, 11, 12, 13, 14),
+        curve_points=16,
+        curve_eval_slots=10_000,
+        policy_slots=300,
+        transfer_train_steps=PAPER_BUDGET,
     ),
 }
 
