@@ -65,6 +65,16 @@ def test_the_discount_horizon_table_is_its_csv():
     assert (RESULTS / "discount_horizon.md").read_text() == expected
 
 
+def test_the_decision_ceiling_table_is_its_csv():
+    import csv
+
+    module = _benchmark("decision_ceiling")
+    with open(RESULTS / "decision_ceiling.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    expected = module.HEADER + module.table(rows) + "\n"
+    assert (RESULTS / "decision_ceiling.md").read_text() == expected
+
+
 def test_the_screen_tables_in_the_write_up_are_its_csv():
     """Each summary and per-seed table of ``screens/robust.md`` is what ``screen.py
     --summary-only [--per-seed]`` prints from the committed CSV for the command beside it."""
