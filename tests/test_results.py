@@ -39,6 +39,26 @@ def test_a_summary_is_regenerated_from_the_committed_records(tmp_path, monkeypat
         assert path.read_text() == (RESULTS / path.name).read_text(), path.name
 
 
+FULL = RESULTS / "full"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "experiment", [p.stem for p in sorted(FULL.glob("*.md")) if p.stem in reproduce.EXPERIMENTS]
+)
+def test_a_full_preset_summary_is_regenerated_from_its_records(tmp_path, monkeypatch, experiment):
+    # The equal-conditions evaluation (preset "full") keeps the zoo entries of its runs beside
+    # them; each finished experiment's outputs are what its committed records give.
+    monkeypatch.setenv("SB3_D3QL_ZOO_CONFIGS", str(FULL / "zoo_configs"))
+    shutil.copytree(FULL / "runs", tmp_path / "runs")
+    result = reproduce.run_experiment(
+        experiment, PRESETS["full"], tmp_path, progress=False, report_only=True
+    )
+    assert result["pending"] == []
+    for path in (p for p in result["files"] if p.suffix in (".md", ".csv")):
+        assert path.read_text() == (FULL / path.name).read_text(), path.name
+
+
 def test_the_readmes_main_job_table_is_the_committed_output():
     readme = _table((ROOT / "README.md").read_text())
     evaluate = _table((RESULTS / "evaluate.md").read_text())
