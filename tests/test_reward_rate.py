@@ -254,3 +254,20 @@ def test_bad_anchor_options_are_refused():
     for bad in (0, 2.5, True):
         with pytest.raises(ValueError, match="anchor_batch"):
             GreedyRewardRate(anchor_batch=bad)
+
+
+def test_a_greedy_rate_reused_for_a_new_model_starts_afresh():
+    # rl-zoo3's -optimize passes the same callback objects to every trial's new model.
+    callback = GreedyRewardRate(horizon=None, initial=5.0)
+    first = _model(DecisionCycle())
+    first.learn(300, callback=callback)
+    assert first.average_reward == pytest.approx(1.25, abs=0.02)
+    second = _model(DecisionCycle())
+    second.learn(10, callback=callback)  # within learning_starts: no greedy decision yet
+    assert second.average_reward == 5.0 and callback.rate.count == 0
+    # A model that continues learning keeps its rate and the decisions counted so far.
+    callback = GreedyRewardRate(horizon=None, initial=5.0)
+    first.learn(100, callback=callback)
+    counted = callback.rate.count
+    first.learn(10, callback=callback, reset_num_timesteps=False)
+    assert callback.rate.count == counted + 10

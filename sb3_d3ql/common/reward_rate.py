@@ -170,10 +170,12 @@ class GreedyRewardRate(BaseCallback):
     def _on_training_start(self) -> None:
         check_centering(self.model)
         self._offset = reward_offset(self.model)
-        if self.rate.count == 0:
-            if self.initial is None:
-                initial = float(self.model.average_reward)
-                self.rate = RewardRate(self.rate.horizon, initial, self.rate.prior_slots)
+        # A new model (rl-zoo3's -optimize reuses the callback for every trial) starts afresh;
+        # a model that continues learning keeps the rate.
+        if self.rate.count == 0 or self.model.num_timesteps == 0:
+            initial = float(self.model.average_reward) if self.initial is None else self.initial
+            self.rate = RewardRate(self.rate.horizon, initial, self.rate.prior_slots)
+            self.correction = 0.0
             self.model.average_reward = self.rate.value
 
     def _on_step(self) -> bool:
