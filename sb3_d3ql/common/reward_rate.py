@@ -135,8 +135,11 @@ class GreedyRewardRate(BaseCallback):
         the replay buffer. The centered targets leave ``rho + (1 - gamma) mean V`` unchanged
         (they hold as well for ``rho + c`` and every Q-value less ``c / (1 - gamma)``); the
         correction moves ``rho`` until the values average 0 over the replay (a reference
-        function, as in relative value iteration), so ``rho`` ends at the greedy policy's gain
-        and the Q-values hold only the relative values. ``0``: no correction (SMART alone).
+        function, as in relative value iteration): one rate, whatever the initial one, and
+        Q-values without a constant offset. That rate is near the gain, not equal to it (the
+        replay weighs states by decisions and the values are discounted): 1.33 for a gain of
+        1.25 on a cycle of a 1-slot and a 3-slot decision with gamma 0.9. ``0``: no correction
+        (SMART alone).
     :param anchor_batch: observations per correction (>= 1).
     """
 
