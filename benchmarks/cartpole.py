@@ -8,15 +8,17 @@ episodes of a separately seeded env. Prints a Markdown table of the mean evaluat
 
 Usage::
 
-    python benchmarks/cartpole.py [--seeds 0 1 2 3 4] [--timesteps N] [--n-jobs 2]
+    python benchmarks/cartpole.py [--seeds 0 1 2 3 4] [--timesteps N] [--n-jobs 2] [--out FILE]
 
-``--timesteps`` defaults to the file's ``n_timesteps`` (5e4).
+``--timesteps`` defaults to the file's ``n_timesteps`` (5e4). ``--out`` also writes the
+settings and the table (not the wall time) to a Markdown file.
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -30,6 +32,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
 from sb3_d3ql import D3QL
+from sb3_d3ql.common.files import atomic_write_text
 from sb3_d3ql.experiments.options import add_n_jobs
 
 ENV_ID = "CartPole-v1"
@@ -65,6 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--timesteps", type=int, default=None, help="default: rl-zoo3's")
     parser.add_argument("--eval-episodes", type=int, default=10)
     add_n_jobs(parser, default=1)
+    parser.add_argument("--out", type=Path, help="also write the settings and table here")
     args = parser.parse_args(argv)
     timesteps = args.timesteps or int(zoo_hyperparameters()["n_timesteps"])
     print(f"{ENV_ID}, rl-zoo3 DQN hyperparameters: {zoo_hyperparameters()}")
@@ -81,14 +85,23 @@ def main(argv: list[str] | None = None) -> int:
         returns[name][seed] = mean_return
 
     seeds_header = " | ".join(f"seed {s}" for s in args.seeds)
-    print(f"\n| algorithm | mean ± std | {seeds_header} |")
-    print("|---|---|" + "---|" * len(args.seeds))
+    lines = [f"| algorithm | mean ± std | {seeds_header} |", "|---|---|" + "---|" * len(args.seeds)]
     for name, by_seed in returns.items():
         values = [by_seed[s] for s in args.seeds]
         std = statistics.stdev(values) if len(values) > 1 else 0.0
         cells = " | ".join(f"{v:.1f}" for v in values)
-        print(f"| {name} | {statistics.mean(values):.1f} ± {std:.1f} | {cells} |")
+        lines.append(f"| {name} | {statistics.mean(values):.1f} ± {std:.1f} | {cells} |")
+    table = "\n".join(lines)
+    print("\n" + table)
     print(f"\n({time.perf_counter() - start:.0f} s wall)")
+    if args.out is not None:
+        settings = (
+            f"{ENV_ID}, rl-zoo3 DQN hyperparameters for both algorithms: "
+            f"{zoo_hyperparameters()}; budget {timesteps} steps; mean return of "
+            f"{args.eval_episodes} deterministic evaluation episodes per seed.\n\n"
+        )
+        command = " ".join(["python benchmarks/cartpole.py", *(argv or sys.argv[1:])])
+        atomic_write_text(args.out, f"`{command}`\n\n" + settings + table + "\n")
     return 0
 
 

@@ -59,6 +59,13 @@ def test_a_full_preset_summary_is_regenerated_from_its_records(tmp_path, monkeyp
         assert path.read_text() == (FULL / path.name).read_text(), path.name
 
 
+def test_the_cartpole_table_in_the_docs_is_its_committed_output():
+    committed = _table((RESULTS / "benchmarks" / "cartpole.md").read_text())
+    assert len(committed) == 3  # the header, DQN and D3QL
+    for doc in (ROOT / "docs" / "d3ql.md",):
+        assert all(row in doc.read_text() for row in committed), doc.name
+
+
 def test_the_readmes_main_job_table_is_the_committed_output():
     readme = _table((ROOT / "README.md").read_text())
     evaluate = _table((RESULTS / "evaluate.md").read_text())
