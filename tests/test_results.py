@@ -59,6 +59,17 @@ def test_a_full_preset_summary_is_regenerated_from_its_records(tmp_path, monkeyp
         assert path.read_text() == (FULL / path.name).read_text(), path.name
 
 
+def test_the_write_ups_ablation_table_is_the_full_presets_output():
+    ablation = FULL / "ablation.md"
+    if not ablation.is_file():
+        pytest.skip("the full preset's ablation has not been written")
+    paired = ablation.read_text().split("## Against D3QL, seed by seed", 1)[1]
+    rows = _table(paired)
+    assert len(rows) >= 3
+    text = (ROOT / "docs" / "RESULTS.md").read_text()
+    assert all(row in text for row in rows)
+
+
 def test_the_cartpole_table_in_the_docs_is_its_committed_output():
     committed = _table((RESULTS / "benchmarks" / "cartpole.md").read_text())
     assert len(committed) == 3  # the header, DQN and D3QL
