@@ -25,18 +25,23 @@ def _table(text: str) -> list[str]:
     "experiment", ["convergence", "policy", "discount", "t_b", "v_r", "p3", "E"]
 )
 def test_a_summary_is_regenerated_from_the_committed_records(tmp_path, monkeypatch, experiment):
-    # The records were trained with the zoo entries kept beside them (their digests are in the
-    # run keys), not necessarily the shipped ones.
-    monkeypatch.setenv("SB3_D3QL_ZOO_CONFIGS", str(RESULTS / "zoo_configs"))
-    shutil.copytree(RESULTS / "runs", tmp_path / "runs")
+    _assert_regenerated(experiment, "paper", RESULTS, tmp_path, monkeypatch)
+
+
+def _assert_regenerated(experiment, preset, folder, tmp_path, monkeypatch):
+    """``experiment``'s Markdown and CSV outputs, written from the run records in
+    ``folder/runs`` with the zoo entries kept in ``folder/zoo_configs`` (their digests are in
+    the run keys, not necessarily the shipped ones), are the committed ones."""
+    monkeypatch.setenv("SB3_D3QL_ZOO_CONFIGS", str(folder / "zoo_configs"))
+    shutil.copytree(folder / "runs", tmp_path / "runs")
     result = reproduce.run_experiment(
-        experiment, PRESETS["paper"], tmp_path, progress=False, report_only=True
+        experiment, PRESETS[preset], tmp_path, progress=False, report_only=True
     )
     assert result["pending"] == []
     written = [p for p in result["files"] if p.suffix in (".md", ".csv")]
     assert written
     for path in written:
-        assert path.read_text() == (RESULTS / path.name).read_text(), path.name
+        assert path.read_text() == (folder / path.name).read_text(), path.name
 
 
 FULL = RESULTS / "full"
@@ -49,14 +54,7 @@ FULL = RESULTS / "full"
 def test_a_full_preset_summary_is_regenerated_from_its_records(tmp_path, monkeypatch, experiment):
     # The equal-conditions evaluation (preset "full") keeps the zoo entries of its runs beside
     # them; each finished experiment's outputs are what its committed records give.
-    monkeypatch.setenv("SB3_D3QL_ZOO_CONFIGS", str(FULL / "zoo_configs"))
-    shutil.copytree(FULL / "runs", tmp_path / "runs")
-    result = reproduce.run_experiment(
-        experiment, PRESETS["full"], tmp_path, progress=False, report_only=True
-    )
-    assert result["pending"] == []
-    for path in (p for p in result["files"] if p.suffix in (".md", ".csv")):
-        assert path.read_text() == (FULL / path.name).read_text(), path.name
+    _assert_regenerated(experiment, "full", FULL, tmp_path, monkeypatch)
 
 
 def test_the_write_ups_ablation_table_is_the_full_presets_output():

@@ -194,19 +194,12 @@ PRESETS: dict[str, Preset] = {
         sweep_tl_train_steps=75_000,
         sweep_seeds=(10, 11),
     ),
-    # Equal conditions everywhere: the paper's 1.5e5 training slots for every learner (the
-    # sweeps' D3QL-TL and Fig. 11's target learners too) and seeds 10-14 in every figure.
-    "full": Preset(
-        name="full",
-        train_steps=PAPER_BUDGET,
-        eval_slots=50_000,
-        seeds=(10, 11, 12, 13, 14),
-        curve_points=16,
-        curve_eval_slots=10_000,
-        policy_slots=300,
-        transfer_train_steps=PAPER_BUDGET,
-    ),
 }
+# Equal conditions everywhere: the paper's 1.5e5 training slots for every learner (the sweeps'
+# D3QL-TL and Fig. 11's target learners too) and seeds 10-14 in every figure.
+PRESETS["full"] = PRESETS["paper"].replace(
+    name="full", sweep_tl_train_steps=None, sweep_seeds=None, transfer_train_steps=PAPER_BUDGET
+)
 
 
 def get_preset(name: str) -> Preset:
