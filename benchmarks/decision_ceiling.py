@@ -15,13 +15,11 @@ solves, one core, about 15 minutes for these 12 settings).
 from __future__ import annotations
 
 import argparse
-import csv
 from pathlib import Path
 
-from envs import solve, solve_decisions
-from sb3_d3ql.experiments.presets import setting_config
+from envs import UAVConfig, solve_decisions
+from sb3_d3ql.experiments import exact_ratios
 
-FIELDS = ["setting", "segment", "ratio", "decision_gain", "exact_gain"]
 HEADER = (
     "## The exact optimum of segment decisions over the per-slot optimum\n\n"
     "Each cell: `envs.solve_decisions(config, segment=d).gain` over `envs.solve(config).gain` "
@@ -29,39 +27,18 @@ HEADER = (
 )
 
 
+def decision_gain(config: UAVConfig, segment: int) -> float:
+    """Reward per slot of the exact optimum of ``segment``-metre decisions."""
+    return float(solve_decisions(config, segment=segment).gain)
+
+
 def rows(settings: list[str], segments: list[int]) -> list[dict[str, object]]:
-    out = []
-    for name in settings:
-        config = setting_config(name)
-        gain = float(solve(config).gain)
-        for segment in segments:
-            decision_gain = float(solve_decisions(config, segment=segment).gain)
-            out.append(
-                {
-                    "setting": name,
-                    "segment": segment,
-                    "ratio": round(decision_gain / gain, 4),
-                    "decision_gain": round(decision_gain, 4),
-                    "exact_gain": round(gain, 4),
-                }
-            )
-            print(f"{name} segment {segment}: {decision_gain / gain:.4f}", flush=True)
-    return out
+    return exact_ratios.ratio_rows(settings, segments, "segment", "decision_gain", decision_gain)
 
 
 def table(records: list[dict[str, object]]) -> str:
     """Settings as rows, segments as columns, the ratio in each cell."""
-    segments = sorted({int(r["segment"]) for r in records})
-    settings = list(dict.fromkeys(str(r["setting"]) for r in records))
-    cell = {(str(r["setting"]), int(r["segment"])): float(r["ratio"]) for r in records}
-    lines = [
-        "| setting | " + " | ".join(f"{d} m" for d in segments) + " |",
-        "|---" * (len(segments) + 1) + "|",
-    ]
-    for name in settings:
-        values = " | ".join(f"{cell[(name, d)]:.3f}" for d in segments)
-        lines.append(f"| {name} | {values} |")
-    return "\n".join(lines)
+    return exact_ratios.ratio_grid(records, "segment", int, lambda d: f"{d} m")
 
 
 def main() -> None:
@@ -74,13 +51,8 @@ def main() -> None:
         if segment < 1:
             parser.error(f"--segments takes integers >= 1 (metres), got {segment}")
     records = rows(args.settings, args.segments)
-    args.out.mkdir(parents=True, exist_ok=True)
-    with open(args.out / "decision_ceiling.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=FIELDS)
-        writer.writeheader()
-        writer.writerows(records)
     text = table(records)
-    (args.out / "decision_ceiling.md").write_text(HEADER + text + "\n")
+    exact_ratios.write(args.out, "decision_ceiling", records, HEADER, text)
     print(text)
 
 

@@ -15,13 +15,11 @@ p3=0.25 v_r=3 v_r=4 E=200 E=550 E=800 --gammas 0.99 0.995 0.998 0.999 --out docs
 from __future__ import annotations
 
 import argparse
-import csv
 from pathlib import Path
 
-from envs import solve
-from sb3_d3ql.experiments.presets import setting_config
+from envs import UAVConfig, solve
+from sb3_d3ql.experiments import exact_ratios
 
-FIELDS = ["setting", "gamma", "ratio", "policy_gain", "exact_gain"]
 HEADER = (
     "## The exact gamma-discounted optimum over the average-reward optimum\n\n"
     'Each cell: `envs.solve(config, "discounted", gamma=gamma).policy_gain()` over '
@@ -30,39 +28,18 @@ HEADER = (
 )
 
 
+def policy_gain(config: UAVConfig, gamma: float) -> float:
+    """Reward per slot (eq. 5) of the exact ``gamma``-discounted optimum."""
+    return float(solve(config, "discounted", gamma=gamma).policy_gain())
+
+
 def rows(settings: list[str], gammas: list[float]) -> list[dict[str, object]]:
-    out = []
-    for name in settings:
-        config = setting_config(name)
-        gain = float(solve(config).gain)
-        for gamma in gammas:
-            policy_gain = float(solve(config, "discounted", gamma=gamma).policy_gain())
-            out.append(
-                {
-                    "setting": name,
-                    "gamma": gamma,
-                    "ratio": round(policy_gain / gain, 4),
-                    "policy_gain": round(policy_gain, 4),
-                    "exact_gain": round(gain, 4),
-                }
-            )
-            print(f"{name} gamma {gamma}: {policy_gain / gain:.4f}", flush=True)
-    return out
+    return exact_ratios.ratio_rows(settings, gammas, "gamma", "policy_gain", policy_gain)
 
 
 def table(records: list[dict[str, object]]) -> str:
     """Settings as rows, gammas as columns, the ratio in each cell."""
-    gammas = sorted({float(r["gamma"]) for r in records})
-    settings = list(dict.fromkeys(str(r["setting"]) for r in records))
-    cell = {(str(r["setting"]), float(r["gamma"])): float(r["ratio"]) for r in records}
-    lines = [
-        "| setting | " + " | ".join(f"gamma = {g:g}" for g in gammas) + " |",
-        "|---" * (len(gammas) + 1) + "|",
-    ]
-    for name in settings:
-        values = " | ".join(f"{cell[(name, g)]:.3f}" for g in gammas)
-        lines.append(f"| {name} | {values} |")
-    return "\n".join(lines)
+    return exact_ratios.ratio_grid(records, "gamma", float, lambda g: f"gamma = {g:g}")
 
 
 def main() -> None:
@@ -75,13 +52,8 @@ def main() -> None:
         if not 0.0 < gamma < 1.0:
             parser.error(f"--gammas takes numbers in (0, 1), got {gamma}")
     records = rows(args.settings, args.gammas)
-    args.out.mkdir(parents=True, exist_ok=True)
-    with open(args.out / "discount_horizon.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=FIELDS)
-        writer.writeheader()
-        writer.writerows(records)
     text = table(records)
-    (args.out / "discount_horizon.md").write_text(HEADER + text + "\n")
+    exact_ratios.write(args.out, "discount_horizon", records, HEADER, text)
     print(text)
 
 
