@@ -329,6 +329,37 @@ def test_the_paired_table_gives_each_variant_its_interval_and_verdict():
     assert "0.960" in lines["D3QL"]  # the median ratio 0.48 / 0.5
 
 
+def test_the_sweep_paired_table_judges_each_setting_by_its_paired_interval():
+    import pandas as pd
+
+    from sb3_d3ql.experiments.tables import sweep_paired_table
+
+    rows = []
+    # t_b=5: D3QL-TL above on every seed (holds); t_b=50: below on every seed (does not
+    # reproduce); t_b=30: above on some seeds and below on others (inconclusive).
+    by_setting = {
+        ("t_b=5", 5): [(0.45, 0.40), (0.46, 0.40), (0.44, 0.41)],
+        ("t_b=30", 30): [(0.45, 0.40), (0.38, 0.44), (0.42, 0.41)],
+        ("t_b=50", 50): [(0.30, 0.40), (0.31, 0.40), (0.29, 0.41)],
+    }
+    for (setting, value), seeds in by_setting.items():
+        at = {"setting": setting, "value": value}
+        rows.append({**at, "algorithm": "optimum", "seed": 0, "average_reward": 0.5,
+                     "exact_gain": 0.5})  # fmt: skip
+        for seed, (tl, d3ql) in enumerate(seeds):
+            for algorithm, reward in (("d3ql_tl", tl), ("d3ql", d3ql)):
+                rows.append({**at, "algorithm": algorithm, "seed": seed,
+                             "average_reward": reward, "exact_gain": None})  # fmt: skip
+    table = sweep_paired_table(pd.DataFrame(rows), "d3ql_tl", "d3ql")
+    lines = {line.split("|")[1].strip(): line for line in table.splitlines()[2:] if "|" in line}
+    assert [*lines] == ["t_b=5", "t_b=30", "t_b=50"]  # in sweep order
+    assert lines["t_b=5"].rstrip(" |").endswith("holds")
+    assert lines["t_b=30"].rstrip(" |").endswith("inconclusive")
+    assert lines["t_b=50"].rstrip(" |").endswith("does not reproduce")
+    assert "| 3 | 0.900 | 0.800 | +0.093 [" in lines["t_b=5"]  # n, medians, mean difference
+    assert "holds at 1, does not reproduce at 1, inconclusive at 1 of 3 settings" in table
+
+
 def test_the_model_figures_are_drawn_from_the_config(tmp_path):
     from sb3_d3ql.experiments import plots
 

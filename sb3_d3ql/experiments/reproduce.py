@@ -58,6 +58,7 @@ from sb3_d3ql.experiments.tables import (
     runs_table,
     save_csv,
     summary_table,
+    sweep_paired_table,
     write_text,
 )
 from sb3_d3ql.zoo.tuning import StorageError
@@ -173,6 +174,10 @@ def write_outputs(
             written.append(plots.plot_convergence(curves, runs, out / figure))
         if experiment == "ablation" and len(runs):
             extra = "\n## Against D3QL, seed by seed\n\n" + paired_table(runs, "d3ql", ABLATIONS)
+        elif len(runs) and "d3ql_tl" in set(runs["algorithm"]):
+            extra = "\n## Against D3QL-TL, seed by seed\n\n" + paired_table(
+                runs, "d3ql_tl", LEARNERS
+            )
     elif experiment == "policy":
         trace = pd.DataFrame(
             [{"algorithm": r["algorithm"], **row} for r in records for row in r.get("trace") or []]
@@ -188,6 +193,9 @@ def write_outputs(
         figure = SWEEP_AXES[experiment][0].replace(". ", "").lower()
         written.append(plots.plot_sweep(runs, experiment, out / f"{figure}_{experiment}.png"))
         extra = "\n## Ratio to the exact optimum\n\n" + ratio_table(runs, SWEEP_LEARNERS)
+        paired = sweep_paired_table(runs, "d3ql_tl", "d3ql")
+        if paired:
+            extra += "\n## D3QL-TL against D3QL, seed by seed\n\n" + paired
     elif experiment == "discount" and len(runs):
         written.append(plots.plot_discount(runs, out / "discount.png"))
     text = [f"# {experiment}\n"]

@@ -181,3 +181,61 @@ def paired_table(runs: pd.DataFrame, reference: str, learners: Sequence[str]) ->
             cells += [f"{paired.mean:+.3f} [{paired.low:+.3f}, {paired.high:+.3f}]", claim]
         lines.append(f"| {plots.label(algorithm)} | {len(mine)} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def sweep_paired_table(runs: pd.DataFrame, learner: str, baseline: str) -> str:
+    """Markdown: per setting of a sweep, the paired per-seed difference of the ratio to the
+    exact optimum, ``learner - baseline`` (mean with its 95% interval), and the verdict of the
+    claim "``learner`` is better" (:func:`~sb3_d3ql.experiments.verdicts.verdict`), then a count
+    of the verdicts.
+
+    :param runs: :func:`runs_table` rows of one sweep, the ``optimum`` rows included.
+    """
+    from sb3_d3ql.experiments.verdicts import VERDICTS, interval, paired_differences, verdict
+
+    optimum = runs[runs["algorithm"] == "optimum"].groupby("setting")["exact_gain"].first()
+    if optimum.empty or not {learner, baseline} <= set(runs["algorithm"]):
+        return ""
+    name, other = plots.label(learner), plots.label(baseline)
+    lines = [
+        f"| setting | seeds | {name} median | {other} median | {name} minus {other} "
+        f"[95% interval] | {name} better |",
+        "|---|---|---|---|---|---|",
+    ]
+    counts = dict.fromkeys(VERDICTS, 0)
+    order = runs.drop_duplicates("setting").sort_values("value", kind="stable")["setting"]
+    for setting in order:
+        if setting not in optimum.index:
+            continue
+        at = runs[runs["setting"] == setting]
+        gain = float(optimum[setting])
+        mine, base = (
+            {
+                int(seed): float(reward) / gain
+                for seed, reward in zip(g["seed"], g["average_reward"], strict=True)
+            }
+            for g in (at[at["algorithm"] == a] for a in (learner, baseline))
+        )
+        if not mine or not base or not set(mine) & set(base):
+            continue
+        differences = paired_differences(mine, base)
+        paired = interval(differences)
+        claim = verdict(differences, "greater")
+        counts[claim] += 1
+        spread = (
+            f"{paired.mean:+.3f} [{paired.low:+.3f}, {paired.high:+.3f}]"
+            if paired.n > 1
+            else f"{paired.mean:+.3f}"
+        )
+        median = pd.Series(list(mine.values())).median()
+        other_median = pd.Series(list(base.values())).median()
+        lines.append(
+            f"| {setting} | {paired.n} | {median:.3f} | {other_median:.3f} | {spread} | {claim} |"
+        )
+    lines.append("")
+    lines.append(
+        f'Claim "{name} is better than {other}": '
+        + ", ".join(f"{v} at {n}" for v, n in counts.items())
+        + f" of {sum(counts.values())} settings."
+    )
+    return "\n".join(lines) + "\n"
