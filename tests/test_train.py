@@ -103,6 +103,25 @@ def test_a_budget_that_n_timesteps_cuts_is_an_error_not_a_finished_run(tmp_path,
     assert "short of the slot budget of 5000" in capsys.readouterr().err
 
 
+def test_a_callback_parameter_is_an_override_of_its_callback(tmp_path, capsys):
+    argv = ["train", "--algo", "d3ql", "--env", ENV_ID, "-f", str(tmp_path), "--max-slots", "400",
+            "--no-progress", *TINY, "gradient_steps_per_slot:0.5",
+            "reward_rate_horizon:3000"]  # fmt: skip
+    assert cli_main(argv) == 0
+    config = _config(tmp_path)
+    callbacks = config["callback"]
+    assert {"sb3_d3ql.common.callbacks.GradientStepsPerSlot": {"per_slot": 0.5}} in callbacks
+    assert {"sb3_d3ql.common.reward_rate.GreedyRewardRate": {"horizon": 3000}} in callbacks
+    assert "gradient_steps_per_slot" not in config and "reward_rate_horizon" not in config
+    # An entry without that callback refuses it, in one line, before writing.
+    argv = ["train", "--algo", "d3ql", "--env", "CartPole-v1", "-f", str(tmp_path / "cp"),
+            "--no-progress", "-params", "gradient_steps_per_slot:0.5"]  # fmt: skip
+    assert cli_main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "gradient_steps_per_slot sets per_slot of a GradientStepsPerSlot callback" in err[-1]
+    assert not (tmp_path / "cp" / "d3ql").exists()
+
+
 @pytest.mark.parametrize(
     ("flags", "message"),
     [

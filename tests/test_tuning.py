@@ -1,21 +1,35 @@
-"""Optuna via ``sb3-d3ql train -optimize``: default SQLite storage, resume, heartbeat, retry."""
+"""Optuna via ``sb3-d3ql train -optimize``: default SQLite storage, resume, heartbeat, retry;
+the callback parameters of the UAV entries; ``benchmarks/tune.py``'s search space and objective."""
 
 from __future__ import annotations
 
+import argparse
 import contextlib
+import importlib.util
+import inspect
 import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import optuna
 import pytest
+import rl_zoo3.exp_manager
 import yaml
 from optuna.trial import TrialState
 
+from sb3_d3ql import D3QL, zoo
+from sb3_d3ql.common.callbacks import GradientStepsPerSlot
+from sb3_d3ql.common.reward_rate import GreedyRewardRate
+from sb3_d3ql.experiments.presets import setting_config
 from sb3_d3ql.zoo import tuning
+from sb3_d3ql.zoo.train import ExperimentManager
+
+ROOT = Path(__file__).resolve().parents[1]
+UAV = "UAVDataCollection-v0"
 
 #: A tiny trial: 200 training steps, one evaluation of one 200-slot episode, no pruning.
 TINY_TRIAL = (
@@ -139,3 +153,291 @@ def test_heartbeat_storages_swaps_only_rdb_urls(tmp_path):
     # Outside the block, the same URL opens without heartbeat
     plain = optuna.create_study(storage=url, study_name="b")
     assert plain._storage.get_heartbeat_interval() is None
+
+
+# ---------------------------------------------------------------------- callback parameters
+#: A small D3QL trial of :func:`tuning.sample_d3ql_params` (buffer, batch and network small).
+SMALL_TRIAL = {
+    "one_minus_gamma": 0.01, "learning_rate": 1e-3, "batch_size_pow": 4, "buffer_size": 10_000,
+    "learning_starts": 0, "exploration_fraction": 0.1, "exploration_final_eps": 0.05,
+    "target_update_interval": 10, "train_freq": 1, "n_steps": 1, "net_arch": "small",
+    "dueling_aggregation": "mean", "double_q": True,
+}  # fmt: skip
+#: The callback parameters of a UAV trial.
+UAV_CALLBACK_PARAMS = {"gradient_steps_per_slot": 0.61, "reward_rate_horizon": 3_000}
+
+
+def _optimizing(tmp_path, env_id: str, **kwargs) -> ExperimentManager:
+    """The manager of ``-optimize`` on the shipped entry of ``env_id``, set up for trials of 10
+    model steps, evaluated once over one 50-step episode."""
+    zoo.register()
+    manager = ExperimentManager(
+        None, "d3ql", env_id, str(tmp_path), config=str(zoo.default_config("d3ql", env_id)),
+        optimize_hyperparameters=True, n_timesteps=10, n_evaluations=1, n_eval_episodes=1,
+        eval_env_kwargs={"max_episode_steps": 50}, progress=False, verbose=0, **kwargs,
+    )  # fmt: skip
+    assert manager.setup_experiment() is None
+    return manager
+
+
+@pytest.fixture
+def built_callbacks(monkeypatch) -> list[list]:
+    """Every callback list rl-zoo3's manager builds (the last: the latest trial's)."""
+    built: list[list] = []
+    real = rl_zoo3.exp_manager.get_callback_list
+
+    def spy(hyperparams):
+        built.append(real(hyperparams))
+        return built[-1]
+
+    monkeypatch.setattr(rl_zoo3.exp_manager, "get_callback_list", spy)
+    return built
+
+
+def test_a_uav_trial_samples_the_per_slot_rate_and_its_callbacks_get_it(tmp_path, built_callbacks):
+    manager = _optimizing(tmp_path, UAV)
+    entry_spec = manager.specified_callbacks
+    # A FixedTrial refuses a parameter it was not given: sampling gradient_steps would fail.
+    trial = optuna.trial.FixedTrial({**SMALL_TRIAL, **UAV_CALLBACK_PARAMS})
+    manager.objective(trial)
+    assert set(UAV_CALLBACK_PARAMS) <= set(trial.params)
+    assert "gradient_steps" not in trial.params
+    (per_slot,) = [c for c in built_callbacks[-1] if isinstance(c, GradientStepsPerSlot)]
+    (rate,) = [c for c in built_callbacks[-1] if isinstance(c, GreedyRewardRate)]
+    assert per_slot.per_slot == 0.61 and rate.rate.horizon == 3_000
+    # The entry's spec is the manager's again (the next trial starts from it).
+    assert manager.specified_callbacks is entry_spec
+    assert {"sb3_d3ql.common.callbacks.GradientStepsPerSlot": {"per_slot": 0.27}} in entry_spec
+
+
+def test_a_cartpole_trial_still_samples_gradient_steps(tmp_path, built_callbacks):
+    manager = _optimizing(tmp_path, "CartPole-v1")
+    trial = optuna.trial.FixedTrial({**SMALL_TRIAL, "gradient_steps": 3})
+    manager.objective(trial)
+    assert trial.params["gradient_steps"] == 3
+    assert not set(tuning.CALLBACK_PARAMS) & set(trial.params)
+    assert not any(isinstance(c, GradientStepsPerSlot) for c in built_callbacks[-1])
+
+
+def test_trials_in_threads_each_get_their_own_callbacks(tmp_path, monkeypatch):
+    """rl-zoo3's --n-jobs runs trials in threads of one manager: no trial sees another's."""
+    manager = ExperimentManager(None, "d3ql", UAV, str(tmp_path), config=str(zoo.default_config(
+        "d3ql", UAV)), optimize_hyperparameters=True, progress=False)  # fmt: skip
+    manager.specified_callbacks = zoo.entry_callbacks(zoo.entry("d3ql", UAV))
+    both_started = threading.Barrier(2, timeout=10)
+    seen: dict[float, float] = {}
+
+    def zoo_objective(self, trial):
+        both_started.wait()  # each thread has set its trial's callbacks
+        (item,) = [c for c in self.specified_callbacks if "GradientStepsPerSlot" in str(c)]
+        seen[trial.params["gradient_steps_per_slot"]] = next(iter(item.values()))["per_slot"]
+        return 0.0
+
+    monkeypatch.setattr(rl_zoo3.exp_manager.ExperimentManager, "objective", zoo_objective)
+    trials = [
+        optuna.trial.FixedTrial({"gradient_steps_per_slot": rate, "reward_rate_horizon": 5_000})
+        for rate in (0.1, 0.9)
+    ]
+    threads = [threading.Thread(target=manager.objective, args=(t,)) for t in trials]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert seen == {0.1: 0.1, 0.9: 0.9}
+
+
+def test_the_params_of_a_uav_trial_are_an_entry_override(tmp_path):
+    """The zoo's report (``trial.params``) through ``--trial-id``'s converter, or ``-params``:
+    the callback parameters reach the callbacks, and the dead gradient_steps is not set."""
+    params = {**SMALL_TRIAL, **UAV_CALLBACK_PARAMS}
+    override = tuning.convert_d3ql_params(params)
+    assert "gradient_steps" not in override
+    manager = ExperimentManager(None, "d3ql", UAV, str(tmp_path), config=str(zoo.default_config(
+        "d3ql", UAV)), hyperparams=override, progress=False)  # fmt: skip
+    hyperparams, saved = manager.read_hyperparameters()
+    assert not set(tuning.CALLBACK_PARAMS) & (set(hyperparams) | set(saved))
+    assert {"sb3_d3ql.common.callbacks.GradientStepsPerSlot": {"per_slot": 0.61}} in saved[
+        "callback"
+    ]
+    _, _, callbacks, _ = manager._preprocess_hyperparams(hyperparams)
+    (per_slot,) = [c for c in callbacks if isinstance(c, GradientStepsPerSlot)]
+    (rate,) = [c for c in callbacks if isinstance(c, GreedyRewardRate)]
+    assert per_slot.per_slot == 0.61 and rate.rate.horizon == 3_000
+
+
+@pytest.mark.parametrize(
+    ("callbacks", "params", "message"),
+    [
+        ([], {"gradient_steps_per_slot": 0.5}, "has none"),
+        (["x.GradientStepsPerSlot"], {"gradient_steps_per_slot": 0}, "must be a number > 0"),
+        (["x.GradientStepsPerSlot"], {"gradient_steps_per_slot": "a"}, "must be a number > 0"),
+        (["x.GradientStepsPerSlot"], {"gradient_step_per_slot": 0.5}, "is not one of"),
+    ],
+)
+def test_callback_params_refuse_bad_input(callbacks, params, message):
+    with pytest.raises(ValueError, match=message):
+        tuning.set_callback_params(callbacks, params)
+
+
+def test_set_callback_params_keeps_the_other_items_and_arguments():
+    budget = {"x.StopTrainingOnSlotBudget": {"max_slots": 10}}
+    given = ["x.GradientStepsPerSlot", budget, {"x.GreedyRewardRate": {"horizon": 1, "initial": 2}}]
+    out = tuning.set_callback_params(given, {"gradient_steps_per_slot": 0.5,
+                                             "reward_rate_horizon": 30})  # fmt: skip
+    assert out == [{"x.GradientStepsPerSlot": {"per_slot": 0.5}}, budget,
+                   {"x.GreedyRewardRate": {"horizon": 30, "initial": 2}}]  # fmt: skip
+    assert out[1] is budget and given[0] == "x.GradientStepsPerSlot"
+
+
+# ---------------------------------------------------------------------- benchmarks/tune.py
+@pytest.fixture(scope="module")
+def tune():
+    spec = importlib.util.spec_from_file_location("tune", ROOT / "benchmarks" / "tune.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _args(settings=("M_S",), seeds=(0, 1), objective="mean", **kwargs) -> argparse.Namespace:
+    """tune.py's arguments of a study (300 training slots, 100-slot scores)."""
+    values = {"settings": list(settings), "seeds": list(seeds), "objective": objective,
+              "max_slots": 300, "eval_slots": 100, "study_name": "t", **kwargs}  # fmt: skip
+    return argparse.Namespace(**values)
+
+
+def test_tune_starts_from_the_shipped_entry_and_samples_around_it(tune):
+    entry = zoo.entry("d3ql", UAV)
+    first = tune.entry_setting()
+    assert first == {
+        **{k: entry[k] for k in tune.SPACE if k in entry},
+        **tuning.callback_params(zoo.entry_callbacks(entry)),
+    }
+    assert set(first) == set(tune.SPACE) and first["gradient_steps_per_slot"] == 0.27
+    trial = optuna.trial.FixedTrial(first)
+    assert tune.sample(trial) == first and trial.params == first
+    assert not {"reward_offset", "gradient_steps"} & set(first)
+    # Every parameter is a D3QL hyperparameter or a callback parameter the zoo's manager takes.
+    d3ql = set(inspect.signature(D3QL.__init__).parameters)
+    assert set(tune.SPACE) - set(tuning.CALLBACK_PARAMS) <= d3ql
+
+
+def test_tune_reads_its_first_trial_from_the_entry(tune, monkeypatch):
+    entry = zoo.entry("d3ql", UAV)
+    gps = "sb3_d3ql.common.callbacks.GradientStepsPerSlot"
+    callbacks = [{gps: {"per_slot": 0.4}} if zoo.callback_name(c) == "GradientStepsPerSlot"
+                 else c for c in zoo.entry_callbacks(entry)]  # fmt: skip
+    changed = {**entry, "gamma": 0.995, "batch_size": 64, "callback": callbacks}
+    monkeypatch.setattr(tune.zoo, "entry", lambda algo, env_id: changed)
+    first = tune.entry_setting()
+    assert first["gamma"] == 0.995 and first["batch_size"] == 64
+    assert first["gradient_steps_per_slot"] == 0.4
+    monkeypatch.setattr(tune.zoo, "entry", lambda algo, env_id: {**changed, "gamma": 0.9})
+    with pytest.raises(ValueError, match=r"gamma 0\.9 is outside the search space"):
+        tune.entry_setting()
+
+
+def test_tune_objective_is_the_mean_or_the_worst_setting_of_the_seed_means(tune):
+    ratios = {"M_S": [0.9, 0.7], "t_b=40": [0.6], "M_T2": []}
+    assert tune.objective_value(ratios, "mean") == pytest.approx(0.7)
+    assert tune.objective_value(ratios, "worst") == pytest.approx(0.6)
+    with pytest.raises(ValueError, match="objective must be one of"):
+        tune.objective_value(ratios, "median")
+    # Seed by seed, each seed over every setting; a report after each run.
+    runs = tune.run_order(["M_S", "t_b=40"], [0, 1])
+    assert runs == [("M_S", 0), ("t_b=40", 0), ("M_S", 1), ("t_b=40", 1)]
+    done = [("M_S", 0.9), ("t_b=40", 0.5), ("M_S", 0.7), ("t_b=40", 0.7)]
+    assert tune.reports(done, "worst") == pytest.approx([0.9, 0.5, 0.5, 0.6])
+    assert tune.reports(done, "mean") == pytest.approx([0.9, 0.7, 0.65, 0.7])
+
+
+def test_tune_settings_are_the_runners_settings(tune):
+    for name in ("M_S", "m_t2", "t_b=40", "p3=0.10", "v_r=4", "E=800"):
+        spec = tune.run_spec(_args(), name, 3, {"gamma": 0.99})
+        assert spec.config() == setting_config(name)
+        assert (spec.seed, spec.budget, spec.eval_slots) == (3, 300, 100)
+        assert spec.hyperparameters == (("gamma", 0.99),)
+    assert [tune.setting_label(n) for n in ("m_t2", "p3=0.10")] == ["M_T2", "p3=0.1"]
+    with pytest.raises(ValueError, match="unknown sweep"):
+        tune.setting_spec("speed=3")
+
+
+def _fake_study(tune, monkeypatch, args, n_trials=3) -> optuna.Study:
+    """A study of ``n_trials`` trials of tune's objective on a fake runner (no training): a
+    run's average reward is ``learning_rate * 1000`` less 0.1 per seed, 0.2 at ``t_b=40``."""
+
+    def execute_many(specs, context, n_jobs=1):
+        (spec,) = specs
+        lr = dict(spec.hyperparameters)["learning_rate"]
+        reward = lr * 1000 - 0.1 * spec.seed - (0.2 if spec.setting == "t_b=40" else 0.0)
+        return [{"average_reward": reward, "train_seconds": 1.5}]
+
+    monkeypatch.setattr(tune.runners, "execute_many", execute_many)
+    study = optuna.create_study(direction="maximize")
+    for lr in (1e-4, 5e-4, 1e-3)[:n_trials]:
+        study.enqueue_trial({**tune.entry_setting(), "learning_rate": lr})
+    optima = {name: 1.0 for name in args.settings}
+    study.optimize(tune.Objective(args, optima), n_trials=n_trials)
+    return study
+
+
+def test_tune_trials_report_the_objective_after_each_run(tune, monkeypatch, tmp_path):
+    args = _args(settings=("M_S", "t_b=40"), objective="worst", out=tmp_path)
+    study = _fake_study(tune, monkeypatch, args)
+    trial = study.trials[1]  # learning rate 5e-4: 0.5 - 0.1 seed - 0.2 at t_b=40
+    assert trial.user_attrs["ratio_t_b=40_seed1"] == pytest.approx(0.2)
+    assert trial.user_attrs["train_seconds_M_S_seed0"] == 1.5
+    assert list(trial.intermediate_values.values()) == pytest.approx([0.5, 0.3, 0.3, 0.25])
+    assert trial.value == pytest.approx(0.25)
+
+
+def test_tune_csv_imports_with_the_same_reports_and_refuses_another_study(
+    tune, monkeypatch, tmp_path
+):
+    args = _args(settings=("M_S", "t_b=40"), objective="worst", out=tmp_path)
+    study = _fake_study(tune, monkeypatch, args)
+    path = tmp_path / "trials.csv"
+    tune.export_csv(study, path)
+    runs = tune.run_order(args.settings, args.seeds)
+    copy = optuna.create_study(direction="maximize")
+    assert tune.import_csv(copy, path, runs, "worst") == 3
+    for before, after in zip(study.trials, copy.trials, strict=True):
+        assert after.params == before.params and after.value == pytest.approx(before.value)
+        assert after.intermediate_values == pytest.approx(before.intermediate_values)
+    # Another objective, other seeds, another search space: refused, naming the flags.
+    with pytest.raises(ValueError, match="--objective"):
+        tune.import_csv(optuna.create_study(), path, runs, "mean")
+    with pytest.raises(ValueError, match="no ratio_M_S_seed2: a study of other --settings or --"):
+        tune.import_csv(optuna.create_study(), path, tune.run_order(args.settings, [0, 2]), "worst")
+    old = tmp_path / "old.csv"
+    old.write_text("trial,state,value,gamma,reward_offset\n0,COMPLETE,0.9,0.995,0.4\n")
+    with pytest.raises(ValueError, match="another space"):
+        tune.import_csv(optuna.create_study(), old, runs, "worst")
+
+
+def test_tune_study_keeps_its_runs(tune):
+    args = _args()
+    study = optuna.create_study()
+    assert tune.check_protocol(study, args) is None  # a new study takes the flags
+    study.add_trial(optuna.trial.create_trial(value=0.9))
+    assert tune.check_protocol(study, args) is None  # and goes on with the same
+    assert "runs" in tune.check_protocol(study, _args(seeds=(0,)))
+    assert "runs" in tune.check_protocol(study, _args(settings=("M_S", "M_T2")))
+    assert "objective" in tune.check_protocol(study, _args(objective="worst"))
+    earlier = optuna.create_study()
+    earlier.add_trial(optuna.trial.create_trial(value=0.9))
+    assert "earlier tune.py" in tune.check_protocol(earlier, args)
+
+
+@pytest.mark.parametrize(
+    ("settings", "message"),
+    [(["speed=3"], "--settings: unknown sweep 'speed'; accepted"), (["M_S", "m_s"], "repeat")],
+)
+def test_tune_refuses_bad_settings_before_writing(tune, tmp_path, capsys, settings, message):
+    out = tmp_path / "out"
+    # No trial, should the settings pass anyway.
+    argv = ["--settings", *settings, "--out", str(out), "--max-trials", "0", "--n-jobs", "1"]
+    with pytest.raises(SystemExit) as exit_:
+        tune.main(argv)
+    assert exit_.value.code == 2
+    assert message in capsys.readouterr().err.strip().splitlines()[-1]
+    assert not out.exists()

@@ -29,7 +29,14 @@ Where this project's manager differs from rl-zoo3's (:class:`ExperimentManager`)
   trained with, and a run whose ``n_timesteps`` ended before its slot budget is an error
   (:class:`BudgetNotMetError`), not a finished run. ``-n N`` alone (no ``--max-slots``) makes
   the budget ``N`` model steps (decisions, for a decision-level entry): the entry's slot budget
-  is then not applied, and the progress bar counts model steps.
+  is then not applied, and the progress bar counts model steps;
+- the keyword arguments of the entry's callbacks that are worth tuning
+  (:data:`sb3_d3ql.zoo.tuning.CALLBACK_PARAMS`) are hyperparameters: ``-optimize`` samples
+  ``gradient_steps_per_slot`` (the ``per_slot`` of a ``GradientStepsPerSlot``, instead of the
+  ``gradient_steps`` it overwrites) and ``reward_rate_horizon`` (the ``horizon`` of a
+  ``GreedyRewardRate``) on an entry with those callbacks (:meth:`ExperimentManager.objective`),
+  and, as overrides (``-params gradient_steps_per_slot:0.4``, ``--trial-id``), they are written
+  into those callbacks' arguments (:meth:`ExperimentManager.read_hyperparameters`).
 
 Own flags (removed before the zoo parses the rest): ``--max-slots N``, the training budget in
 slots; ``--no-progress``: no progress bar (by default training shows one,
@@ -45,9 +52,11 @@ import argparse
 import math
 import os
 import sys
+import threading
 from pathlib import Path
 from typing import Any
 
+import optuna
 import rl_zoo3.exp_manager
 
 from sb3_d3ql import zoo
@@ -88,8 +97,8 @@ def _budget_of(callbacks: list[Any]) -> int | None:
 
 
 class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
-    """rl-zoo3's ``ExperimentManager`` with this project's env kwargs, evaluation envs and slot
-    budgets (see the module docstring).
+    """rl-zoo3's ``ExperimentManager`` with this project's env kwargs, evaluation envs, slot
+    budgets and callback parameters (see the module docstring).
 
     :param args: as rl-zoo3's (the namespace saved to ``args.yml``), then rl-zoo3's own
         positional and keyword arguments;
@@ -109,6 +118,9 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
         progress: bool = True,
         **kwargs: Any,
     ) -> None:
+        # This thread's trial's callback spec (see specified_callbacks); before rl-zoo3's
+        # __init__, which sets specified_callbacks.
+        self._trial_state = threading.local()
         super().__init__(*args, **kwargs)
         if python_hyperparams:
             self.custom_hyperparams = {**(self.custom_hyperparams or {}), **python_hyperparams}
@@ -118,6 +130,36 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
             raise ValueError(f"max_slots must be an integer >= 1, got {max_slots!r}")
         self.max_slots = max_slots
         self.progress = progress
+
+    @property
+    def specified_callbacks(self) -> Any:
+        """The entry's ``callback`` spec, from which rl-zoo3's ``objective`` builds each trial's
+        callbacks; within :meth:`objective`, the spec of the trial this thread runs (rl-zoo3's
+        ``--n-jobs`` runs trials in threads that share the manager)."""
+        return getattr(self._trial_state, "callbacks", self._specified_callbacks)
+
+    @specified_callbacks.setter
+    def specified_callbacks(self, value: Any) -> None:
+        self._specified_callbacks = value
+
+    def objective(self, trial: optuna.Trial) -> float:
+        """rl-zoo3's objective, with the callback parameters first: on an entry whose callbacks
+        have :data:`~sb3_d3ql.zoo.tuning.CALLBACK_PARAMS`, the trial samples them
+        (:func:`~sb3_d3ql.zoo.tuning.sample_callback_params`: ``gradient_steps_per_slot``,
+        after which :func:`~sb3_d3ql.zoo.tuning.sample_d3ql_params` samples no
+        ``gradient_steps``; ``reward_rate_horizon``) and its callbacks are built from a copy of
+        the entry's spec with those values (:func:`~sb3_d3ql.zoo.tuning.set_callback_params`).
+        They are ``trial.params`` like the rest: the zoo's report shows them, and ``--trial-id``
+        (or ``-params`` with the printed values) applies them (:meth:`read_hyperparameters`)."""
+        callbacks = zoo.entry_callbacks({"callback": self._specified_callbacks})
+        sampled = tuning.sample_callback_params(trial, callbacks)
+        if not sampled:
+            return super().objective(trial)
+        self._trial_state.callbacks = tuning.set_callback_params(callbacks, sampled)
+        try:
+            return super().objective(trial)
+        finally:
+            del self._trial_state.callbacks
 
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
         # rl-zoo3 replaces the entry's env_kwargs by an override's (-params, Python) and then by
@@ -130,6 +172,13 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
             hyperparams, saved = super().read_hyperparameters()
         finally:
             self.env_kwargs, self.custom_hyperparams = given, saved_custom
+        # Callback parameters (an override, a --trial-id's params) go into their callbacks.
+        params = {k: hyperparams.pop(k) for k in tuning.CALLBACK_PARAMS if k in hyperparams}
+        if params:
+            callbacks = zoo.entry_callbacks(hyperparams)
+            hyperparams["callback"] = tuning.set_callback_params(callbacks, params)
+            for key in params:
+                saved.pop(key, None)
         merged = {**(hyperparams.get("env_kwargs") or {}), **override, **given}
         if merged:
             hyperparams["env_kwargs"] = saved["env_kwargs"] = merged

@@ -4,6 +4,11 @@
   puts in rl-zoo3's ``HYPERPARAMS_SAMPLER`` / ``HYPERPARAMS_CONVERTER`` under ``"d3ql"``. They
   follow the zoo's conventions (``one_minus_gamma``, ``batch_size_pow``, named ``net_arch``) by
   delegating to ``rl_zoo3.hyperparams_opt.convert_offpolicy_params``.
+- :func:`sample_callback_params` / :func:`set_callback_params` / :func:`callback_params`: the
+  trial parameters that are keyword arguments of the entry's callbacks (:data:`CALLBACK_PARAMS`:
+  the gradient steps per slot of ``GradientStepsPerSlot``, the horizon of ``GreedyRewardRate``),
+  sampled by :meth:`sb3_d3ql.zoo.train.ExperimentManager.objective`, set on each trial's
+  callbacks, read back from a callback list.
 - :func:`sample_qlearning_params` / :func:`convert_qlearning_params`: the same for ``"qlearning"``.
 - :func:`default_storage` / :func:`default_study_name`: where ``sb3-d3ql train -optimize`` keeps a
   study when no ``--storage`` is given (a SQLite file in the log folder, so an interrupted study
@@ -29,6 +34,8 @@ import sqlalchemy.exc
 from optuna.storages import RDBStorage, RetryHeartbeatStaleTrialCallback
 from rl_zoo3.hyperparams_opt import convert_offpolicy_params
 
+from sb3_d3ql import zoo
+
 #: Seconds between two heartbeats of a running trial (Optuna's ``heartbeat_interval``).
 DEFAULT_HEARTBEAT_INTERVAL = 60
 #: Times the trial of a dead worker is re-run before it is left failed.
@@ -44,6 +51,19 @@ BUFFER_SIZES = (10_000, 50_000, 100_000, 1_000_000)
 LEARNING_STARTS = (0, 1_000, 5_000, 10_000)
 NET_ARCHS = ("small", "medium", "big")  # rl-zoo3's names: [64, 64], [256, 256], [400, 300]
 DUELING_AGGREGATIONS = ("mean", "max")
+
+#: Trial parameters that are a keyword argument of a callback of the entry's ``callback`` list,
+#: by parameter name: ``(the callback's class name, its keyword)``. Each is also an entry
+#: override (``-params gradient_steps_per_slot:0.4``, ``--trial-id``) that
+#: :class:`sb3_d3ql.zoo.train.ExperimentManager` writes into that callback's arguments.
+CALLBACK_PARAMS: dict[str, tuple[str, str]] = {
+    "gradient_steps_per_slot": ("GradientStepsPerSlot", "per_slot"),
+    "reward_rate_horizon": ("GreedyRewardRate", "horizon"),
+}
+#: Log-uniform range of ``gradient_steps_per_slot`` (gradient steps per training slot).
+GRADIENT_STEPS_PER_SLOT = (0.05, 2.0)
+#: Log-uniform integer range of ``reward_rate_horizon`` (slots).
+REWARD_RATE_HORIZON = (2_000, 100_000)
 
 
 def worker_name() -> str:
@@ -64,7 +84,11 @@ def sample_d3ql_params(
     - ``buffer_size`` in :data:`BUFFER_SIZES`, ``learning_starts`` in :data:`LEARNING_STARTS`;
     - ``exploration_fraction`` in ``[0.01, 0.5]``, ``exploration_final_eps`` in ``[0, 0.2]``;
     - ``target_update_interval`` log-uniform integer in ``[1, 20000]`` steps;
-    - ``train_freq`` log-uniform integer in ``[1, 16]`` steps, ``gradient_steps`` in 1..4;
+    - ``train_freq`` log-uniform integer in ``[1, 16]`` steps, ``gradient_steps`` in 1..4
+      (not when ``trial.params`` already holds ``gradient_steps_per_slot``: on an entry with a
+      ``GradientStepsPerSlot`` callback, which sets ``gradient_steps`` before every training
+      phase, :meth:`sb3_d3ql.zoo.train.ExperimentManager.objective` samples that rate instead,
+      :func:`sample_callback_params`);
     - ``n_steps`` (n-step return, over decisions for a ``semi_mdp`` entry) in 1..5;
     - ``net_arch`` in :data:`NET_ARCHS`, ``dueling_aggregation`` in ``("mean", "max")``,
       ``double_q`` in ``(True, False)``.
@@ -82,7 +106,11 @@ def sample_d3ql_params(
         "exploration_final_eps": trial.suggest_float("exploration_final_eps", 0.0, 0.2),
         "target_update_interval": trial.suggest_int("target_update_interval", 1, 20_000, log=True),
         "train_freq": trial.suggest_int("train_freq", 1, 16, log=True),
-        "gradient_steps": trial.suggest_int("gradient_steps", 1, 4),
+    }
+    # Dead under a GradientStepsPerSlot, whose rate the manager's objective sampled instead.
+    if "gradient_steps_per_slot" not in trial.params:
+        sampled["gradient_steps"] = trial.suggest_int("gradient_steps", 1, 4)
+    sampled |= {
         "n_steps": trial.suggest_int("n_steps", 1, 5),
         "net_arch": trial.suggest_categorical("net_arch", list(NET_ARCHS)),
         "dueling_aggregation": trial.suggest_categorical(
@@ -100,18 +128,99 @@ def convert_d3ql_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
     """Turn the params of a D3QL trial into ``D3QL`` keyword arguments.
 
     The zoo's off-policy converter maps ``one_minus_gamma``, ``batch_size_pow`` and the
-    ``net_arch`` name; then ``gradient_steps`` is the sampled one (the zoo's converter would
-    tie it to ``train_freq``) and ``dueling_aggregation`` moves into ``policy_kwargs``.
+    ``net_arch`` name; then ``gradient_steps`` is the sampled one, or none when none was sampled
+    (the zoo's converter would tie it to ``train_freq``), and ``dueling_aggregation`` moves into
+    ``policy_kwargs``. The :data:`CALLBACK_PARAMS` (``gradient_steps_per_slot``,
+    ``reward_rate_horizon``) are kept as they are: entry overrides that
+    :class:`sb3_d3ql.zoo.train.ExperimentManager` writes into the entry's callbacks.
     """
     params = dict(sampled_params)
     aggregation = params.pop("dueling_aggregation", None)
     gradient_steps = params.pop("gradient_steps", None)
     hyperparams = convert_offpolicy_params(params)
+    hyperparams.pop("gradient_steps", None)
     if gradient_steps is not None:
         hyperparams["gradient_steps"] = gradient_steps
     if aggregation is not None:
         hyperparams["policy_kwargs"]["dueling_aggregation"] = aggregation
     return hyperparams
+
+
+def sample_callback_params(trial: optuna.Trial, callbacks: list[Any]) -> dict[str, Any]:
+    """Sample the :data:`CALLBACK_PARAMS` of the callbacks a zoo ``callback`` list holds.
+
+    - ``gradient_steps_per_slot`` (``per_slot`` of a ``GradientStepsPerSlot``) log-uniform in
+      :data:`GRADIENT_STEPS_PER_SLOT` (``[0.05, 2]`` gradient steps per training slot; the UAV
+      entries' 0.27 is 4 per 15-slot decision);
+    - ``reward_rate_horizon`` (``horizon`` of a ``GreedyRewardRate``) log-uniform integer in
+      :data:`REWARD_RATE_HORIZON` (``[2000, 100000]`` slots; the UAV entries' is 20000).
+
+    :param callbacks: the items of an entry's ``callback`` list (``"pkg.mod.Name"`` or
+        ``{"pkg.mod.Name": kwargs}``; instances are not looked at).
+    :return: the sampled values by parameter name (``{}`` for a list with neither callback).
+    """
+    names = {zoo.callback_name(item) for item in callbacks}
+    sampled: dict[str, Any] = {}
+    if CALLBACK_PARAMS["gradient_steps_per_slot"][0] in names:
+        low, high = GRADIENT_STEPS_PER_SLOT
+        sampled["gradient_steps_per_slot"] = trial.suggest_float(
+            "gradient_steps_per_slot", low, high, log=True
+        )
+    if CALLBACK_PARAMS["reward_rate_horizon"][0] in names:
+        low, high = REWARD_RATE_HORIZON
+        sampled["reward_rate_horizon"] = trial.suggest_int(
+            "reward_rate_horizon", low, high, log=True
+        )
+    return sampled
+
+
+def set_callback_params(callbacks: list[Any], params: dict[str, Any]) -> list[Any]:
+    """A new zoo ``callback`` list with the :data:`CALLBACK_PARAMS` in ``params`` set as keyword
+    arguments of their callbacks.
+
+    ``{"pkg.GradientStepsPerSlot": {"per_slot": 0.27}}`` with ``gradient_steps_per_slot: 0.5``
+    becomes ``{"pkg.GradientStepsPerSlot": {"per_slot": 0.5}}`` (the item's other arguments
+    kept; a bare ``"pkg.GradientStepsPerSlot"`` gets the argument); every other item is the
+    same object as in ``callbacks``, which is left unchanged.
+
+    :raises ValueError: a name not in :data:`CALLBACK_PARAMS`, a value that is not a number
+        > 0, or a parameter whose callback the list does not hold.
+    """
+    unknown = sorted(set(params) - set(CALLBACK_PARAMS))
+    if unknown:
+        raise ValueError(f"{unknown[0]!r} is not one of {sorted(CALLBACK_PARAMS)}")
+    out = list(callbacks)
+    for name, value in params.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+            raise ValueError(f"{name} must be a number > 0, got {value!r}")
+        callback, keyword = CALLBACK_PARAMS[name]
+        found = [i for i, item in enumerate(out) if zoo.callback_name(item) == callback]
+        if not found:
+            held = [n for n in map(zoo.callback_name, out) if n is not None]
+            raise ValueError(
+                f"{name} sets {keyword} of a {callback} callback, and the entry's callback "
+                f"list has none (it holds {held})"
+            )
+        for i in found:
+            item = out[i]
+            path, kwargs = next(iter(item.items())) if isinstance(item, dict) else (item, None)
+            out[i] = {path: {**(kwargs or {}), keyword: value}}
+    return out
+
+
+def callback_params(callbacks: list[Any]) -> dict[str, Any]:
+    """The :data:`CALLBACK_PARAMS` a zoo ``callback`` list sets, by parameter name: the keyword
+    of each such callback item that gives it (``{"pkg.GradientStepsPerSlot": {"per_slot":
+    0.27}}`` -> ``{"gradient_steps_per_slot": 0.27}``); the inverse of
+    :func:`set_callback_params`."""
+    found: dict[str, Any] = {}
+    for name, (callback, keyword) in CALLBACK_PARAMS.items():
+        for item in callbacks:
+            if isinstance(item, dict) and zoo.callback_name(item) == callback:
+                kwargs = next(iter(item.values())) or {}
+                if keyword in kwargs:
+                    found[name] = kwargs[keyword]
+    return found
 
 
 def sample_qlearning_params(
