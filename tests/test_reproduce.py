@@ -360,6 +360,37 @@ def test_the_sweep_paired_table_judges_each_setting_by_its_paired_interval():
     assert "holds at 1, does not reproduce at 1, inconclusive at 1 of 3 settings" in table
 
 
+def test_the_curve_paired_table_compares_the_learners_at_the_nearest_evaluation():
+    import pandas as pd
+
+    from sb3_d3ql.experiments.tables import curve_paired_table
+
+    rows = []
+    # D3QL-TL is ahead at the first evaluation on every seed, level with D3QL at the last.
+    for seed, (early, late) in enumerate([(0.30, 0.45), (0.32, 0.46), (0.29, 0.44)]):
+        for algorithm, rewards in (("d3ql_tl", (0.1, early, late)), ("d3ql", (0.1, 0.0, late))):
+            for point, (slots, reward) in enumerate(zip((0, 10_010, 20_003), rewards, strict=True)):
+                rows.append({"algorithm": algorithm, "seed": seed, "point": point,
+                             "slots": slots, "average_reward": reward})  # fmt: skip
+    table = curve_paired_table(pd.DataFrame(rows), 0.5, "d3ql_tl", ["d3ql"], (10_000, 20_000))
+    lines = table.splitlines()[2:]
+    assert [line.split("|")[1].strip() for line in lines] == ["10010", "20003"]
+    assert "| D3QL | 0.000 | 0.607 | -0.607 [" in lines[0] and lines[0].endswith("| holds |")
+    assert "| +0.000 [+0.000, +0.000] | inconclusive |" in lines[1]
+
+
+def test_the_full_preset_has_the_from_first_step_control_in_fig6a():
+    full = reproduce.build_grid("convergence", PRESETS["full"])
+    paper = reproduce.build_grid("convergence", PRESETS["paper"])
+    assert {s.seed for s in full if s.algorithm == "d3ql_from_start"} == set(PRESETS["full"].seeds)
+    assert not any(s.algorithm == "d3ql_from_start" for s in paper)
+    # The control shares its training with the ablation's run of the same seed.
+    ablation = reproduce.build_grid("ablation", PRESETS["full"], ["d3ql_from_start"])
+    assert {s.train_key for s in full if s.algorithm == "d3ql_from_start"} == {
+        s.train_key for s in ablation
+    }
+
+
 def test_the_model_figures_are_drawn_from_the_config(tmp_path):
     from sb3_d3ql.experiments import plots
 

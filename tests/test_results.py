@@ -57,15 +57,24 @@ def test_a_full_preset_summary_is_regenerated_from_its_records(tmp_path, monkeyp
     _assert_regenerated(experiment, "full", FULL, tmp_path, monkeypatch)
 
 
-def test_the_write_ups_ablation_table_is_the_full_presets_output():
-    ablation = FULL / "ablation.md"
-    if not ablation.is_file():
-        pytest.skip("the full preset's ablation has not been written")
-    paired = ablation.read_text().split("## Against D3QL, seed by seed", 1)[1]
-    rows = _table(paired)
+@pytest.mark.parametrize(
+    ("experiment", "section"),
+    [
+        ("ablation", "## Against D3QL, seed by seed"),
+        ("convergence", "## Against D3QL-TL, seed by seed"),
+        ("convergence", "## Against D3QL, seed by seed"),
+        ("convergence", "## Against D3QL-TL along the curves, seed by seed"),
+    ],
+)
+def test_the_write_ups_tables_are_the_full_presets_output(experiment, section):
+    summary = FULL / f"{experiment}.md"
+    if not summary.is_file():
+        pytest.skip(f"the full preset's {experiment} has not been written")
+    rows = _table(summary.read_text().split(section, 1)[1].split("\n## ", 1)[0])
     assert len(rows) >= 3
     text = (ROOT / "docs" / "RESULTS.md").read_text()
-    assert all(row in text for row in rows)
+    missing = [row for row in rows if row not in text]
+    assert not missing, missing
 
 
 def test_the_cartpole_table_in_the_docs_is_its_committed_output():

@@ -95,6 +95,8 @@ class Preset:
     :param transfer_train_steps: training slots of each learner of Fig. 11 on its target
         (the paper: 5e4); the source is the Fig. 6a D3QL run of ``train_steps`` slots.
     :param transfer_curve_points: evaluations along each Fig. 11 curve, slot 0 included.
+    :param convergence_controls: more learners of Fig. 6a (algorithm names), e.g. the control
+        ``d3ql_from_start``: D3QL from scratch that learns from its first step, as D3QL-TL does.
     :param experience_scale: factor of the paper's experience counts in Fig. 11 (a small
         source gathers few experiences near the station).
     """
@@ -115,6 +117,7 @@ class Preset:
     transfer_train_steps: int = 50_000
     transfer_curve_points: int = 11
     experience_scale: float = 1.0
+    convergence_controls: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         for name in (
@@ -197,8 +200,14 @@ PRESETS: dict[str, Preset] = {
 }
 # Equal conditions everywhere: the paper's 1.5e5 training slots for every learner (the sweeps'
 # D3QL-TL and Fig. 11's target learners too) and seeds 10-14 in every figure.
+# Fig. 6a also has D3QL from scratch learning from its first step, as D3QL-TL does (the control
+# of what the transferred experiences add).
 PRESETS["full"] = PRESETS["paper"].replace(
-    name="full", sweep_tl_train_steps=None, sweep_seeds=None, transfer_train_steps=PAPER_BUDGET
+    name="full",
+    sweep_tl_train_steps=None,
+    sweep_seeds=None,
+    transfer_train_steps=PAPER_BUDGET,
+    convergence_controls=("d3ql_from_start",),
 )
 
 

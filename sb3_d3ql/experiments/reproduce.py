@@ -52,6 +52,7 @@ from sb3_d3ql.experiments.runners import (
     get_algorithm,
 )
 from sb3_d3ql.experiments.tables import (
+    curve_paired_table,
     paired_table,
     policy_table,
     ratio_table,
@@ -69,6 +70,12 @@ DISCOUNTS = (0.9, 0.95, 0.99, 0.995, 0.999)
 SWEEP_LEARNERS = ("d3ql", "d3ql_tl")
 #: Exact references of the convergence plot and the sweeps.
 OPTIMA = ("optimum", "optimum_nora")
+#: Policies of a figure that are references, not learners.
+REFERENCES = (*FIXED_SPEEDS, *OPTIMA, "optimum_discounted")
+#: Training slots at which Fig. 6a's claims compare the curves: the first evaluation (the
+#: paper's "after 4 000 iterations"), the plateau, about 7.5e4 (where the paper's D3QL-TL has
+#: converged) and the budget.
+CURVE_CLAIM_SLOTS = (10_000, 40_000, 80_000, 150_000)
 EXPERIMENTS = ("model", "convergence", "ablation", "policy", *SWEEP_AXES, "discount", "transfer")
 
 
@@ -111,7 +118,9 @@ def build_grid(
     if experiment == "convergence":
         for name in keep([*FIXED_SPEEDS, *OPTIMA]):
             specs.append(RunSpec(experiment, name, first, eval_slots=preset.eval_slots))
-        for name in keep(LEARNERS):
+        for name in preset.convergence_controls:
+            get_algorithm(name)
+        for name in keep([*LEARNERS, *preset.convergence_controls]):
             specs += [_convergence_run(preset, name, seed) for seed in preset.seeds]
     elif experiment == "ablation":
         for name in keep(OPTIMA):
@@ -175,9 +184,20 @@ def write_outputs(
         if experiment == "ablation" and len(runs):
             extra = "\n## Against D3QL, seed by seed\n\n" + paired_table(runs, "d3ql", ABLATIONS)
         elif len(runs) and "d3ql_tl" in set(runs["algorithm"]):
+            learners = [a for a in dict.fromkeys(runs["algorithm"]) if a not in REFERENCES]
             extra = "\n## Against D3QL-TL, seed by seed\n\n" + paired_table(
-                runs, "d3ql_tl", LEARNERS
+                runs, "d3ql_tl", learners
             )
+            if "d3ql" in learners:
+                extra += "\n## Against D3QL, seed by seed\n\n" + paired_table(
+                    runs, "d3ql", learners
+                )
+            gains = runs[runs["algorithm"] == "optimum"]["exact_gain"].dropna()
+            along = curve_paired_table(
+                curves, float(gains.iloc[0]), "d3ql_tl", learners, CURVE_CLAIM_SLOTS
+            ) if len(gains) and len(curves) else ""  # fmt: skip
+            if along:
+                extra += "\n## Against D3QL-TL along the curves, seed by seed\n\n" + along
     elif experiment == "policy":
         trace = pd.DataFrame(
             [{"algorithm": r["algorithm"], **row} for r in records for row in r.get("trace") or []]

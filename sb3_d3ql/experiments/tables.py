@@ -239,3 +239,61 @@ def sweep_paired_table(runs: pd.DataFrame, learner: str, baseline: str) -> str:
         + f" of {sum(counts.values())} settings."
     )
     return "\n".join(lines) + "\n"
+
+
+def curve_paired_table(
+    curves: pd.DataFrame,
+    gain: float,
+    reference: str,
+    learners: Sequence[str],
+    slots: Sequence[int],
+) -> str:
+    """Markdown: along the learning curves, each learner's ratio to the exact optimum and its
+    paired per-seed difference to ``reference`` (learner - reference, mean with its 95%
+    interval) with the verdict of the claim "``reference`` is better"
+    (:func:`~sb3_d3ql.experiments.verdicts.verdict`), at the evaluation nearest each of
+    ``slots`` (training slots).
+
+    :param curves: one row per evaluation: ``algorithm``, ``seed``, ``point`` (its index along
+        the curve), ``slots`` (training slots), ``average_reward`` (per slot).
+    :param gain: the exact optimum's reward per slot (the ratio's denominator).
+    """
+    from sb3_d3ql.experiments.verdicts import interval, paired_differences, verdict
+
+    present = [a for a in learners if a != reference and a in set(curves["algorithm"])]
+    if reference not in set(curves["algorithm"]) or not present:
+        return ""
+    at_point = curves.groupby("point")["slots"].median()
+
+    def ratios(algorithm: str, point: int) -> dict[int, float]:
+        g = curves[(curves["algorithm"] == algorithm) & (curves["point"] == point)]
+        return {
+            int(s): float(r) / gain for s, r in zip(g["seed"], g["average_reward"], strict=True)
+        }
+
+    name = plots.label(reference)
+    lines = [
+        f"| training slots | learner | mean ratio | {name} mean ratio | minus {name} "
+        f"[95% interval] | {name} better |",
+        "|---|---|---|---|---|---|",
+    ]
+    points = dict.fromkeys(int((at_point - mark).abs().idxmin()) for mark in slots)
+    for point in points:
+        base = ratios(reference, point)
+        for algorithm in present:
+            mine = ratios(algorithm, point)
+            if not mine or not set(mine) & set(base):
+                continue
+            differences = paired_differences(mine, base)
+            paired = interval(differences)
+            mean = sum(mine.values()) / len(mine)
+            base_mean = sum(base.values()) / len(base)
+            claim = verdict([-d for d in differences], "greater")
+            spread = f"{paired.mean:+.3f}"
+            if paired.n > 1:
+                spread += f" [{paired.low:+.3f}, {paired.high:+.3f}]"
+            lines.append(
+                f"| {int(at_point[point])} | {plots.label(algorithm)} | {mean:.3f} | "
+                f"{base_mean:.3f} | {spread} | {claim} |"
+            )
+    return "\n".join(lines) + "\n"

@@ -114,13 +114,31 @@ def callback_name(item: Any) -> str | None:
     return path.rpartition(".")[2] if isinstance(path, str) else None
 
 
+def slot_budget_index(callbacks: list[Any]) -> int | None:
+    """Position of the ``StopTrainingOnSlotBudget`` in a ``callback`` list (a YAML item or an
+    instance); ``None`` when it has none."""
+    from sb3_d3ql.common.callbacks import StopTrainingOnSlotBudget
+
+    for i, callback in enumerate(callbacks):
+        if isinstance(callback, StopTrainingOnSlotBudget):
+            return i
+        if callback_name(callback) == "StopTrainingOnSlotBudget":
+            return i
+    return None
+
+
 def slot_budget(entry: dict[str, Any]) -> int | None:
     """The ``max_slots`` of the ``StopTrainingOnSlotBudget`` in a zoo entry's ``callback`` list
-    (``None``: the entry has none, its budget is ``n_timesteps`` model steps)."""
-    for callback in entry_callbacks(entry):
-        if isinstance(callback, dict) and callback_name(callback) == "StopTrainingOnSlotBudget":
-            return int(next(iter(callback.values()))["max_slots"])
-    return None
+    (a YAML item or an instance; ``None``: the entry has none, its budget is ``n_timesteps``
+    model steps)."""
+    callbacks = entry_callbacks(entry)
+    index = slot_budget_index(callbacks)
+    if index is None:
+        return None
+    callback = callbacks[index]
+    if isinstance(callback, dict):
+        return int(next(iter(callback.values()))["max_slots"])
+    return int(callback.max_slots)
 
 
 def uav_env_ids() -> tuple[str, ...]:

@@ -74,28 +74,6 @@ class BudgetNotMetError(RuntimeError):
     """A training's ``n_timesteps`` (model steps) ended before its slot budget."""
 
 
-def _budget_index(callbacks: list[Any]) -> int | None:
-    """Position of the slot budget in a ``callback`` list (a YAML item or an instance)."""
-    from sb3_d3ql.common.callbacks import StopTrainingOnSlotBudget
-
-    for i, callback in enumerate(callbacks):
-        if isinstance(callback, StopTrainingOnSlotBudget):
-            return i
-        if zoo.callback_name(callback) == "StopTrainingOnSlotBudget":
-            return i
-    return None
-
-
-def _budget_of(callbacks: list[Any]) -> int | None:
-    index = _budget_index(callbacks)
-    if index is None:
-        return None
-    callback = callbacks[index]
-    if isinstance(callback, dict):
-        return int(next(iter(callback.values()))["max_slots"])
-    return int(callback.max_slots)
-
-
 class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
     """rl-zoo3's ``ExperimentManager`` with this project's env kwargs, evaluation envs, slot
     budgets and callback parameters (see the module docstring).
@@ -198,10 +176,10 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
         """Write the run's slot budget into ``hyperparams`` (so ``config.yml`` records it) and
         give it enough model steps (see the module docstring)."""
         callbacks = zoo.entry_callbacks(hyperparams)
-        entry_budget = _budget_of(callbacks)
+        entry_budget = zoo.slot_budget({"callback": callbacks})
         explicit_steps = self.n_timesteps > 0 or "n_timesteps" in (self.custom_hyperparams or {})
         if self.max_slots is None:
-            index = _budget_index(callbacks)
+            index = zoo.slot_budget_index(callbacks)
             if index is not None and self.n_timesteps > 0 and not self.optimize_hyperparameters:
                 # -n alone: the budget asked for is n model steps, not the entry's slots.
                 del callbacks[index]
@@ -211,7 +189,7 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
                     f"budget of {entry_budget} slots is not applied (--max-slots N sets one)"
                 )
             return
-        index = _budget_index(callbacks)
+        index = zoo.slot_budget_index(callbacks)
         if index is None:
             callbacks.append({SLOT_BUDGET: {"max_slots": self.max_slots}})
         else:
