@@ -173,3 +173,30 @@ def test_the_write_ups_screen_medians_are_its_csv():
             assert f"| {cell} |" in last, (option, cell, last)
             checked += 1
     assert checked >= 4
+
+
+def test_the_readmes_benchmark_figures_are_their_committed_outputs():
+    # Each Benchmarks row that writes docs/results/benchmarks/NAME.txt quotes only numbers
+    # that file holds (as printed, thousands separators included).
+    import re
+
+    rows = [
+        line
+        for line in (ROOT / "README.md").read_text().splitlines()
+        if re.match(r"\| `python benchmarks/\w+\.py[^`]* > docs/results/benchmarks/\w+\.txt`", line)
+    ]
+    assert len(rows) >= 3
+    for row in rows:
+        name = re.search(r"> docs/results/benchmarks/(\w+\.txt)`", row).group(1)
+        output = (RESULTS / "benchmarks" / name).read_text()
+        description = row.split("|")[2]
+        numbers = re.findall(r"(?<![\w.])\d[\d,]*(?:\.\d+)?", description.replace("E = ", ""))
+        missing = [n for n in numbers if n not in output]
+        assert not missing, (name, missing)
+
+
+def test_the_throughput_table_in_the_docs_is_its_committed_output():
+    committed = _table((RESULTS / "benchmarks" / "throughput.txt").read_text())
+    assert len(committed) == 3  # the header and one row per train_freq
+    text = (ROOT / "docs" / "d3ql.md").read_text()
+    assert all(row in text for row in committed)
