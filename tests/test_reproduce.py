@@ -360,6 +360,25 @@ def test_the_sweep_paired_table_judges_each_setting_by_its_paired_interval():
     assert "holds at 1, does not reproduce at 1, inconclusive at 1 of 3 settings" in table
 
 
+def test_the_setting_table_gives_each_learner_its_seeds_slots_and_time():
+    import pandas as pd
+
+    from sb3_d3ql.experiments.tables import setting_table
+
+    base = {"setting": "p3=0.1", "value": 0.1}
+    rows = [{**base, "algorithm": "optimum", "seed": 0, "average_reward": 0.4,
+             "exact_gain": 0.4, "training_slots": None, "train_seconds": None}]  # fmt: skip
+    for seed, (reward, slots, seconds) in enumerate(
+        [(0.38, 150_002, 140.0), (0.32, 150_010, 160.0), (0.39, 150_004, None)]
+    ):
+        rows.append({**base, "algorithm": "d3ql", "seed": seed, "average_reward": reward,
+                     "exact_gain": None, "training_slots": slots,
+                     "train_seconds": seconds})  # fmt: skip
+    table = setting_table(pd.DataFrame(rows), ["d3ql", "d3ql_tl"])
+    assert table.splitlines()[2] == "| p3=0.1 | D3QL | 3 | 0.950 | 0.800 | 2 | 150004 | 150 |"
+    assert len(table.splitlines()) == 3  # no D3QL-TL runs: no row
+
+
 def test_the_curve_paired_table_compares_the_learners_at_the_nearest_evaluation():
     import pandas as pd
 

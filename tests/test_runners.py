@@ -94,6 +94,22 @@ def test_a_changed_zoo_entry_makes_new_learner_runs(tmp_path, monkeypatch):
     assert fixed.key == keys[2]  # a fixed speed does not train
 
 
+def test_a_sweep_point_at_m_s_trains_as_m_s():
+    # t_b = 10 is M_S itself: its D3QL and D3QL-TL are M_S's trainings (one model each), under
+    # run keys of their own; t_b = 20 is another env.
+    at_ms = RunSpec("t_b", "d3ql", 3, sweep="t_b", value=10.0, budget=100)
+    tl = RunSpec("t_b", "d3ql_tl", 3, sweep="t_b", value=10.0, budget=100, source_budget=100)
+    ms = RunSpec("convergence", "d3ql", 3, budget=100)
+    ms_tl = RunSpec("convergence", "d3ql_tl", 3, budget=100)
+    assert at_ms.train_key == ms.train_key and at_ms.key != ms.key
+    assert tl.train_key == ms_tl.train_key and tl.key != ms_tl.key
+    other = RunSpec("t_b", "d3ql", 3, sweep="t_b", value=20.0, budget=100)
+    assert other.train_key != ms.train_key
+    # A source of another budget is another training.
+    short = RunSpec("t_b", "d3ql_tl", 3, sweep="t_b", value=10.0, budget=100, source_budget=50)
+    assert short.train_key != ms_tl.train_key
+
+
 def test_a_run_shows_the_slot_progress_bar_only_when_asked(tmp_path, capsys):
     spec = RunSpec("convergence", "d3ql", 0, budget=500, eval_slots=100, hyperparameters=TINY_HP)
     execute(spec, RunContext(tmp_path / "quiet"))

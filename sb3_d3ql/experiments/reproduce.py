@@ -58,6 +58,7 @@ from sb3_d3ql.experiments.tables import (
     ratio_table,
     runs_table,
     save_csv,
+    setting_table,
     summary_table,
     sweep_paired_table,
     write_text,
@@ -213,6 +214,9 @@ def write_outputs(
         figure = SWEEP_AXES[experiment][0].replace(". ", "").lower()
         written.append(plots.plot_sweep(runs, experiment, out / f"{figure}_{experiment}.png"))
         extra = "\n## Ratio to the exact optimum\n\n" + ratio_table(runs, SWEEP_LEARNERS)
+        per_setting = setting_table(runs, SWEEP_LEARNERS)
+        if per_setting:
+            extra += "\n## Per setting: seeds, slots and training time\n\n" + per_setting
         paired = sweep_paired_table(runs, "d3ql_tl", "d3ql")
         if paired:
             extra += "\n## D3QL-TL against D3QL, seed by seed\n\n" + paired

@@ -127,11 +127,15 @@ class RunSpec:
     def train_key(self) -> str:
         """Identity of the training: :attr:`key` without the experiment and the evaluation
         fields (a learning curve is evaluated on other envs and does not change training), so
-        runs that differ only in how they are scored share one trained model."""
-        parts = [self.setting, self.algorithm, f"seed{self.seed}", f"slots{self.budget}"]
+        runs that differ only in how they are scored share one trained model. A sweep point
+        whose config is ``M_S`` itself (no :meth:`config_overrides`: ``t_b = 10``, ``v_r = 1``,
+        ``p3 = 0.6``, ``E = 300``) trains as ``M_S``: the same env, the same model; a transfer
+        source of ``budget`` slots is keyed as the default one."""
+        setting = "M_S" if self.sweep is not None and not self.config_overrides() else self.setting
+        parts = [setting, self.algorithm, f"seed{self.seed}", f"slots{self.budget}"]
         if self.hyperparameters:
             parts.append("hp" + ",".join(f"{k}={v}" for k, v in self.hyperparameters))
-        return "|".join(parts + self._transfer_parts() + self._entry_parts())
+        return "|".join(parts + self._transfer_parts(canonical=True) + self._entry_parts())
 
     def _entry_parts(self) -> list[str]:
         """``zoo<digest>`` of the learner's zoo entry (a changed entry makes a new run)."""
@@ -144,8 +148,12 @@ class RunSpec:
             parts.append(f"variant{hashlib.sha1(text.encode()).hexdigest()[:8]}")
         return parts
 
-    def _transfer_parts(self) -> list[str]:
-        parts = [f"source{self.source_budget}"] if self.source_budget else []
+    def _transfer_parts(self, canonical: bool = False) -> list[str]:
+        """``canonical``: a source of ``budget`` slots is written as the default (``0``)."""
+        source = self.source_budget
+        if canonical and source == self.budget:
+            source = 0
+        parts = [f"source{source}"] if source else []
         return parts + ([f"n{self.n_experiences}"] if self.n_experiences else [])
 
     def config(self) -> UAVConfig:

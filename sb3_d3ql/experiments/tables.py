@@ -138,6 +138,44 @@ def ratio_table(runs: pd.DataFrame, learners: Sequence[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def setting_table(runs: pd.DataFrame, learners: Sequence[str]) -> str:
+    """Markdown: one row per setting and learner with its ratio to the exact optimum over the
+    seeds (median, min, how many seeds reach :data:`FAIL_RATIO`), and the median training slots
+    and training seconds (``train_seconds``; ``-`` where the model was reused).
+
+    :param runs: :func:`runs_table` rows of one experiment, the ``optimum`` rows included.
+    """
+    optimum = runs[runs["algorithm"] == "optimum"].groupby("setting")["exact_gain"].first()
+    present = [a for a in learners if a in set(runs["algorithm"])]
+    if optimum.empty or not present:
+        return ""
+    lines = [
+        f"| setting | learner | seeds | median ratio | min ratio | seeds >= {FAIL_RATIO:g} | "
+        "training slots (median) | training seconds (median) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    order = runs.drop_duplicates("setting").sort_values("value", kind="stable")["setting"]
+    for setting in order:
+        if setting not in optimum.index:
+            continue
+        for algorithm in present:
+            g = runs[(runs["setting"] == setting) & (runs["algorithm"] == algorithm)]
+            if g.empty:
+                continue
+            ratios = g["average_reward"].astype(float) / float(optimum[setting])
+            seconds = pd.to_numeric(g["train_seconds"], errors="coerce").dropna()
+            slots = pd.to_numeric(g["training_slots"], errors="coerce").dropna()
+            lines.append(
+                f"| {setting} | {plots.label(algorithm)} | {len(g)} | {ratios.median():.3f} | "
+                f"{ratios.min():.3f} | {int((ratios >= FAIL_RATIO).sum())} | "
+                + (f"{slots.median():.0f}" if len(slots) else "-")
+                + " | "
+                + (f"{seconds.median():.0f}" if len(seconds) else "-")
+                + " |"
+            )
+    return "\n".join(lines) + "\n"
+
+
 def paired_table(runs: pd.DataFrame, reference: str, learners: Sequence[str]) -> str:
     """Markdown: each learner's ratio to the exact optimum over seeds (median, mean with its
     95% interval) and its paired per-seed difference to ``reference`` (learner - reference,
