@@ -398,6 +398,28 @@ def test_the_curve_paired_table_compares_the_learners_at_the_nearest_evaluation(
     assert "| +0.000 [+0.000, +0.000] | inconclusive |" in lines[1]
 
 
+def test_the_curve_to_end_table_says_whether_a_learner_has_converged():
+    import pandas as pd
+
+    from sb3_d3ql.experiments.tables import curve_to_end_table
+
+    rows = []
+    # Far below its end at 1e4 slots on every seed; level with it at 2e4 (+-0.01).
+    for seed, (first, second, last) in enumerate([(0.1, 0.46, 0.45), (0.2, 0.44, 0.45),
+                                                  (0.1, 0.455, 0.45)]):  # fmt: skip
+        for point, (slots, reward) in enumerate(
+            zip((10_000, 20_000, 30_000), (first, second, last), strict=True)
+        ):
+            rows.append({"algorithm": "d3ql_tl", "seed": seed, "point": point, "slots": slots,
+                         "average_reward": reward})  # fmt: skip
+    table = curve_to_end_table(pd.DataFrame(rows), 0.5, "d3ql_tl", (10_000, 20_000, 30_000))
+    lines = table.splitlines()[2:]
+    assert len(lines) == 2  # the last evaluation is the reference, not a row
+    assert lines[0].startswith("| 10000 | 0.267 | 0.900 | -0.633 [")
+    assert lines[0].endswith("| does not reproduce |")
+    assert lines[1].endswith("| inconclusive |")
+
+
 def test_the_full_preset_has_the_from_first_step_control_in_fig6a():
     full = reproduce.build_grid("convergence", PRESETS["full"])
     paper = reproduce.build_grid("convergence", PRESETS["paper"])

@@ -64,6 +64,7 @@ def test_a_full_preset_summary_is_regenerated_from_its_records(tmp_path, monkeyp
         ("convergence", "## Against D3QL-TL, seed by seed"),
         ("convergence", "## Against D3QL, seed by seed"),
         ("convergence", "## Against D3QL-TL along the curves, seed by seed"),
+        ("convergence", "## D3QL-TL along its curve against its last evaluation"),
     ],
 )
 def test_the_write_ups_tables_are_the_full_presets_output(experiment, section):

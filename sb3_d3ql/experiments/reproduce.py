@@ -53,6 +53,7 @@ from sb3_d3ql.experiments.runners import (
 )
 from sb3_d3ql.experiments.tables import (
     curve_paired_table,
+    curve_to_end_table,
     paired_table,
     policy_table,
     ratio_table,
@@ -199,6 +200,10 @@ def write_outputs(
             ) if len(gains) and len(curves) else ""  # fmt: skip
             if along:
                 extra += "\n## Against D3QL-TL along the curves, seed by seed\n\n" + along
+                extra += "\n## D3QL-TL along its curve against its last evaluation\n\n"
+                extra += curve_to_end_table(
+                    curves, float(gains.iloc[0]), "d3ql_tl", CURVE_CLAIM_SLOTS
+                )
     elif experiment == "policy":
         trace = pd.DataFrame(
             [{"algorithm": r["algorithm"], **row} for r in records for row in r.get("trace") or []]

@@ -335,3 +335,51 @@ def curve_paired_table(
                 f"{base_mean:.3f} | {spread} | {claim} |"
             )
     return "\n".join(lines) + "\n"
+
+
+def curve_to_end_table(
+    curves: pd.DataFrame, gain: float, algorithm: str, slots: Sequence[int]
+) -> str:
+    """Markdown: one learner's ratio to the exact optimum along its learning curve against its
+    last evaluation, paired by seed (evaluation - last, mean with its 95% interval), with the
+    verdict of the claim "it has converged by then" read as "it is not below its last
+    evaluation": ``"does not reproduce"`` when the interval is below 0, ``"inconclusive"``
+    when it contains 0, ``"holds"`` when it is above 0
+    (:func:`~sb3_d3ql.experiments.verdicts.verdict` of the difference, claimed ``"greater"``).
+
+    :param curves: as in :func:`curve_paired_table`.
+    """
+    from sb3_d3ql.experiments.verdicts import interval, paired_differences, verdict
+
+    g = curves[curves["algorithm"] == algorithm]
+    if g.empty:
+        return ""
+    at_point = g.groupby("point")["slots"].median()
+    last = int(at_point.index.max())
+
+    def ratios(point: int) -> dict[int, float]:
+        h = g[g["point"] == point]
+        return {
+            int(s): float(r) / gain for s, r in zip(h["seed"], h["average_reward"], strict=True)
+        }
+
+    end = ratios(last)
+    lines = [
+        "| training slots | mean ratio | at the last evaluation | minus the last [95% interval] "
+        "| not below the last |",
+        "|---|---|---|---|---|",
+    ]
+    for point in dict.fromkeys(int((at_point - mark).abs().idxmin()) for mark in slots):
+        if point == last:
+            continue
+        mine = ratios(point)
+        differences = paired_differences(mine, end)
+        paired = interval(differences)
+        spread = f"{paired.mean:+.3f}"
+        if paired.n > 1:
+            spread += f" [{paired.low:+.3f}, {paired.high:+.3f}]"
+        lines.append(
+            f"| {int(at_point[point])} | {sum(mine.values()) / len(mine):.3f} | "
+            f"{sum(end.values()) / len(end):.3f} | {spread} | {verdict(differences, 'greater')} |"
+        )
+    return "\n".join(lines) + "\n"
