@@ -417,7 +417,7 @@ def test_the_curve_to_end_table_says_whether_a_learner_has_converged():
     assert len(lines) == 2  # the last evaluation is the reference, not a row
     assert lines[0].startswith("| 10000 | 0.267 | 0.900 | -0.633 [")
     assert lines[0].endswith("| does not reproduce |")
-    assert lines[1].endswith("| inconclusive |")
+    assert lines[1].endswith("| inconclusive |")  # level: the rule cannot say "holds"
 
 
 def test_the_full_preset_has_the_from_first_step_control_in_fig6a():

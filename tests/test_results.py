@@ -191,8 +191,12 @@ def test_the_readmes_benchmark_figures_are_their_committed_outputs():
         name = re.search(r"> docs/results/benchmarks/(\w+\.txt)`", row).group(1)
         output = (RESULTS / "benchmarks" / name).read_text()
         description = row.split("|")[2]
-        numbers = re.findall(r"(?<![\w.])\d[\d,]*(?:\.\d+)?", description.replace("E = ", ""))
-        missing = [n for n in numbers if n not in output]
+        number = r"(?<![\w.])\d[\d,]*(?:\.\d+)?"
+        printed = set(re.findall(number, output))
+        # Whole numbers: 1.5 is not a match for a printed 1.55.
+        missing = [
+            n for n in re.findall(number, description.replace("E = ", "")) if n not in printed
+        ]
         assert not missing, (name, missing)
 
 

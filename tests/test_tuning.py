@@ -361,9 +361,9 @@ def test_tune_settings_are_the_runners_settings(tune):
         tune.setting_spec("speed=3")
 
 
-def _fake_study(tune, monkeypatch, args, n_trials=3) -> optuna.Study:
-    """A study of ``n_trials`` trials of tune's objective on a fake runner (no training): a
-    run's average reward is ``learning_rate * 1000`` less 0.1 per seed, 0.2 at ``t_b=40``."""
+def _fake_runner(tune, monkeypatch) -> None:
+    """tune's runner, faked (no training): a run's average reward is ``learning_rate * 1000``
+    less 0.1 per seed, 0.2 at ``t_b=40``."""
 
     def execute_many(specs, context, n_jobs=1):
         (spec,) = specs
@@ -372,6 +372,11 @@ def _fake_study(tune, monkeypatch, args, n_trials=3) -> optuna.Study:
         return [{"average_reward": reward, "train_seconds": 1.5}]
 
     monkeypatch.setattr(tune.runners, "execute_many", execute_many)
+
+
+def _fake_study(tune, monkeypatch, args, n_trials=3) -> optuna.Study:
+    """A study of ``n_trials`` trials of tune's objective on :func:`_fake_runner`."""
+    _fake_runner(tune, monkeypatch)
     study = optuna.create_study(direction="maximize")
     for lr in (1e-4, 5e-4, 1e-3)[:n_trials]:
         study.enqueue_trial({**tune.entry_setting(), "learning_rate": lr})
@@ -428,16 +433,187 @@ def test_tune_study_keeps_its_runs(tune):
     assert "earlier tune.py" in tune.check_protocol(earlier, args)
 
 
+class _InlineProcess:
+    """A tune.py worker run in this process (so the tests' fakes apply); ``exitcode`` 1 when
+    it raised, as a spawned worker's would be."""
+
+    def __init__(self, target, args):
+        self.target, self.args, self.exitcode = target, args, None
+
+    def start(self):
+        try:
+            self.target(*self.args)
+        except Exception:
+            self.exitcode = 1
+        else:
+            self.exitcode = 0
+
+    def join(self):
+        pass
+
+
+@pytest.fixture
+def no_workers(tune, monkeypatch):
+    """tune.main may start no worker (a refused flag must stop it before)."""
+    from types import SimpleNamespace
+
+    def get_context(method):
+        raise AssertionError("tune.main started workers")
+
+    monkeypatch.setattr(tune, "multiprocessing", SimpleNamespace(get_context=get_context))
+
+
+@pytest.fixture
+def inline_tune(tune, monkeypatch):
+    """tune.main with its workers in this process, the fake runner and every optimum 1.0."""
+    from types import SimpleNamespace
+
+    context = SimpleNamespace(Process=_InlineProcess)
+    monkeypatch.setattr(
+        tune, "multiprocessing", SimpleNamespace(get_context=lambda method: context)
+    )
+    monkeypatch.setattr(tune.envs, "solve", lambda config: SimpleNamespace(gain=1.0))
+    _fake_runner(tune, monkeypatch)
+    return tune
+
+
 @pytest.mark.parametrize(
     ("settings", "message"),
     [(["speed=3"], "--settings: unknown sweep 'speed'; accepted"), (["M_S", "m_s"], "repeat")],
 )
-def test_tune_refuses_bad_settings_before_writing(tune, tmp_path, capsys, settings, message):
+def test_tune_refuses_bad_settings_before_writing(
+    tune, no_workers, tmp_path, capsys, settings, message
+):
     out = tmp_path / "out"
-    # No trial, should the settings pass anyway.
-    argv = ["--settings", *settings, "--out", str(out), "--max-trials", "0", "--n-jobs", "1"]
+    argv = ["--settings", *settings, "--out", str(out), "--n-jobs", "1"]
     with pytest.raises(SystemExit) as exit_:
         tune.main(argv)
     assert exit_.value.code == 2
     assert message in capsys.readouterr().err.strip().splitlines()[-1]
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--trials", "0"], "--trials must be an integer >= 1, got 0"),
+        (["--max-trials", "0"], "--max-trials must be an integer >= --trials (50), got 0"),
+        (["--trials", "5", "--max-trials", "4"], "--max-trials must be an integer >= --trials"),
+        (["--max-slots", "0"], "--max-slots must be an integer >= 1, got 0"),
+        (["--eval-slots", "-5"], "--eval-slots must be an integer >= 1, got -5"),
+        (["--seeds", "-1", "0"], "--seeds must be integers >= 0, got [-1, 0]"),
+        (["--seeds", "1", "1"], "--seeds must not repeat a value"),
+    ],
+)
+def test_tune_refuses_bad_numbers_before_writing(
+    tune, no_workers, tmp_path, capsys, flags, message
+):
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as exit_:
+        tune.main([*flags, "--out", str(out), "--n-jobs", "1"])
+    assert exit_.value.code == 2
+    assert message in capsys.readouterr().err.strip().splitlines()[-1]
+    assert not out.exists()
+
+
+def test_tune_max_trials_defaults_to_a_multiple_of_trials(inline_tune, tmp_path, capsys):
+    out = tmp_path / "out"
+    flags = ["--seeds", "0", "--max-slots", "300", "--eval-slots", "100", "--n-jobs", "1"]
+    inline_tune.main(["--trials", "1", "--out", str(out), *flags])
+    assert "1 complete, 0 pruned trials; best #0" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("column", "cell", "message"),
+    [
+        ("gamma", "0.5", "column gamma: '0.5' is not one of its choices ['0.99', '0.995', "),
+        ("prioritized_replay", "yes", "column prioritized_replay: 'yes' is not one of its cho"),
+        ("reward_rate_horizon", "many", "column reward_rate_horizon: 'many' is not a number"),
+        ("learning_rate", "0.5", "column learning_rate: '0.5' is outside"),
+    ],
+)
+def test_tune_csv_refuses_a_cell_outside_the_space_and_adds_no_trial(
+    tune, monkeypatch, no_workers, tmp_path, capsys, column, cell, message
+):
+    args = _args(seeds=(0,), out=tmp_path)
+    study = _fake_study(tune, monkeypatch, args)
+    path = tmp_path / "trials.csv"
+    tune.export_csv(study, path)
+    lines = path.read_text().splitlines()
+    header = lines[0].split(",")
+    row = lines[2].split(",")  # trial 1: trial 0 is read, then refused with the file
+    row[header.index(column)] = cell
+    path.write_text("\n".join([*lines[:2], ",".join(row), *lines[3:]]) + "\n")
+    copy = optuna.create_study(direction="maximize")
+    with pytest.raises(ValueError, match="trial 1: " + message.replace("[", r"\[")) as error:
+        tune.import_csv(copy, path, tune.run_order(args.settings, args.seeds), "mean")
+    assert str(cell) in str(error.value)
+    assert copy.trials == []
+    # On the command line: exit code 2, one line naming the column
+    out = tmp_path / "out"
+    argv = ["--import-csv", str(path), "--seeds", "0", "--max-slots", "300", "--eval-slots",
+            "100", "--out", str(out), "--n-jobs", "1"]  # fmt: skip
+    with pytest.raises(SystemExit) as exit_:
+        tune.main(argv)
+    assert exit_.value.code == 2
+    assert message in capsys.readouterr().err.strip().splitlines()[-1]
+
+
+#: tune.py's flags of the studies below: one seed, tiny budgets, one worker.
+SMALL = ["--seeds", "0", "--max-slots", "300", "--eval-slots", "100", "--n-jobs", "1"]
+
+
+def _tune_study(tune, tmp_path, trials: int) -> tuple[str, list[str]]:
+    """Run tune.main (in process) to ``trials`` complete trials on a SQLite storage; return
+    the storage URL and tune's flags."""
+    url = f"sqlite:///{tmp_path / 'shared.db'}"
+    flags = [*SMALL, "--storage", url, "--out", str(tmp_path / "out")]
+    tune.main(["--trials", str(trials), "--max-trials", str(trials), *flags])
+    return url, flags
+
+
+def test_tune_leaves_the_live_trial_of_another_process_running(inline_tune, tmp_path):
+    url, flags = _tune_study(inline_tune, tmp_path, trials=1)
+    # Another process on the same storage runs trial 1, its heartbeat fresh
+    storage = tuning.make_storage(url)
+    other = optuna.load_study(study_name="d3ql_uav_ratio", storage=storage)
+    live = other.ask()
+    storage.record_heartbeat(live._trial_id)
+    inline_tune.main(["--trials", "2", "--max-trials", "2", *flags])
+    trials = load(url, "d3ql_uav_ratio").trials
+    assert [t.state for t in trials] == [TrialState.COMPLETE, TrialState.RUNNING,
+                                         TrialState.COMPLETE]  # fmt: skip
+    assert trials[1].number == live.number
+
+
+def test_tune_retries_the_trial_of_a_killed_process(inline_tune, tmp_path, monkeypatch):
+    monkeypatch.setattr(inline_tune, "HEARTBEAT_INTERVAL", 1)
+    url, flags = _tune_study(inline_tune, tmp_path, trials=1)
+    # A process started trial 1 and was killed: its heartbeat stops
+    storage = tuning.make_storage(url, heartbeat_interval=1)
+    killed = optuna.load_study(study_name="d3ql_uav_ratio", storage=storage)
+    killed.enqueue_trial({**inline_tune.entry_setting(), "learning_rate": 5e-4})
+    trial = killed.ask()
+    params = inline_tune.sample(trial)
+    storage.record_heartbeat(trial._trial_id)
+    time.sleep(2.5)  # past the grace period (twice the interval)
+    inline_tune.main(["--trials", "2", "--max-trials", "2", *flags])
+    trials = load(url, "d3ql_uav_ratio").trials
+    assert [t.state for t in trials] == [TrialState.COMPLETE, TrialState.FAIL,
+                                         TrialState.COMPLETE]  # fmt: skip
+    assert trials[2].system_attrs["failed_trial"] == 1
+    assert trials[2].params == params
+    assert trials[2].value == pytest.approx(0.5)
+
+
+def test_tune_without_a_complete_trial_ends_with_one_line(inline_tune, tmp_path, monkeypatch):
+    def execute_many(specs, context, n_jobs=1):
+        raise RuntimeError("the run failed")
+
+    monkeypatch.setattr(inline_tune.runners, "execute_many", execute_many)
+    with pytest.raises(SystemExit) as exit_:
+        inline_tune.main(["--trials", "1", "--max-trials", "1", *SMALL, "--out", str(tmp_path)])
+    assert str(exit_.value.code) == (
+        "study d3ql_uav_ratio has no complete trial ({'FAIL': 1}; 1 of 1 workers failed, see "
+        "their errors above): no best trial to print"
+    )

@@ -200,10 +200,12 @@ def write_outputs(
             ) if len(gains) and len(curves) else ""  # fmt: skip
             if along:
                 extra += "\n## Against D3QL-TL along the curves, seed by seed\n\n" + along
-                extra += "\n## D3QL-TL along its curve against its last evaluation\n\n"
-                extra += curve_to_end_table(
+                to_end = curve_to_end_table(
                     curves, float(gains.iloc[0]), "d3ql_tl", CURVE_CLAIM_SLOTS
                 )
+                if to_end:
+                    extra += "\n## D3QL-TL along its curve against its last evaluation\n\n"
+                    extra += to_end
     elif experiment == "policy":
         trace = pd.DataFrame(
             [{"algorithm": r["algorithm"], **row} for r in records for row in r.get("trace") or []]

@@ -209,14 +209,16 @@ def paired_table(runs: pd.DataFrame, reference: str, learners: Sequence[str]) ->
             continue
         found = interval(list(mine.values()))
         median = pd.Series(list(mine.values())).median()
-        cells = [f"{median:.3f}", f"{found.mean:.3f} [{found.low:.3f}, {found.high:.3f}]"]
+        spread = f" [{found.low:.3f}, {found.high:.3f}]" if found.n > 1 else ""
+        cells = [f"{median:.3f}", f"{found.mean:.3f}{spread}"]
         if algorithm == reference or not base:
             cells += ["", ""]
         else:
             differences = paired_differences(mine, base)
             paired = interval(differences)
             claim = verdict([-d for d in differences], "greater")
-            cells += [f"{paired.mean:+.3f} [{paired.low:+.3f}, {paired.high:+.3f}]", claim]
+            spread = f" [{paired.low:+.3f}, {paired.high:+.3f}]" if paired.n > 1 else ""
+            cells += [f"{paired.mean:+.3f}{spread}", claim]
         lines.append(f"| {plots.label(algorithm)} | {len(mine)} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -342,20 +344,20 @@ def curve_to_end_table(
 ) -> str:
     """Markdown: one learner's ratio to the exact optimum along its learning curve against its
     last evaluation, paired by seed (evaluation - last, mean with its 95% interval), with the
-    verdict of the claim "it has converged by then" read as "it is not below its last
-    evaluation": ``"does not reproduce"`` when the interval is below 0, ``"inconclusive"``
-    when it contains 0, ``"holds"`` when it is above 0
-    (:func:`~sb3_d3ql.experiments.verdicts.verdict` of the difference, claimed ``"greater"``).
+    verdict of the claim "it has converged by then": ``"does not reproduce"`` when the
+    interval is below 0 (:func:`~sb3_d3ql.experiments.verdicts.verdict` of "below the last"
+    holds), else ``"inconclusive"`` (a paired interval cannot show that two values are equal).
 
-    :param curves: as in :func:`curve_paired_table`.
+    :param curves: as in :func:`curve_paired_table`; the evaluations are labelled by their
+        median training slots over every learner of ``curves``, as there.
     """
     from sb3_d3ql.experiments.verdicts import interval, paired_differences, verdict
 
     g = curves[curves["algorithm"] == algorithm]
     if g.empty:
         return ""
-    at_point = g.groupby("point")["slots"].median()
-    last = int(at_point.index.max())
+    at_point = curves.groupby("point")["slots"].median()
+    last = int(g["point"].max())
 
     def ratios(point: int) -> dict[int, float]:
         h = g[g["point"] == point]
@@ -364,22 +366,27 @@ def curve_to_end_table(
         }
 
     end = ratios(last)
-    lines = [
-        "| training slots | mean ratio | at the last evaluation | minus the last [95% interval] "
-        "| not below the last |",
-        "|---|---|---|---|---|",
-    ]
+    rows = []
     for point in dict.fromkeys(int((at_point - mark).abs().idxmin()) for mark in slots):
-        if point == last:
-            continue
         mine = ratios(point)
+        if point == last or not set(mine) & set(end):
+            continue
         differences = paired_differences(mine, end)
         paired = interval(differences)
         spread = f"{paired.mean:+.3f}"
         if paired.n > 1:
             spread += f" [{paired.low:+.3f}, {paired.high:+.3f}]"
-        lines.append(
+        below = verdict(differences, "less") == "holds"
+        rows.append(
             f"| {int(at_point[point])} | {sum(mine.values()) / len(mine):.3f} | "
-            f"{sum(end.values()) / len(end):.3f} | {spread} | {verdict(differences, 'greater')} |"
+            f"{sum(end.values()) / len(end):.3f} | {spread} | "
+            f"{'does not reproduce' if below else 'inconclusive'} |"
         )
-    return "\n".join(lines) + "\n"
+    if not rows:
+        return ""
+    header = [
+        "| training slots | mean ratio | at the last evaluation | minus the last [95% interval] "
+        "| converged by then |",
+        "|---|---|---|---|---|",
+    ]
+    return "\n".join(header + rows) + "\n"

@@ -136,8 +136,13 @@ def slot_budget(entry: dict[str, Any]) -> int | None:
     if index is None:
         return None
     callback = callbacks[index]
+    if isinstance(callback, str):
+        raise ValueError(f"{callback} in a callback list needs its max_slots argument")
     if isinstance(callback, dict):
-        return int(next(iter(callback.values()))["max_slots"])
+        kwargs = next(iter(callback.values())) or {}
+        if "max_slots" not in kwargs:
+            raise ValueError(f"{next(iter(callback))} in a callback list needs max_slots")
+        return int(kwargs["max_slots"])
     return int(callback.max_slots)
 
 
