@@ -17,8 +17,13 @@ pruner). Every trial of a study makes the same runs in the same order, so a repo
 compared with reports of the same runs: a study keeps its settings, seeds, objective, budgets
 and parameter names (:func:`protocol`) and refuses to go on with others. TPE sampler; the study
 lives in an Optuna storage (default: SQLite in ``--out``), so it resumes, and ``--n-jobs``
-processes share it. The best trial's overrides are printed in the zoo's terms (``-params``
-items of ``sb3-d3ql train``).
+processes (and other tune.py processes, on other machines with a shared ``--storage``) share it.
+The storage has Optuna's heartbeat (:func:`open_storage`): a trial whose process died (no
+heartbeat for ``2 * HEARTBEAT_INTERVAL`` seconds) is failed and re-run with its parameters by the
+next trial to start; the live trials of other processes are left alone. A study runs until it
+has ``--trials`` complete trials or this process ran ``--max-trials`` trials (pruned and failed
+too; default ``4 * --trials``). The best trial's overrides are printed in the zoo's terms
+(``-params`` items of ``sb3-d3ql train``).
 
 Run: ``python benchmarks/tune.py --trials 50 --n-jobs 2 --seeds 0 1 --max-slots 150000
 --out runs/tune``; over settings, the worst of them: add ``--settings M_S M_T2 t_b=40 p3=0.1
@@ -35,6 +40,7 @@ import csv
 import math
 import multiprocessing
 import statistics
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -61,6 +67,8 @@ ENV_ID = "UAVDataCollection-v0"
 #: ``horizon`` of its ``GreedyRewardRate``) are :data:`sb3_d3ql.zoo.tuning.CALLBACK_PARAMS`;
 #: ``gamma`` is per slot, ``target_update_interval`` in model steps (decisions),
 #: ``exploration_fraction`` a fraction of the training.
+# Narrower on purpose than sb3_d3ql/zoo/tuning.py's GRADIENT_STEPS_PER_SLOT (0.05, 2.0) and
+# REWARD_RATE_HORIZON (2_000, 100_000), the zoo's -optimize space: not a stale copy of them.
 SPACE: dict[str, BaseDistribution] = {
     "gradient_steps_per_slot": FloatDistribution(0.1, 0.8, log=True),
     "reward_rate_horizon": IntDistribution(5_000, 80_000, log=True),
@@ -74,6 +82,11 @@ SPACE: dict[str, BaseDistribution] = {
 }
 #: ``--objective``: how a trial's value combines the settings' mean ratios.
 OBJECTIVES = ("mean", "worst")
+#: Seconds between two heartbeats of a running trial (:func:`open_storage`); a trial without
+#: one for twice as long is stale: failed, and re-run up to ``tuning.DEFAULT_MAX_RETRY`` times.
+HEARTBEAT_INTERVAL = tuning.DEFAULT_HEARTBEAT_INTERVAL
+#: ``--max-trials`` when absent: this many times ``--trials``.
+MAX_TRIALS_PER_TRIAL = 4
 
 
 def suggest(trial: optuna.Trial, name: str, distribution: BaseDistribution) -> Any:
@@ -214,13 +227,26 @@ def export_csv(study: optuna.Study, path: Path) -> None:
     tmp.replace(path)
 
 
-def read_param(distribution: BaseDistribution, text: str) -> Any:
-    """A parameter's value from its :func:`export_csv` cell."""
+def read_param(name: str, distribution: BaseDistribution, text: str) -> Any:
+    """Parameter ``name``'s value from its :func:`export_csv` cell ``text``.
+
+    :raises ValueError: ``text`` is not one of the choices of a categorical ``distribution``,
+        or not a number, or outside the range (naming the column, the value and what it
+        accepts).
+    """
     if isinstance(distribution, CategoricalDistribution):
-        return next(c for c in distribution.choices if str(c) == text)
-    if isinstance(distribution, IntDistribution):
-        return int(text)
-    return float(text)
+        for choice in distribution.choices:
+            if str(choice) == text:
+                return choice
+        accepted = [str(choice) for choice in distribution.choices]
+        raise ValueError(f"column {name}: {text!r} is not one of its choices {accepted}")
+    try:
+        value = int(text) if isinstance(distribution, IntDistribution) else float(text)
+    except ValueError:
+        raise ValueError(f"column {name}: {text!r} is not a number of {distribution}") from None
+    if not inside(distribution, value):
+        raise ValueError(f"column {name}: {text!r} is outside {distribution}")
+    return value
 
 
 def import_csv(study: optuna.Study, path: Path, runs: list[tuple[str, int]], objective: str) -> int:
@@ -228,10 +254,12 @@ def import_csv(study: optuna.Study, path: Path, runs: list[tuple[str, int]], obj
 
     Each keeps its parameters, value and per-run user attributes; its reports to the pruner are
     those of its ratios in ``runs`` order (:func:`reports` with ``objective``), as this study's
-    trials report. Returns the number of trials added.
+    trials report. Returns the number of trials added. Every row is read before any trial is
+    added, so a refused file adds none.
 
     :raises ValueError: the file has no column for a parameter of :data:`SPACE` (a study of
-        another search space), or a complete trial lacks the ratio of one of ``runs`` or has a
+        another search space), a parameter's cell that is not one of its values
+        (:func:`read_param`), or a complete trial lacks the ratio of one of ``runs`` or has a
         value that is not ``objective`` of its ratios (a study of other ``--settings``,
         ``--seeds`` or ``--objective``).
     """
@@ -239,7 +267,7 @@ def import_csv(study: optuna.Study, path: Path, runs: list[tuple[str, int]], obj
         "COMPLETE": optuna.trial.TrialState.COMPLETE,
         "PRUNED": optuna.trial.TrialState.PRUNED,
     }
-    added = 0
+    trials = []
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
         missing = sorted(set(SPACE) - set(reader.fieldnames or ()))
@@ -250,7 +278,10 @@ def import_csv(study: optuna.Study, path: Path, runs: list[tuple[str, int]], obj
         for row in reader:
             if row["state"] not in states:
                 continue
-            params = {name: read_param(d, row[name]) for name, d in SPACE.items()}
+            try:
+                params = {name: read_param(name, d, row[name]) for name, d in SPACE.items()}
+            except ValueError as error:
+                raise ValueError(f"--import-csv {path}: trial {row['trial']}: {error}") from None
             ratios = []
             for name, seed in runs:
                 if not row.get(attr("ratio", name, seed)):
@@ -273,7 +304,7 @@ def import_csv(study: optuna.Study, path: Path, runs: list[tuple[str, int]], obj
             attrs = {
                 k: float(v) for k, v in row.items() if k.startswith(("ratio_", "train_")) and v
             }
-            study.add_trial(
+            trials.append(
                 optuna.trial.create_trial(
                     state=states[row["state"]],
                     value=float(row["value"]) if complete else None,
@@ -283,8 +314,8 @@ def import_csv(study: optuna.Study, path: Path, runs: list[tuple[str, int]], obj
                     intermediate_values=dict(enumerate(values)),
                 )
             )
-            added += 1
-    return added
+    study.add_trials(trials)
+    return len(trials)
 
 
 class Objective:
@@ -313,10 +344,19 @@ class Objective:
         return reports(done, self.args.objective)[-1]
 
 
+def open_storage(url: str) -> optuna.storages.RDBStorage:
+    """The study's storage at ``url``, with Optuna's heartbeat every :data:`HEARTBEAT_INTERVAL`
+    seconds and a retry of stale trials (:func:`sb3_d3ql.zoo.tuning.make_storage`)."""
+    return tuning.make_storage(url, heartbeat_interval=HEARTBEAT_INTERVAL)
+
+
 def work(args: argparse.Namespace, n_trials: int, optima: dict[str, float]) -> None:
+    """A worker: at most ``n_trials`` trials, until the study has ``args.trials`` complete ones.
+    Before each trial, Optuna fails the stale trials (:func:`open_storage`) and the trial re-runs
+    the parameters of such a failed one first."""
     study = optuna.load_study(
         study_name=args.study_name,
-        storage=args.storage,
+        storage=open_storage(args.storage),
         sampler=optuna.samplers.TPESampler(n_startup_trials=10, multivariate=True),
         pruner=optuna.pruners.PercentilePruner(
             args.prune_percentile, n_startup_trials=10, n_warmup_steps=0
@@ -355,8 +395,14 @@ def main(argv: list[str] | None = None) -> None:
     """The command line (``argv``, default ``sys.argv[1:]``); a bad flag or value exits with
     code 2 and one line naming it, before anything is written."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--trials", type=int, default=50, help="complete trials to reach")
-    parser.add_argument("--max-trials", type=int, default=200, help="trials at most (pruned too)")
+    parser.add_argument("--trials", type=int, default=50, help="complete trials to reach (>= 1)")
+    parser.add_argument(
+        "--max-trials",
+        type=int,
+        default=None,
+        help="trials this process runs at most, pruned and failed too (>= --trials; default "
+        f"{MAX_TRIALS_PER_TRIAL} * --trials)",
+    )
     add_n_jobs(parser, default=2, help="worker processes")
     parser.add_argument(
         "--settings",
@@ -365,7 +411,9 @@ def main(argv: list[str] | None = None) -> None:
         help="settings of every trial: M_S, M_T1, M_T2 or SWEEP=VALUE (M_S with t_b, v_r, p3 "
         "or E changed), e.g. M_S M_T2 t_b=40 p3=0.1 v_r=4 E=800",
     )
-    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1], help="training seeds")
+    parser.add_argument(
+        "--seeds", nargs="+", type=int, default=[0, 1], help="training seeds (distinct, >= 0)"
+    )
     parser.add_argument(
         "--objective",
         choices=OBJECTIVES,
@@ -373,8 +421,10 @@ def main(argv: list[str] | None = None) -> None:
         help="a trial's value: the mean or the worst over the settings of each setting's mean "
         "ratio over the seeds (default: worst with several settings)",
     )
-    parser.add_argument("--max-slots", type=int, default=PAPER_BUDGET, help="training slots")
-    parser.add_argument("--eval-slots", type=int, default=20_000, help="slots of each score")
+    parser.add_argument(
+        "--max-slots", type=int, default=PAPER_BUDGET, help="training slots of a run (>= 1)"
+    )
+    parser.add_argument("--eval-slots", type=int, default=20_000, help="slots of each score (>= 1)")
     parser.add_argument("--out", type=Path, default=Path("runs/tune"))
     parser.add_argument("--storage", default=None, help="default: sqlite:///<out>/study.db")
     parser.add_argument("--study-name", default="d3ql_uav_ratio")
@@ -387,6 +437,21 @@ def main(argv: list[str] | None = None) -> None:
         "complete trials' after the same run (0-100; 50: the median pruner)",
     )
     args = parser.parse_args(argv)
+    for flag, value in (
+        ("--trials", args.trials),
+        ("--max-slots", args.max_slots),
+        ("--eval-slots", args.eval_slots),
+    ):
+        if value < 1:
+            parser.error(f"{flag} must be an integer >= 1, got {value}")
+    if args.max_trials is None:
+        args.max_trials = MAX_TRIALS_PER_TRIAL * args.trials
+    if args.max_trials < args.trials:
+        parser.error(
+            f"--max-trials must be an integer >= --trials ({args.trials}), got {args.max_trials}"
+        )
+    if min(args.seeds) < 0:
+        parser.error(f"--seeds must be integers >= 0, got {args.seeds}")
     if not 0.0 <= args.prune_percentile <= 100.0:
         parser.error(f"--prune-percentile must be in [0, 100], got {args.prune_percentile}")
     try:
@@ -400,19 +465,24 @@ def main(argv: list[str] | None = None) -> None:
         args.objective = "worst" if len(args.settings) > 1 else "mean"
     try:
         first = entry_setting()
+        if args.storage is not None:
+            tuning.check_storage_url(args.storage)
     except ValueError as error:
         parser.error(str(error))
     args.out.mkdir(parents=True, exist_ok=True)
     args.storage = args.storage or f"sqlite:///{(args.out / 'study.db').resolve()}"
+    try:
+        storage = open_storage(args.storage)
+    except tuning.StorageError as error:
+        parser.error(f"--storage: {error}")
     study = optuna.create_study(
-        study_name=args.study_name, storage=args.storage, direction="maximize", load_if_exists=True
+        study_name=args.study_name, storage=storage, direction="maximize", load_if_exists=True
     )
     refused = check_protocol(study, args)
     if refused:
         parser.error(refused)
-    # One tune.py drives a study at a time: trials left RUNNING were interrupted.
-    for trial in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
-        study._storage.set_trial_state_values(trial._trial_id, optuna.trial.TrialState.FAIL)
+    # Trials left RUNNING by a killed process are failed and retried by the heartbeat (in
+    # work); a RUNNING trial may be another process's live one, so none is touched here.
     runs = run_order(args.settings, args.seeds)
     if not study.trials and args.import_csv is not None:
         try:
@@ -432,9 +502,16 @@ def main(argv: list[str] | None = None) -> None:
     for worker in workers:
         worker.join()
     export_csv(study, args.out / "trials.csv")
-    best = study.best_trial
     complete = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
     pruned = study.get_trials(states=(optuna.trial.TrialState.PRUNED,))
+    if not complete:
+        states = Counter(trial.state.name for trial in study.trials)
+        failed = sum(1 for worker in workers if worker.exitcode)
+        raise SystemExit(
+            f"study {args.study_name} has no complete trial ({dict(states)}; {failed} of "
+            f"{len(workers)} workers failed, see their errors above): no best trial to print"
+        )
+    best = study.best_trial
     print(
         f"{len(complete)} complete, {len(pruned)} pruned trials; best #{best.number}: "
         f"{args.objective} ratio {best.value:.4f} over settings {args.settings} (mean over "

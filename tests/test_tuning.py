@@ -572,6 +572,7 @@ def _tune_study(tune, tmp_path, trials: int) -> tuple[str, list[str]]:
     return url, flags
 
 
+@pytest.mark.filterwarnings("ignore:Heartbeat of storage:UserWarning")
 def test_tune_leaves_the_live_trial_of_another_process_running(inline_tune, tmp_path):
     url, flags = _tune_study(inline_tune, tmp_path, trials=1)
     # Another process on the same storage runs trial 1, its heartbeat fresh
@@ -586,6 +587,7 @@ def test_tune_leaves_the_live_trial_of_another_process_running(inline_tune, tmp_
     assert trials[1].number == live.number
 
 
+@pytest.mark.filterwarnings("ignore:Heartbeat of storage:UserWarning")
 def test_tune_retries_the_trial_of_a_killed_process(inline_tune, tmp_path, monkeypatch):
     monkeypatch.setattr(inline_tune, "HEARTBEAT_INTERVAL", 1)
     url, flags = _tune_study(inline_tune, tmp_path, trials=1)
@@ -596,7 +598,8 @@ def test_tune_retries_the_trial_of_a_killed_process(inline_tune, tmp_path, monke
     trial = killed.ask()
     params = inline_tune.sample(trial)
     storage.record_heartbeat(trial._trial_id)
-    time.sleep(2.5)  # past the grace period (twice the interval)
+    # Past the grace period (twice the interval) by over a second: SQLite's now() is in seconds
+    time.sleep(3.5)
     inline_tune.main(["--trials", "2", "--max-trials", "2", *flags])
     trials = load(url, "d3ql_uav_ratio").trials
     assert [t.state for t in trials] == [TrialState.COMPLETE, TrialState.FAIL,
