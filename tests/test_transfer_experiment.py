@@ -79,6 +79,23 @@ def test_scheme_metrics_compare_each_seed_with_d3ql_of_that_seed():
     assert "| PT | 2 |" in table and "1/2 reach it, median 200" in table
 
 
+def test_the_paired_matrix_gives_row_minus_column_seed_by_seed():
+    rows = [
+        {"scheme": scheme, "seed": seed, "final_ratio": value}
+        for scheme, values in (("D3QL", (0.60, 0.62, 0.64)), ("PT", (0.90, 0.93, 0.94)))
+        for seed, value in enumerate(values)
+    ]
+    rows.append({"scheme": "ET-50", "seed": 0, "final_ratio": 0.7})  # one shared seed
+    lines = transfer.paired_matrix(pd.DataFrame(rows), "final_ratio").splitlines()
+    assert lines[0] == "| row minus column | D3QL | ET-50 | PT |"  # in the order of SCHEMES
+    cells = {line.split("|")[1].strip(): line.split("|")[2:-1] for line in lines[2:]}
+    pt_minus_d3ql = cells["PT"][0].strip()
+    assert pt_minus_d3ql.startswith("+0.303 [+0.") and pt_minus_d3ql.endswith("]")
+    assert cells["D3QL"][2].strip().startswith("-0.303 [")
+    assert cells["ET-50"][0].strip() == "+0.100"  # n = 1: no interval
+    assert cells["PT"][2].strip() == ""  # the diagonal
+
+
 def test_bad_scenarios_are_refused():
     with pytest.raises(ValueError, match=r"scenario must be one of \[1, 2\]"):
         transfer.build_grid(3, QUICK)

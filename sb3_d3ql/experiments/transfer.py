@@ -162,7 +162,49 @@ def markdown(scenario: int, metrics: pd.DataFrame, optimum: float, notes: Sequen
             f"{_cell(g['final'])} | {_cell(g['final_ratio'])} | {_cell(g['asymptotic_gain'])} | "
             f"{_cell(g['slots_to_threshold'], 0)} |\n"
         )
+    for title, column in (("final / optimum", "final_ratio"), ("initial", "initial")):
+        matrix = paired_matrix(metrics, column)
+        if matrix:
+            lines.append(f"\n## {title}: each scheme minus another, seed by seed\n\n{matrix}")
     return "".join(lines)
+
+
+def paired_matrix(metrics: pd.DataFrame, column: str) -> str:
+    """Markdown: ``column`` of the row's scheme minus the column's, paired by seed, as the mean
+    difference with its 95% t-interval (:func:`~sb3_d3ql.experiments.verdicts.interval`); a
+    claim "row better than column" holds when the interval is above 0 and does not reproduce
+    when it is below (:func:`~sb3_d3ql.experiments.verdicts.verdict`).
+
+    :param metrics: :func:`scheme_metrics` rows.
+    """
+    from sb3_d3ql.experiments.verdicts import interval, paired_differences
+
+    if metrics.empty:
+        return ""
+    present = [name for name, _, _ in SCHEMES if name in set(metrics["scheme"])]
+    values = {
+        name: dict(zip(g["seed"].astype(int), g[column].astype(float), strict=True))
+        for name, g in metrics.groupby("scheme")
+    }
+    lines = [
+        "| row minus column | " + " | ".join(present) + " |",
+        "|---|" + "---|" * len(present),
+    ]
+    for row in present:
+        cells = []
+        for other in present:
+            shared = set(values[row]) & set(values[other])
+            if row == other or not shared:
+                cells.append("")
+                continue
+            found = interval(paired_differences(values[row], values[other]))
+            cells.append(
+                f"{found.mean:+.3f} [{found.low:+.3f}, {found.high:+.3f}]"
+                if found.n > 1
+                else f"{found.mean:+.3f}"
+            )
+        lines.append(f"| {row} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def run_scenario(
