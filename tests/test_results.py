@@ -223,3 +223,24 @@ def test_the_throughput_table_in_the_docs_is_its_committed_output():
     assert len(committed) == 3  # the header and one row per train_freq
     text = (ROOT / "docs" / "d3ql.md").read_text()
     assert all(row in text for row in committed)
+
+
+@pytest.mark.parametrize(
+    ("heading", "sources"),
+    [
+        ("## Fig. 6a: convergence", [FULL / "convergence.md"]),
+        ("## Fig. 11: transfer learning", [RESULTS / "transfer1.md", RESULTS / "transfer2.md"]),
+    ],
+)
+def test_every_interval_a_section_quotes_is_in_its_summaries(heading, sources):
+    # "+0.304 [+0.240, +0.368]": each signed interval of the write-up's section is printed in
+    # one of the summaries it is judged on.
+    import re
+
+    text = (ROOT / "docs" / "RESULTS.md").read_text()
+    section = text.split(heading, 1)[1].split("\n## ", 1)[0]
+    quoted = re.findall(r"[-+]\d\.\d{3} \[[-+]\d\.\d{3}, [-+]\d\.\d{3}\]", section)
+    assert len(quoted) >= 5
+    printed = "".join(path.read_text() for path in sources)
+    missing = [q for q in quoted if q not in printed]
+    assert not missing, missing
