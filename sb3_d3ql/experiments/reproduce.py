@@ -62,6 +62,7 @@ from sb3_d3ql.experiments.tables import (
     setting_table,
     summary_table,
     sweep_paired_table,
+    trend_table,
     write_text,
 )
 from sb3_d3ql.zoo.tuning import StorageError
@@ -221,6 +222,9 @@ def write_outputs(
         figure = SWEEP_AXES[experiment][0].replace(". ", "").lower()
         written.append(plots.plot_sweep(runs, experiment, out / f"{figure}_{experiment}.png"))
         extra = "\n## Ratio to the exact optimum\n\n" + ratio_table(runs, SWEEP_LEARNERS)
+        trend = trend_table(runs, [*FIXED_SPEEDS, *OPTIMA, *SWEEP_LEARNERS])
+        if trend:
+            extra += "\n## From the first setting to the last, seed by seed\n\n" + trend
         per_setting = setting_table(runs, SWEEP_LEARNERS)
         if per_setting:
             extra += "\n## Per setting: seeds, slots and training time\n\n" + per_setting

@@ -390,3 +390,46 @@ def curve_to_end_table(
         "|---|---|---|---|---|",
     ]
     return "\n".join(header + rows) + "\n"
+
+
+def trend_table(runs: pd.DataFrame, algorithms: Sequence[str]) -> str:
+    """Markdown: each policy's average reward per slot at the last setting of a sweep minus at
+    the first, paired by seed (mean with its 95% interval; one run: the difference itself), the
+    evidence for a claim that the reward rises or falls along the sweep
+    (:func:`~sb3_d3ql.experiments.verdicts.verdict`: it holds when the interval excludes 0 in
+    the claimed direction).
+
+    :param runs: :func:`runs_table` rows of one sweep.
+    """
+    from sb3_d3ql.experiments.verdicts import interval, paired_differences
+
+    order = runs.drop_duplicates("setting").sort_values("value", kind="stable")["setting"]
+    if len(order) < 2:
+        return ""
+    first, last = str(order.iloc[0]), str(order.iloc[-1])
+    lines = [
+        f"| policy | runs | at {first} | at {last} | {last} minus {first} [95% interval] |",
+        "|---|---|---|---|---|",
+    ]
+    for algorithm in algorithms:
+        g = runs[runs["algorithm"] == algorithm]
+        ends = [
+            {
+                int(s): float(r)
+                for s, r in zip(h["seed"], h["average_reward"], strict=True)
+                if pd.notna(r)
+            }
+            for h in (g[g["setting"] == first], g[g["setting"] == last])
+        ]
+        if not ends[0] or not ends[1] or not set(ends[0]) & set(ends[1]):
+            continue
+        found = interval(paired_differences(ends[1], ends[0]))
+        spread = f"{found.mean:+.4f}"
+        if found.n > 1:
+            spread += f" [{found.low:+.4f}, {found.high:+.4f}]"
+        lines.append(
+            f"| {plots.label(algorithm)} | {found.n} | "
+            f"{sum(ends[0].values()) / len(ends[0]):.4f} | "
+            f"{sum(ends[1].values()) / len(ends[1]):.4f} | {spread} |"
+        )
+    return "\n".join(lines) + "\n" if len(lines) > 2 else ""
