@@ -425,6 +425,9 @@ def test_the_full_preset_has_the_from_first_step_control_in_fig6a():
     paper = reproduce.build_grid("convergence", PRESETS["paper"])
     assert {s.seed for s in full if s.algorithm == "d3ql_from_start"} == set(PRESETS["full"].seeds)
     assert not any(s.algorithm == "d3ql_from_start" for s in paper)
+    # A control that is already a learner of the figure adds no second run.
+    twice = PRESETS["full"].replace(convergence_controls=("d3ql", "d3ql_from_start"))
+    assert [s.key for s in reproduce.build_grid("convergence", twice)] == [s.key for s in full]
     # The control shares its training with the ablation's run of the same seed.
     ablation = reproduce.build_grid("ablation", PRESETS["full"], ["d3ql_from_start"])
     assert {s.train_key for s in full if s.algorithm == "d3ql_from_start"} == {

@@ -123,7 +123,7 @@ def build_grid(
             specs.append(RunSpec(experiment, name, first, eval_slots=preset.eval_slots))
         for name in preset.convergence_controls:
             get_algorithm(name)
-        for name in keep([*LEARNERS, *preset.convergence_controls]):
+        for name in keep(list(dict.fromkeys([*LEARNERS, *preset.convergence_controls]))):
             specs += [_convergence_run(preset, name, seed) for seed in preset.seeds]
     elif experiment == "ablation":
         for name in keep(OPTIMA):
