@@ -231,7 +231,12 @@ def sweep_paired_table(runs: pd.DataFrame, learner: str, baseline: str) -> str:
 
     :param runs: :func:`runs_table` rows of one sweep, the ``optimum`` rows included.
     """
-    from sb3_d3ql.experiments.verdicts import VERDICTS, interval, paired_differences, verdict
+    from sb3_d3ql.experiments.verdicts import (
+        VERDICTS,
+        interval,
+        paired_differences,
+        verdict,
+    )
 
     optimum = runs[runs["algorithm"] == "optimum"].groupby("setting")["exact_gain"].first()
     if optimum.empty or not {learner, baseline} <= set(runs["algorithm"]):
@@ -298,7 +303,7 @@ def curve_paired_table(
         the curve), ``slots`` (training slots), ``average_reward`` (per slot).
     :param gain: the exact optimum's reward per slot (the ratio's denominator).
     """
-    from sb3_d3ql.experiments.verdicts import interval, paired_differences, verdict
+    from sb3_d3ql.experiments.verdicts import interval, paired_differences, signed, verdict
 
     present = [a for a in learners if a != reference and a in set(curves["algorithm"])]
     if reference not in set(curves["algorithm"]) or not present:
@@ -329,9 +334,7 @@ def curve_paired_table(
             mean = sum(mine.values()) / len(mine)
             base_mean = sum(base.values()) / len(base)
             claim = verdict([-d for d in differences], "greater")
-            spread = f"{paired.mean:+.3f}"
-            if paired.n > 1:
-                spread += f" [{paired.low:+.3f}, {paired.high:+.3f}]"
+            spread = signed(paired, 3)
             lines.append(
                 f"| {int(at_point[point])} | {plots.label(algorithm)} | {mean:.3f} | "
                 f"{base_mean:.3f} | {spread} | {claim} |"
@@ -351,7 +354,7 @@ def curve_to_end_table(
     :param curves: as in :func:`curve_paired_table`; the evaluations are labelled by their
         median training slots over every learner of ``curves``, as there.
     """
-    from sb3_d3ql.experiments.verdicts import interval, paired_differences, verdict
+    from sb3_d3ql.experiments.verdicts import interval, paired_differences, signed, verdict
 
     g = curves[curves["algorithm"] == algorithm]
     if g.empty:
@@ -373,9 +376,7 @@ def curve_to_end_table(
             continue
         differences = paired_differences(mine, end)
         paired = interval(differences)
-        spread = f"{paired.mean:+.3f}"
-        if paired.n > 1:
-            spread += f" [{paired.low:+.3f}, {paired.high:+.3f}]"
+        spread = signed(paired, 3)
         below = verdict(differences, "less") == "holds"
         rows.append(
             f"| {int(at_point[point])} | {sum(mine.values()) / len(mine):.3f} | "
@@ -401,7 +402,7 @@ def trend_table(runs: pd.DataFrame, algorithms: Sequence[str]) -> str:
 
     :param runs: :func:`runs_table` rows of one sweep.
     """
-    from sb3_d3ql.experiments.verdicts import interval, paired_differences
+    from sb3_d3ql.experiments.verdicts import interval, paired_differences, signed
 
     order = runs.drop_duplicates("setting").sort_values("value", kind="stable")["setting"]
     if len(order) < 2:
@@ -424,9 +425,7 @@ def trend_table(runs: pd.DataFrame, algorithms: Sequence[str]) -> str:
         if not ends[0] or not ends[1] or not set(ends[0]) & set(ends[1]):
             continue
         found = interval(paired_differences(ends[1], ends[0]))
-        spread = f"{found.mean:+.4f}"
-        if found.n > 1:
-            spread += f" [{found.low:+.4f}, {found.high:+.4f}]"
+        spread = signed(found, 4)
         lines.append(
             f"| {plots.label(algorithm)} | {found.n} | "
             f"{sum(ends[0].values()) / len(ends[0]):.4f} | "

@@ -51,6 +51,15 @@ class Interval:
         return f"{self.mean:+.3f} [{self.low:+.3f}, {self.high:+.3f}] (n={self.n})"
 
 
+def signed(found: Interval, digits: int = 3) -> str:
+    """``"+0.304 [+0.240, +0.368]"``: the signed mean and its interval (the mean alone for
+    ``n < 2``), to ``digits`` decimals."""
+    text = f"{found.mean:+.{digits}f}"
+    if found.n > 1:
+        text += f" [{found.low:+.{digits}f}, {found.high:+.{digits}f}]"
+    return text
+
+
 def interval(values: Sequence[float]) -> Interval:
     """The mean of ``values`` with its 95% t-interval."""
     x = np.asarray(values, dtype=np.float64)
