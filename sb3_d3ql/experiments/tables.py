@@ -184,7 +184,7 @@ def paired_table(runs: pd.DataFrame, reference: str, learners: Sequence[str]) ->
 
     :param runs: :func:`runs_table` rows of one setting, the ``optimum`` row included.
     """
-    from sb3_d3ql.experiments.verdicts import interval, paired_differences, verdict
+    from sb3_d3ql.experiments.verdicts import interval, paired_differences, signed, verdict
 
     gains = runs[runs["algorithm"] == "optimum"]["exact_gain"].dropna()
     if gains.empty:
@@ -217,8 +217,7 @@ def paired_table(runs: pd.DataFrame, reference: str, learners: Sequence[str]) ->
             differences = paired_differences(mine, base)
             paired = interval(differences)
             claim = verdict([-d for d in differences], "greater")
-            spread = f" [{paired.low:+.3f}, {paired.high:+.3f}]" if paired.n > 1 else ""
-            cells += [f"{paired.mean:+.3f}{spread}", claim]
+            cells += [signed(paired), claim]
         lines.append(f"| {plots.label(algorithm)} | {len(mine)} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -235,6 +234,7 @@ def sweep_paired_table(runs: pd.DataFrame, learner: str, baseline: str) -> str:
         VERDICTS,
         interval,
         paired_differences,
+        signed,
         verdict,
     )
 
@@ -267,15 +267,11 @@ def sweep_paired_table(runs: pd.DataFrame, learner: str, baseline: str) -> str:
         paired = interval(differences)
         claim = verdict(differences, "greater")
         counts[claim] += 1
-        spread = (
-            f"{paired.mean:+.3f} [{paired.low:+.3f}, {paired.high:+.3f}]"
-            if paired.n > 1
-            else f"{paired.mean:+.3f}"
-        )
         median = pd.Series(list(mine.values())).median()
         other_median = pd.Series(list(base.values())).median()
         lines.append(
-            f"| {setting} | {paired.n} | {median:.3f} | {other_median:.3f} | {spread} | {claim} |"
+            f"| {setting} | {paired.n} | {median:.3f} | {other_median:.3f} | {signed(paired)} "
+            f"| {claim} |"
         )
     lines.append("")
     lines.append(

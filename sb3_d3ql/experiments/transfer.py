@@ -177,7 +177,7 @@ def paired_matrix(metrics: pd.DataFrame, column: str) -> str:
 
     :param metrics: :func:`scheme_metrics` rows.
     """
-    from sb3_d3ql.experiments.verdicts import interval, paired_differences
+    from sb3_d3ql.experiments.verdicts import interval, paired_differences, signed
 
     if metrics.empty:
         return ""
@@ -197,12 +197,7 @@ def paired_matrix(metrics: pd.DataFrame, column: str) -> str:
             if row == other or not shared:
                 cells.append("")
                 continue
-            found = interval(paired_differences(values[row], values[other]))
-            cells.append(
-                f"{found.mean:+.3f} [{found.low:+.3f}, {found.high:+.3f}]"
-                if found.n > 1
-                else f"{found.mean:+.3f}"
-            )
+            cells.append(signed(interval(paired_differences(values[row], values[other]))))
         lines.append(f"| {row} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
