@@ -588,9 +588,16 @@ def main(argv: list[str] | None = None) -> int:
         "--quiet", action="store_true", help="no progress lines on stderr (about one a second)"
     )
     parser.add_argument(
-        "--evaluate-slots", type=int, default=0, help="also simulate the policy (envs.evaluate)"
+        "--evaluate-slots",
+        type=int,
+        default=0,
+        help="also simulate the policy over this many slots (envs.evaluate; 0: no simulation)",
     )
     args = parser.parse_args(argv)
+    if args.evaluate_slots < 0:
+        parser.error(
+            f"argument --evaluate-slots: must be an integer >= 0, got {args.evaluate_slots}"
+        )
     try:
         overrides = parse_overrides(args.set)
         config = UAVConfig.scenario(args.scenario, **overrides)

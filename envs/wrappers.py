@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
+import numbers
 import operator
 from typing import Any
 
@@ -99,7 +101,11 @@ class DecisionWrapper(gym.Wrapper):
         self.gamma: float | None = None
         if gamma is not None:
             self.set_decision_gamma(gamma)
-        if not np.isfinite(reward_offset):
+        if (
+            isinstance(reward_offset, (bool, np.bool_))
+            or not isinstance(reward_offset, numbers.Real)
+            or not math.isfinite(reward_offset)
+        ):
             raise ValueError(f"reward_offset must be a finite number, got {reward_offset!r}")
         self.reward_offset = float(reward_offset)
         self._limits = _time_limits(env)

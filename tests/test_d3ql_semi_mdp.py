@@ -26,6 +26,23 @@ def test_semi_mdp_uses_the_duration_buffer_with_the_algorithms_gamma():
     assert data.discounts.max() <= 0.97**3 + 1e-6
 
 
+def test_a_decision_model_refuses_to_learn_on_a_per_slot_env_but_predicts_there(tmp_path):
+    env = DecisionWrapper(UAVDataCollectionEnv(), segment=15, gamma=0.97)
+    D3QL("MlpPolicy", env, gamma=0.97, learning_starts=10, buffer_size=500).learn(30).save(
+        tmp_path / "m"
+    )
+    model = D3QL.load(tmp_path / "m", env=UAVDataCollectionEnv())
+    with pytest.raises(ValueError, match="trained on decisions"):
+        model.learn(10)
+    assert model.replay_buffer.size() == 0  # nothing per slot went in
+    per_slot = UAVDataCollectionEnv()
+    obs, _ = per_slot.reset(seed=0)
+    action, _ = model.predict(obs, episode_start=np.array([True]), deterministic=True)
+    assert per_slot.action_space.contains(int(action))
+    model.set_env(DecisionWrapper(UAVDataCollectionEnv(), segment=15, gamma=0.97))
+    model.learn(10)  # on decisions again
+
+
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [

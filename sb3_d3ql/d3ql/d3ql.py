@@ -7,6 +7,7 @@ import contextlib
 import importlib
 import io
 import json
+import math
 import numbers
 import pathlib
 import warnings
@@ -29,6 +30,7 @@ from stable_baselines3.common.type_aliases import (
     PyTorchObs,
     ReplayBufferSamples,
     Schedule,
+    TrainFrequencyUnit,
 )
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.dqn.policies import DQNPolicy
@@ -132,7 +134,9 @@ class D3QL(DQN):
         ``replay_buffer_kwargs``, ``optimize_memory_usage``, ``n_steps``,
         ``target_update_interval``, ``exploration_fraction``, ``exploration_initial_eps``,
         ``exploration_final_eps``, ``max_grad_norm``, ``stats_window_size``, ``tensorboard_log``,
-        ``policy_kwargs``, ``verbose``, ``seed``, ``device``, ``_init_setup_model``).
+        ``policy_kwargs``, ``verbose``, ``seed``, ``device``, ``_init_setup_model``). Out of
+        its range (e.g. ``batch_size=0``, ``gamma=1.5``, ``train_freq=0``) a value is refused
+        before anything is built, with a ``ValueError`` that names it.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -178,14 +182,29 @@ class D3QL(DQN):
         initial_average_reward: float = 0.0,
         _init_setup_model: bool = True,
     ) -> None:
+        # SB3's arguments, checked before anything is built (SB3 takes them as they come).
+        if not callable(learning_rate):
+            _check_number("learning_rate", learning_rate, 0.0)
+        _check_number("buffer_size", buffer_size, 1, integer=True)
+        _check_number("learning_starts", learning_starts, 0)
+        _check_number("batch_size", batch_size, 1, integer=True)
+        _check_number("tau", tau, 0.0, 1.0, low_open=True)
+        _check_number("gamma", gamma, 0.0, 1.0, low_open=True)
+        _check_train_freq(train_freq)
+        if not (_is_number(gradient_steps, integer=True) and gradient_steps >= -1):
+            raise ValueError(
+                "gradient_steps must be an integer >= 0, or -1 (as many as the env steps of "
+                f"the rollout), got {gradient_steps!r}"
+            )
+        _check_number("n_steps", n_steps, 1, integer=True)
+        _check_number("target_update_interval", target_update_interval, 1)
+        _check_number("exploration_fraction", exploration_fraction, 0.0, 1.0)
+        _check_number("exploration_initial_eps", exploration_initial_eps, 0.0, 1.0)
+        _check_number("exploration_final_eps", exploration_final_eps, 0.0, 1.0)
+        _check_number("max_grad_norm", max_grad_norm, 0.0, low_open=True)
         if not isinstance(double_q, (bool, np.bool_)):
             raise ValueError(f"double_q must be True or False, got {double_q!r}")
-        if not (
-            isinstance(al_alpha, numbers.Real)
-            and not isinstance(al_alpha, bool)
-            and 0.0 <= al_alpha < 1.0
-        ):
-            raise ValueError(f"al_alpha must be a number in [0, 1), got {al_alpha!r}")
+        _check_number("al_alpha", al_alpha, 0.0, 1.0, high_open=True)
         self.double_q = bool(double_q)
         self.al_alpha = float(al_alpha)
         if semi_mdp is not None and not isinstance(semi_mdp, (bool, np.bool_)):
@@ -199,14 +218,7 @@ class D3QL(DQN):
                 raise ValueError(f"{name} must be True or False, got {value!r}")
         self.prioritized_replay = bool(prioritized_replay)
         self.reward_centering = bool(reward_centering)
-        if not (
-            isinstance(centering_step_size, numbers.Real)
-            and not isinstance(centering_step_size, bool)
-            and 0.0 <= centering_step_size <= 1.0
-        ):
-            raise ValueError(
-                f"centering_step_size must be a number in [0, 1], got {centering_step_size!r}"
-            )
+        _check_number("centering_step_size", centering_step_size, 0.0, 1.0)
         if self.reward_centering and not gamma < 1.0:
             raise ValueError(f"reward_centering needs gamma < 1, got gamma={gamma!r}")
         if not (
@@ -620,6 +632,15 @@ class D3QL(DQN):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfD3QL:
+        if self.decision_format is not None and self._env_decision_format(self.env) is None:
+            # Per-slot transitions would land in a buffer of decisions and be learned with
+            # decision durations (the model predicts by replaying decisions per slot).
+            raise ValueError(
+                "this model was trained on decisions (it has a decision_format) and its env "
+                "is per slot: learn on the decision-level env it was trained on (e.g. "
+                "envs.wrappers.make_decision_env or the zoo entry's DecisionWrapper); a "
+                "per-slot env serves for predict and evaluation only"
+            )
         return super().learn(
             total_timesteps=total_timesteps,
             callback=callback,
@@ -671,6 +692,55 @@ def _keep_last_observations(env: VecEnv) -> None:
         setattr(env, LAST_OBSERVATIONS, None)
         for method in ("reset", "step_wait"):
             setattr(env, method, _KeepingLastObservations(env, method))
+
+
+def _is_number(value: Any, integer: bool = False) -> bool:
+    """``value`` is a real number (an integer if ``integer``), not a bool."""
+    kind = numbers.Integral if integer else numbers.Real
+    return isinstance(value, kind) and not isinstance(value, (bool, np.bool_))
+
+
+def _check_number(
+    name: str,
+    value: Any,
+    low: float,
+    high: float = math.inf,
+    *,
+    integer: bool = False,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> None:
+    """Raise ``ValueError``, naming ``name``, the accepted range and ``value``, unless ``value``
+    is a number (an integer if ``integer``) from ``low`` to ``high`` (each end included unless
+    open)."""
+    ok = _is_number(value, integer)
+    ok = ok and (low < value if low_open else low <= value)
+    ok = ok and (value < high if high_open else value <= high)
+    if not ok:
+        kind = "an integer" if integer else "a number"
+        if high == math.inf:
+            accepted = f"{'>' if low_open else '>='} {low:g}"
+        else:
+            accepted = f"in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+        raise ValueError(f"{name} must be {kind} {accepted}, got {value!r}")
+
+
+def _check_train_freq(train_freq: Any) -> None:
+    """Raise ``ValueError`` unless ``train_freq`` is an integer >= 1 or a ``(frequency >= 1,
+    "step" | "episode")`` tuple (such as SB3's ``TrainFreq``), the frequency a Python ``int``
+    as SB3 requires."""
+    pair = train_freq if isinstance(train_freq, tuple) else (train_freq, "step")
+    ok = len(pair) == 2 and type(pair[0]) is int and pair[0] >= 1
+    if ok:
+        try:
+            TrainFrequencyUnit(pair[1])
+        except (ValueError, TypeError):
+            ok = False
+    if not ok:
+        raise ValueError(
+            'train_freq must be an integer >= 1 or a (frequency >= 1, "step" | "episode") '
+            f"tuple, got {train_freq!r}"
+        )
 
 
 def _check_saved_by_d3ql(path: str | pathlib.Path | io.BufferedIOBase) -> None:

@@ -20,6 +20,7 @@ from typing import Any
 from envs import ENV_IDS, UAVConfig, evaluate, fixed_speed_policies
 from sb3_d3ql import zoo
 from sb3_d3ql.experiments import runners
+from sb3_d3ql.experiments.options import int_in_range, seed_type
 from sb3_d3ql.experiments.runners import EVAL_SEED_OFFSET, ZOO_ENV_ID, RunContext, RunSpec
 
 #: Scenario name -> registered Gymnasium id.
@@ -69,12 +70,12 @@ def evaluate_main(argv: list[str]) -> int:
     parser.add_argument("--scenario", default="M_S", choices=sorted(SCENARIO_IDS))
     parser.add_argument(
         "--budget",
-        type=int,
+        type=int_in_range(1),
         default=None,
         help="training slots of each learner (default: each zoo entry's budget, 1.5e5 slots)",
     )
-    parser.add_argument("--n-slots", type=int, default=50_000, help="evaluation slots")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--n-slots", type=int_in_range(1), default=50_000, help="evaluation slots")
+    parser.add_argument("--seed", type=seed_type, default=0)
     parser.add_argument(
         "--log-folder",
         type=Path,
@@ -85,7 +86,8 @@ def evaluate_main(argv: list[str]) -> int:
         "--d3ql-model",
         type=Path,
         default=None,
-        help="evaluate this saved D3QL model instead of training one",
+        help="evaluate this saved D3QL model (PATH or PATH.zip, as SB3 loads it) instead of "
+        "training one",
     )
     parser.add_argument(
         "--quick", action="store_true", help="smoke run: 3000 training slots, 5000 evaluation slots"
@@ -94,10 +96,14 @@ def evaluate_main(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     if args.quick:
         args.budget, args.n_slots = args.budget or 3_000, min(args.n_slots, 5_000)
-    if args.budget is not None and args.budget < 1:
-        parser.error(f"--budget must be >= 1 slot, got {args.budget}")
-    if args.n_slots < 1:
-        parser.error(f"--n-slots must be >= 1, got {args.n_slots}")
+    model = None
+    if args.d3ql_model is not None:  # load it now: a bad path fails before the exact solves
+        from sb3_d3ql.d3ql import D3QL
+
+        path = args.d3ql_model
+        if not (path.is_file() or Path(f"{path}.zip").is_file()):
+            parser.error(f"--d3ql-model {path}: no such file (nor {path}.zip)")
+        model = D3QL.load(path, device="cpu")
     config = UAVConfig.scenario(args.scenario)
     context = RunContext(args.log_folder, progress=args.progress)
     started = time.perf_counter()
@@ -105,10 +111,7 @@ def evaluate_main(argv: list[str]) -> int:
     phases: dict[str, float] = {}
     for index, (phase, algorithm, label) in enumerate(ROWS):
         since = time.perf_counter()
-        if algorithm == "d3ql" and args.d3ql_model is not None:
-            from sb3_d3ql.d3ql import D3QL
-
-            model = D3QL.load(args.d3ql_model, device="cpu")
+        if algorithm == "d3ql" and model is not None:
             result = evaluate(
                 model, config, n_slots=args.n_slots, seed=args.seed + EVAL_SEED_OFFSET
             )
@@ -147,8 +150,8 @@ def baselines_main(argv: list[str]) -> int:
     """Print the fixed-speed baselines' metrics on one scenario (no training, no solver)."""
     parser = argparse.ArgumentParser(prog="sb3-d3ql baselines")
     parser.add_argument("--scenario", default="M_S", choices=sorted(SCENARIO_IDS))
-    parser.add_argument("--n-slots", type=int, default=100_000)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--n-slots", type=int_in_range(1), default=100_000)
+    parser.add_argument("--seed", type=seed_type, default=0)
     args = parser.parse_args(argv)
     config = UAVConfig.scenario(args.scenario)
     print("| policy | avg reward/slot | throughput (pkt/slot) | energy/slot | forced returns |")

@@ -4,8 +4,13 @@ from __future__ import annotations
 
 import argparse
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+#: The seeds accepted: ``numpy.random.seed`` (which SB3's ``set_random_seed`` calls) takes
+#: ``0 <= seed < 2**32``.
+SEED_RANGE = (0, 2**32 - 1)
 
 #: Spellings of the worker-count flag that other tools use; each is refused with its name.
 OTHER_N_JOBS_SPELLINGS = ("--workers", "--jobs", "-j")
@@ -14,6 +19,29 @@ OTHER_N_JOBS_SPELLINGS = ("--workers", "--jobs", "-j")
 class _Refused(argparse.Action):
     def __call__(self, parser: argparse.ArgumentParser, *args: Any, **kwargs: Any) -> None:
         parser.error(f"{self.option_strings[0]} is spelled --n-jobs here")
+
+
+def int_in_range(minimum: int, maximum: int | None = None) -> Callable[[str], int]:
+    """An argparse ``type``: an integer ``>= minimum`` (and ``<= maximum`` if given); anything
+    else ends with argparse's one-line error naming the flag and the accepted range."""
+    accepted = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
+
+    def convert(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"must be an integer {accepted}, got {text!r}"
+            ) from None
+        if value < minimum or (maximum is not None and value > maximum):
+            raise argparse.ArgumentTypeError(f"must be an integer {accepted}, got {value}")
+        return value
+
+    return convert
+
+
+#: The argparse ``type`` of a ``--seed`` flag: an integer in :data:`SEED_RANGE`.
+seed_type = int_in_range(*SEED_RANGE)
 
 
 def check_output(parser: argparse.ArgumentParser, out: Path, storage: str | None) -> None:
@@ -37,18 +65,8 @@ def check_output(parser: argparse.ArgumentParser, out: Path, storage: str | None
 def add_n_jobs(parser: argparse.ArgumentParser, default: int = 1, help: str = "") -> None:
     """Add ``--n-jobs N`` (an integer >= 1: processes on this machine) to ``parser``, and
     refuse :data:`OTHER_N_JOBS_SPELLINGS` with a message naming ``--n-jobs``."""
-
-    def positive(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
-        if value < 1:
-            raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
-        return value
-
     parser.add_argument(
-        "--n-jobs", type=positive, default=default, help=help or "processes on this machine"
+        "--n-jobs", type=int_in_range(1), default=default, help=help or "processes on this machine"
     )
     for spelling in OTHER_N_JOBS_SPELLINGS:
         parser.add_argument(spelling, action=_Refused, nargs="?", help=argparse.SUPPRESS)

@@ -361,3 +361,7 @@ def main(argv: list[str]) -> int:
         for path in result["files"]:
             print(f"[{name}] wrote {path}")
     return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,111 @@
+"""Bad command-line input ends with argparse's one-line error (exit code 2, naming the flag and
+the accepted range) before any expensive work: the expensive functions are patched to fail."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from envs import solver
+from envs.wrappers import make_decision_env
+from sb3_d3ql.cli import main
+from sb3_d3ql.d3ql import D3QL
+from sb3_d3ql.experiments import compare, runners
+
+
+class Reached(Exception):
+    """Raised by a patched expensive function: validation let the input through."""
+
+
+def _reached(*args: object, **kwargs: object) -> None:
+    raise Reached
+
+
+@pytest.fixture
+def no_work(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every run of ``evaluate`` (solves, training), ``baselines`` (evaluation) and ``solve``
+    raises."""
+    monkeypatch.setattr(runners, "execute", _reached)
+    monkeypatch.setattr(compare, "evaluate", _reached)
+    monkeypatch.setattr(D3QL, "load", _reached)
+    monkeypatch.setattr(solver, "solve", _reached)
+
+
+def refused(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
+    """The stderr of ``sb3-d3ql ARGV``, which must exit with code 2."""
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    assert exit_.value.code == 2
+    return capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        (["evaluate", "--seed", "-1"], "--seed: must be an integer in [0, 4294967295], got -1"),
+        (["evaluate", "--seed", str(2**32)], "--seed: must be an integer in [0, 4294967295]"),
+        (["evaluate", "--seed", "x"], "--seed: must be an integer in [0, 4294967295], got 'x'"),
+        (["evaluate", "--n-slots", "0"], "--n-slots: must be an integer >= 1, got 0"),
+        (["evaluate", "--quick", "--n-slots", "-5"], "--n-slots: must be an integer >= 1"),
+        (["evaluate", "--budget", "0"], "--budget: must be an integer >= 1, got 0"),
+        (["evaluate", "--quick", "--budget", "0"], "--budget: must be an integer >= 1, got 0"),
+        (["baselines", "--n-slots", "0"], "--n-slots: must be an integer >= 1, got 0"),
+        (["baselines", "--seed", "-1"], "--seed: must be an integer in [0, 4294967295], got -1"),
+        (["solve", "--evaluate-slots", "-3"], "--evaluate-slots: must be an integer >= 0, got -3"),
+    ],
+)
+@pytest.mark.usefixtures("no_work")
+def test_a_number_out_of_range_is_a_parser_error(argv, expected, capsys):
+    err = refused(argv, capsys)
+    assert f"sb3-d3ql {argv[0]}: error: argument {expected}" in err
+    assert "Traceback" not in err
+
+
+@pytest.mark.usefixtures("no_work")
+def test_the_bounds_themselves_are_accepted():
+    for argv in (
+        ["evaluate", "--seed", str(2**32 - 1), "--n-slots", "1", "--budget", "1"],
+        ["baselines", "--seed", "0", "--n-slots", "1"],
+    ):
+        with pytest.raises(Reached):
+            main(argv)
+
+
+@pytest.mark.usefixtures("no_work")
+def test_a_missing_d3ql_model_is_a_parser_error(tmp_path, capsys):
+    missing = tmp_path / "nonexistent.zip"
+    err = refused(["evaluate", "--d3ql-model", str(missing)], capsys)
+    assert f"error: --d3ql-model {missing}: no such file (nor {missing}.zip)" in err
+    err = refused(["evaluate", "--d3ql-model", str(tmp_path)], capsys)  # a folder
+    assert "error: --d3ql-model" in err
+
+
+@pytest.mark.usefixtures("no_work")
+@pytest.mark.parametrize("given", ["m.zip", "m"])
+def test_a_d3ql_model_is_found_with_or_without_its_zip_suffix(tmp_path: Path, given: str):
+    (tmp_path / "m.zip").write_bytes(b"")
+    with pytest.raises(Reached):  # got to D3QL.load, before any solve
+        main(["evaluate", "--d3ql-model", str(tmp_path / given)])
+
+
+@pytest.mark.parametrize("offset", ["a", None, True, float("nan"), float("inf")])
+def test_a_reward_offset_that_is_not_a_finite_number_is_refused(offset):
+    with pytest.raises(ValueError, match="reward_offset must be a finite number"):
+        make_decision_env(reward_offset=offset)
+
+
+def test_python_dash_m_runs_the_cli():
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run(
+        [sys.executable, "-m", "sb3_d3ql", "--help"],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("usage: sb3-d3ql COMMAND")
