@@ -44,25 +44,28 @@ def _assert_regenerated(experiment, preset, folder, tmp_path, monkeypatch):
         assert path.read_text() == (folder / path.name).read_text(), path.name
 
 
+FULL = RESULTS / "full"
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", [1, 2])
+@pytest.mark.parametrize(("preset", "folder"), [("paper", RESULTS), ("full", FULL)])
 def test_a_transfer_summary_is_regenerated_from_the_committed_records(
-    tmp_path, monkeypatch, scenario
+    tmp_path, monkeypatch, scenario, preset, folder
 ):
     from sb3_d3ql.experiments import transfer
 
-    monkeypatch.setenv("SB3_D3QL_ZOO_CONFIGS", str(RESULTS / "zoo_configs"))
-    shutil.copytree(RESULTS / "runs", tmp_path / "runs")
+    if not (folder / f"transfer{scenario}.md").is_file():
+        pytest.skip(f"the {preset} preset's transfer{scenario} has not been written")
+    monkeypatch.setenv("SB3_D3QL_ZOO_CONFIGS", str(folder / "zoo_configs"))
+    shutil.copytree(folder / "runs", tmp_path / "runs")
     result = transfer.run_scenario(
-        scenario, PRESETS["paper"], tmp_path, progress=False, report_only=True
+        scenario, PRESETS[preset], tmp_path, progress=False, report_only=True
     )
     written = [p for p in result["files"] if p.suffix in (".md", ".csv")]
     assert len(written) == 3
     for path in written:
-        assert path.read_text() == (RESULTS / path.name).read_text(), path.name
-
-
-FULL = RESULTS / "full"
+        assert path.read_text() == (folder / path.name).read_text(), path.name
 
 
 @pytest.mark.slow
