@@ -130,6 +130,8 @@ def test_a_callback_parameter_is_an_override_of_its_callback(tmp_path, capsys):
         (["-params", "learning_rat:0.1"], "no hyperparameter 'learning_rat'; did you mean"),
         (["-optimize", "--n-trials", "0"], "--n-trials must be an integer >= 1"),
         (["-optimize", "--storage", "mysql://u:p@127.0.0.1/db"], "pip install"),
+        (["--env-kwargs", "t_b:-1"], "UAVConfig.t_b must be an integer >= 0"),
+        (["-params", "env_kwargs:dict(v_r=0)"], "UAVConfig.v_r must be"),
     ],
 )
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys, flags, message):

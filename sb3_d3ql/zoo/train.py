@@ -160,6 +160,11 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
         merged = {**(hyperparams.get("env_kwargs") or {}), **override, **given}
         if merged:
             hyperparams["env_kwargs"] = saved["env_kwargs"] = merged
+        if self.env_name.gym_id in zoo.uav_env_ids():
+            # A bad config override is refused here, before rl-zoo3 makes the run folder.
+            import gymnasium as gym
+
+            gym.make(self.env_name.gym_id, **merged).close()
         if self._eval_env_kwargs_args is None:
             if self.env_name.gym_id in zoo.uav_env_ids():
                 self.eval_env_kwargs = {
