@@ -86,6 +86,15 @@ def test_a_full_preset_summary_is_regenerated_from_its_records(tmp_path, monkeyp
         ("convergence", "## Against D3QL, seed by seed"),
         ("convergence", "## Against D3QL-TL along the curves, seed by seed"),
         ("convergence", "## D3QL-TL along its curve against its last evaluation"),
+        *(
+            (sweep, section)
+            for sweep in ("t_b", "v_r", "p3", "E")
+            for section in (
+                "## Per setting: seeds, slots and training time",
+                "## D3QL-TL against D3QL, seed by seed",
+                "## From the first setting to the last, seed by seed",
+            )
+        ),
     ],
 )
 def test_the_write_ups_tables_are_the_full_presets_output(experiment, section):
@@ -232,17 +241,18 @@ def test_the_throughput_table_in_the_docs_is_its_committed_output():
     ("heading", "sources"),
     [
         ("## Fig. 6a: convergence", [FULL / "convergence.md"]),
+        ("## Fig. 7: battery replacement time", [FULL / "t_b.md"]),
         ("## Fig. 11: transfer learning", [RESULTS / "transfer1.md", RESULTS / "transfer2.md"]),
     ],
 )
 def test_every_interval_a_section_quotes_is_in_its_summaries(heading, sources):
-    # "+0.304 [+0.240, +0.368]": each signed interval of the write-up's section is printed in
-    # one of the summaries it is judged on.
+    # "+0.304 [+0.240, +0.368]" (or to 4 digits): each signed interval of the write-up's
+    # section is printed in one of the summaries it is judged on.
     import re
 
     text = (ROOT / "docs" / "RESULTS.md").read_text()
     section = text.split(heading, 1)[1].split("\n## ", 1)[0]
-    quoted = re.findall(r"[-+]\d\.\d{3} \[[-+]\d\.\d{3}, [-+]\d\.\d{3}\]", section)
+    quoted = re.findall(r"[-+]\d\.\d{3,4} \[[-+]\d\.\d{3,4}, [-+]\d\.\d{3,4}\]", section)
     assert len(quoted) >= 5
     printed = "".join(path.read_text() for path in sources)
     missing = [q for q in quoted if q not in printed]
