@@ -132,7 +132,12 @@ EDGES = [
 ]
 
 
-@pytest.mark.parametrize("kwargs", EDGES, ids=[str(k) for k in EDGES])
+def _edge_id(kwargs: dict) -> str:
+    # Stable across processes (pytest-xdist compares the ids): no object addresses.
+    return ", ".join(f"{k}={'<schedule>' if callable(v) else v!r}" for k, v in kwargs.items())
+
+
+@pytest.mark.parametrize("kwargs", EDGES, ids=[_edge_id(k) for k in EDGES])
 def test_the_edge_values_construct(kwargs):
     model = build(**kwargs)
     assert isinstance(model, D3QL)
