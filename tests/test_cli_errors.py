@@ -83,6 +83,16 @@ def test_a_missing_d3ql_model_is_a_parser_error(tmp_path, capsys):
     assert "error: --d3ql-model" in err
 
 
+def test_a_file_that_is_not_a_d3ql_model_is_a_parser_error(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(runners, "execute", _reached)
+    monkeypatch.setattr(compare, "evaluate", _reached)
+    junk = tmp_path / "junk.zip"
+    junk.write_bytes(b"not a zip")
+    err = refused(["evaluate", "--d3ql-model", str(junk)], capsys)
+    assert f"error: --d3ql-model {junk}: not a model saved by D3QL" in err
+    assert "Traceback" not in err
+
+
 @pytest.mark.usefixtures("no_work")
 @pytest.mark.parametrize("given", ["m.zip", "m"])
 def test_a_d3ql_model_is_found_with_or_without_its_zip_suffix(tmp_path: Path, given: str):

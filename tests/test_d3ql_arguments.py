@@ -29,6 +29,7 @@ def build(**kwargs) -> D3QL:
 BAD = [
     ("learning_rate", -1e-3),
     ("learning_rate", float("nan")),
+    ("learning_rate", float("inf")),
     ("learning_rate", "1e-3"),
     ("learning_rate", None),
     ("buffer_size", 0),
@@ -43,7 +44,6 @@ BAD = [
     ("tau", 0.0),
     ("tau", -0.1),
     ("tau", 1.5),
-    ("gamma", 0.0),
     ("gamma", -0.5),
     ("gamma", 1.5),
     ("gamma", None),
@@ -92,7 +92,7 @@ def test_a_bad_value_is_refused_naming_it_before_anything_is_built(name, value, 
     ("kwargs", "message"),
     [
         (dict(batch_size=0), "batch_size must be an integer >= 1, got 0"),
-        (dict(gamma=1.5), r"gamma must be a number in \(0, 1\], got 1.5"),
+        (dict(gamma=1.5), r"gamma must be a number in \[0, 1\], got 1.5"),
         (dict(tau=0.0), r"tau must be a number in \(0, 1\], got 0.0"),
         (dict(max_grad_norm=0), "max_grad_norm must be a number > 0, got 0"),
         (dict(exploration_fraction=2), r"exploration_fraction must be a number in \[0, 1\], got 2"),
@@ -124,6 +124,7 @@ EDGES = [
     dict(train_freq=TrainFreq(2, TrainFrequencyUnit.EPISODE)),
     dict(batch_size=np.int64(8), buffer_size=np.int64(50), n_steps=np.int32(2)),
     dict(learning_rate=0.0),  # frozen networks (used by the test suite)
+    dict(gamma=0.0),  # myopic, as SB3 allows
     dict(learning_rate=lambda progress: 1e-3 * progress),
     dict(learning_starts=0, buffer_size=1, batch_size=1, target_update_interval=1),
     dict(learning_starts=1000.0, target_update_interval=500.0),  # floats work in SB3

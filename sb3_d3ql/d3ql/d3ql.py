@@ -183,13 +183,18 @@ class D3QL(DQN):
         _init_setup_model: bool = True,
     ) -> None:
         # SB3's arguments, checked before anything is built (SB3 takes them as they come).
-        if not callable(learning_rate):
-            _check_number("learning_rate", learning_rate, 0.0)
+        if not callable(learning_rate) and not (
+            _is_number(learning_rate) and 0.0 <= learning_rate < math.inf
+        ):
+            raise ValueError(
+                "learning_rate must be a finite number >= 0 or a schedule (a callable of the "
+                f"remaining progress), got {learning_rate!r}"
+            )
         _check_number("buffer_size", buffer_size, 1, integer=True)
         _check_number("learning_starts", learning_starts, 0)
         _check_number("batch_size", batch_size, 1, integer=True)
         _check_number("tau", tau, 0.0, 1.0, low_open=True)
-        _check_number("gamma", gamma, 0.0, 1.0, low_open=True)
+        _check_number("gamma", gamma, 0.0, 1.0)
         _check_train_freq(train_freq)
         if not (_is_number(gradient_steps, integer=True) and gradient_steps >= -1):
             raise ValueError(
@@ -632,7 +637,11 @@ class D3QL(DQN):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfD3QL:
-        if self.decision_format is not None and self._env_decision_format(self.env) is None:
+        if (
+            self.decision_format is not None
+            and self.env is not None
+            and self._env_decision_format(self.env) is None
+        ):
             # Per-slot transitions would land in a buffer of decisions and be learned with
             # decision durations (the model predicts by replaying decisions per slot).
             raise ValueError(

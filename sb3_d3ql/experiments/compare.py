@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import time
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -103,7 +104,10 @@ def evaluate_main(argv: list[str]) -> int:
         path = args.d3ql_model
         if not (path.is_file() or Path(f"{path}.zip").is_file()):
             parser.error(f"--d3ql-model {path}: no such file (nor {path}.zip)")
-        model = D3QL.load(path, device="cpu")
+        try:
+            model = D3QL.load(path, device="cpu")
+        except (ValueError, KeyError, zipfile.BadZipFile) as error:
+            parser.error(f"--d3ql-model {path}: not a model saved by D3QL ({error})")
     config = UAVConfig.scenario(args.scenario)
     context = RunContext(args.log_folder, progress=args.progress)
     started = time.perf_counter()

@@ -11,7 +11,7 @@
 # - gamma 0.998 per slot.
 # Chosen in the robust-learner screen (docs/results/screens/robust.md, option set
 # smart_gps_slotprog_g998: M_S, M_T2, t_b=40, p3=0.1, v_r=4, E=800 on seeds 0, 1). The other
-# values are the best trial (#28, rounded to 4 digits) of the Optuna study of the previous
+# values are the best trial (#28, rounded to 4 digits) of the Optuna study of the `paper`-run
 # entry's values (docs/results/tune/, docs/RESULTS.md "Where the entry's values come from").
 # n_timesteps only caps the decisions (1.5e5 slots of 3-slot decisions at the highest speed).
 UAVDataCollection-v0: &uav
