@@ -97,7 +97,7 @@ def test_a_bad_value_is_refused_naming_it_before_anything_is_built(name, value, 
         (dict(max_grad_norm=0), "max_grad_norm must be a number > 0, got 0"),
         (dict(exploration_fraction=2), r"exploration_fraction must be a number in \[0, 1\], got 2"),
         (dict(gradient_steps=-2), r"gradient_steps must be an integer >= 0, or -1 .*, got -2"),
-        (dict(train_freq=0), r'train_freq must be an integer >= 1 or a \(frequency >= 1, "step"'),
+        (dict(train_freq=0), r'train_freq must be a Python int >= 1 or a \(frequency >= 1, "step"'),
         # the checks of D3QL's own options keep their messages
         (dict(al_alpha=1.0), r"al_alpha must be a number in \[0, 1\), got 1.0"),
         (dict(centering_step_size=2), r"centering_step_size must be a number in \[0, 1\], got 2"),

@@ -158,8 +158,10 @@ def test_callbacks_logger_and_vec_envs(tmp_path) -> None:
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"gamma": 1.5}, "gamma must be a number in"),
-        ({"learning_rate": 0.0}, "learning_rate must be a number in"),
+        ({"gamma": 1.5}, r"gamma must be a number in \[0, 1\], got 1.5"),
+        ({"gamma": True}, "gamma must be a number in"),
+        ({"learning_rate": 0.0}, r"learning_rate must be a number in \(0, 1\], got 0.0"),
+        ({"learning_rate": "0.1"}, "learning_rate must be a number in"),
         ({"exploration_fraction": 0.0}, "exploration_fraction must be a number in"),
         ({"exploration_final_eps": -0.1}, "exploration_final_eps must be a number in"),
     ],

@@ -37,6 +37,7 @@ from stable_baselines3.dqn.policies import DQNPolicy
 from torch.nn import functional as F
 
 from sb3_d3ql.common.buffers import SemiMDPReplayBuffer
+from sb3_d3ql.common.checks import check_number, is_number
 from sb3_d3ql.common.exploration import WeightedDiscrete
 from sb3_d3ql.common.imports import import_object
 from sb3_d3ql.common.prioritized import PrioritizedReplayBuffer
@@ -184,32 +185,32 @@ class D3QL(DQN):
     ) -> None:
         # SB3's arguments, checked before anything is built (SB3 takes them as they come).
         if not callable(learning_rate) and not (
-            _is_number(learning_rate) and 0.0 <= learning_rate < math.inf
+            is_number(learning_rate) and 0.0 <= learning_rate < math.inf
         ):
             raise ValueError(
                 "learning_rate must be a finite number >= 0 or a schedule (a callable of the "
                 f"remaining progress), got {learning_rate!r}"
             )
-        _check_number("buffer_size", buffer_size, 1, integer=True)
-        _check_number("learning_starts", learning_starts, 0)
-        _check_number("batch_size", batch_size, 1, integer=True)
-        _check_number("tau", tau, 0.0, 1.0, low_open=True)
-        _check_number("gamma", gamma, 0.0, 1.0)
+        check_number("buffer_size", buffer_size, 1, integer=True)
+        check_number("learning_starts", learning_starts, 0)
+        check_number("batch_size", batch_size, 1, integer=True)
+        check_number("tau", tau, 0.0, 1.0, low_open=True)
+        check_number("gamma", gamma, 0.0, 1.0)
         _check_train_freq(train_freq)
-        if not (_is_number(gradient_steps, integer=True) and gradient_steps >= -1):
+        if not (is_number(gradient_steps, integer=True) and gradient_steps >= -1):
             raise ValueError(
                 "gradient_steps must be an integer >= 0, or -1 (as many as the env steps of "
                 f"the rollout), got {gradient_steps!r}"
             )
-        _check_number("n_steps", n_steps, 1, integer=True)
-        _check_number("target_update_interval", target_update_interval, 1)
-        _check_number("exploration_fraction", exploration_fraction, 0.0, 1.0)
-        _check_number("exploration_initial_eps", exploration_initial_eps, 0.0, 1.0)
-        _check_number("exploration_final_eps", exploration_final_eps, 0.0, 1.0)
-        _check_number("max_grad_norm", max_grad_norm, 0.0, low_open=True)
+        check_number("n_steps", n_steps, 1, integer=True)
+        check_number("target_update_interval", target_update_interval, 1)
+        check_number("exploration_fraction", exploration_fraction, 0.0, 1.0)
+        check_number("exploration_initial_eps", exploration_initial_eps, 0.0, 1.0)
+        check_number("exploration_final_eps", exploration_final_eps, 0.0, 1.0)
+        check_number("max_grad_norm", max_grad_norm, 0.0, low_open=True)
         if not isinstance(double_q, (bool, np.bool_)):
             raise ValueError(f"double_q must be True or False, got {double_q!r}")
-        _check_number("al_alpha", al_alpha, 0.0, 1.0, high_open=True)
+        check_number("al_alpha", al_alpha, 0.0, 1.0, high_open=True)
         self.double_q = bool(double_q)
         self.al_alpha = float(al_alpha)
         if semi_mdp is not None and not isinstance(semi_mdp, (bool, np.bool_)):
@@ -223,7 +224,7 @@ class D3QL(DQN):
                 raise ValueError(f"{name} must be True or False, got {value!r}")
         self.prioritized_replay = bool(prioritized_replay)
         self.reward_centering = bool(reward_centering)
-        _check_number("centering_step_size", centering_step_size, 0.0, 1.0)
+        check_number("centering_step_size", centering_step_size, 0.0, 1.0)
         if self.reward_centering and not gamma < 1.0:
             raise ValueError(f"reward_centering needs gamma < 1, got gamma={gamma!r}")
         if not (
@@ -703,37 +704,6 @@ def _keep_last_observations(env: VecEnv) -> None:
             setattr(env, method, _KeepingLastObservations(env, method))
 
 
-def _is_number(value: Any, integer: bool = False) -> bool:
-    """``value`` is a real number (an integer if ``integer``), not a bool."""
-    kind = numbers.Integral if integer else numbers.Real
-    return isinstance(value, kind) and not isinstance(value, (bool, np.bool_))
-
-
-def _check_number(
-    name: str,
-    value: Any,
-    low: float,
-    high: float = math.inf,
-    *,
-    integer: bool = False,
-    low_open: bool = False,
-    high_open: bool = False,
-) -> None:
-    """Raise ``ValueError``, naming ``name``, the accepted range and ``value``, unless ``value``
-    is a number (an integer if ``integer``) from ``low`` to ``high`` (each end included unless
-    open)."""
-    ok = _is_number(value, integer)
-    ok = ok and (low < value if low_open else low <= value)
-    ok = ok and (value < high if high_open else value <= high)
-    if not ok:
-        kind = "an integer" if integer else "a number"
-        if high == math.inf:
-            accepted = f"{'>' if low_open else '>='} {low:g}"
-        else:
-            accepted = f"in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
-        raise ValueError(f"{name} must be {kind} {accepted}, got {value!r}")
-
-
 def _check_train_freq(train_freq: Any) -> None:
     """Raise ``ValueError`` unless ``train_freq`` is an integer >= 1 or a ``(frequency >= 1,
     "step" | "episode")`` tuple (such as SB3's ``TrainFreq``), the frequency a Python ``int``
@@ -747,7 +717,7 @@ def _check_train_freq(train_freq: Any) -> None:
             ok = False
     if not ok:
         raise ValueError(
-            'train_freq must be an integer >= 1 or a (frequency >= 1, "step" | "episode") '
+            'train_freq must be a Python int >= 1 or a (frequency >= 1, "step" | "episode") '
             f"tuple, got {train_freq!r}"
         )
 

@@ -31,6 +31,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorch
 from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.dqn import DQN
 
+from sb3_d3ql.common.checks import check_number
 from sb3_d3ql.common.files import atomic_write_bytes
 
 SelfQLearning = TypeVar("SelfQLearning", bound="QLearning")
@@ -220,12 +221,12 @@ class QLearning(BaseAlgorithm):
             seed=seed,
             supported_action_spaces=(spaces.Discrete,),
         )
-        _check_range("gamma", gamma, 0.0, 1.0)
-        _check_range("exploration_fraction", exploration_fraction, 0.0, 1.0, low_open=True)
-        _check_range("exploration_initial_eps", exploration_initial_eps, 0.0, 1.0)
-        _check_range("exploration_final_eps", exploration_final_eps, 0.0, 1.0)
-        if isinstance(learning_rate, (int, float)):
-            _check_range("learning_rate", learning_rate, 0.0, 1.0, low_open=True)
+        check_number("gamma", gamma, 0.0, 1.0)
+        check_number("exploration_fraction", exploration_fraction, 0.0, 1.0, low_open=True)
+        check_number("exploration_initial_eps", exploration_initial_eps, 0.0, 1.0)
+        check_number("exploration_final_eps", exploration_final_eps, 0.0, 1.0)
+        if not callable(learning_rate):
+            check_number("learning_rate", learning_rate, 0.0, 1.0, low_open=True)
         self.gamma = float(gamma)
         self.exploration_fraction = float(exploration_fraction)
         self.exploration_initial_eps = float(exploration_initial_eps)
@@ -341,11 +342,3 @@ class QLearning(BaseAlgorithm):
         archive = io.BytesIO()
         super().save(archive, exclude, include)
         atomic_write_bytes(target, archive.getvalue())
-
-
-def _check_range(name: str, value: Any, low: float, high: float, low_open: bool = False) -> None:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-    ok = ok and (low < value if low_open else low <= value) and value <= high
-    if not ok:
-        bracket = "(" if low_open else "["
-        raise ValueError(f"{name} must be a number in {bracket}{low}, {high}], got {value!r}")
