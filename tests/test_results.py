@@ -242,6 +242,7 @@ def test_the_throughput_table_in_the_docs_is_its_committed_output():
     [
         ("## Fig. 6a: convergence", [FULL / "convergence.md"]),
         ("## Fig. 7: battery replacement time", [FULL / "t_b.md"]),
+        ("## Fig. 8: return speed", [FULL / "v_r.md"]),
         ("## Fig. 11: transfer learning", [RESULTS / "transfer1.md", RESULTS / "transfer2.md"]),
     ],
 )
