@@ -48,9 +48,12 @@ class UAVDataCollectionEnv(gym.Env):
     Returning with ``e > 0``: eq. 4 clipped at ``r_b_floor``. A depleted UAV is forced
     back with reward 0. Replenishing slots give 0.
 
-    ## Episode
+    ## Starting State
+    ``reset()`` puts the UAV at ``s = 0`` with a full battery (``e = E``), or, with
+    ``random_start``, at a uniformly drawn working state.
+
+    ## Episode End
     Continuing: it never terminates; the registered ids truncate after a time limit.
-    ``reset()`` puts the UAV at ``s = 0`` with a full battery.
 
     ## Info
     ``position`` (s, metres; while replenishing the position it resumes at), ``zone``
@@ -66,6 +69,10 @@ class UAVDataCollectionEnv(gym.Env):
         uniformly (``s`` in ``[0, L)``, ``e`` in ``[1, E]``) from the seeded generator instead
         of ``(0, E)``. Evaluations (``envs.evaluate``) always start at ``(0, E)``.
     :param overrides: fields of the config to change, e.g. ``t_b=20``.
+
+    ## Version History
+    * v0: the model of ``docs/model.md`` (``UAVDataCollection-v0`` is ``M_S``,
+      ``UAVDataCollectionTrajectory-v0`` ``M_T1``, ``UAVDataCollectionArrival-v0`` ``M_T2``).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
