@@ -8,6 +8,7 @@ import numbers
 from typing import Any
 
 import numpy as np
+from stable_baselines3.common.type_aliases import TrainFrequencyUnit
 
 
 def is_number(value: Any, integer: bool = False) -> bool:
@@ -39,3 +40,21 @@ def check_number(
         else:
             accepted = f"in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
         raise ValueError(f"{name} must be {kind} {accepted}, got {value!r}")
+
+
+def check_train_freq(train_freq: Any) -> None:
+    """Raise ``ValueError`` unless ``train_freq`` is an integer >= 1 or a ``(frequency >= 1,
+    "step" | "episode")`` tuple (such as SB3's ``TrainFreq``), the frequency a Python ``int``
+    as SB3 requires."""
+    pair = train_freq if isinstance(train_freq, tuple) else (train_freq, "step")
+    ok = len(pair) == 2 and type(pair[0]) is int and pair[0] >= 1
+    if ok:
+        try:
+            TrainFrequencyUnit(pair[1])
+        except (ValueError, TypeError):
+            ok = False
+    if not ok:
+        raise ValueError(
+            'train_freq must be a Python int >= 1 or a (frequency >= 1, "step" | "episode") '
+            f"tuple, got {train_freq!r}"
+        )

@@ -2,45 +2,37 @@
 
 from __future__ import annotations
 
-import base64
-import contextlib
-import importlib
 import io
-import json
 import math
 import numbers
 import pathlib
 import warnings
-import zipfile
 from collections.abc import Sequence
 from typing import Any, ClassVar, TypeVar
 
-import cloudpickle
 import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3 import DQN
-from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.save_util import open_path
 from stable_baselines3.common.type_aliases import (
     GymEnv,
     MaybeCallback,
     PyTorchObs,
     ReplayBufferSamples,
     Schedule,
-    TrainFrequencyUnit,
 )
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.dqn.policies import DQNPolicy
 from torch.nn import functional as F
 
 from sb3_d3ql.common.buffers import SemiMDPReplayBuffer
-from sb3_d3ql.common.checks import check_number, is_number
+from sb3_d3ql.common.checks import check_number, check_train_freq, is_number
 from sb3_d3ql.common.exploration import WeightedDiscrete
 from sb3_d3ql.common.imports import import_object
 from sb3_d3ql.common.prioritized import PrioritizedReplayBuffer
+from sb3_d3ql.common.saved_files import check_saved_by
 from sb3_d3ql.d3ql.policies import CnnPolicy, MlpPolicy, MultiInputPolicy
 
 SelfD3QL = TypeVar("SelfD3QL", bound="D3QL")
@@ -196,7 +188,7 @@ class D3QL(DQN):
         check_number("batch_size", batch_size, 1, integer=True)
         check_number("tau", tau, 0.0, 1.0, low_open=True)
         check_number("gamma", gamma, 0.0, 1.0)
-        _check_train_freq(train_freq)
+        check_train_freq(train_freq)
         if not (is_number(gradient_steps, integer=True) and gradient_steps >= -1):
             raise ValueError(
                 "gradient_steps must be an integer >= 0, or -1 (as many as the env steps of "
@@ -618,7 +610,7 @@ class D3QL(DQN):
         subclass). A file of another algorithm, such as SB3's DQN (no dueling network) or
         sb3-contrib's QR-DQN, is refused with a ``ValueError`` that names what it holds and
         the class to load it with."""
-        _check_saved_by_d3ql(path)
+        check_saved_by(path, D3QL, marker="double_q")
         return super().load(
             path,
             env=env,
@@ -702,87 +694,6 @@ def _keep_last_observations(env: VecEnv) -> None:
         setattr(env, LAST_OBSERVATIONS, None)
         for method in ("reset", "step_wait"):
             setattr(env, method, _KeepingLastObservations(env, method))
-
-
-def _check_train_freq(train_freq: Any) -> None:
-    """Raise ``ValueError`` unless ``train_freq`` is an integer >= 1 or a ``(frequency >= 1,
-    "step" | "episode")`` tuple (such as SB3's ``TrainFreq``), the frequency a Python ``int``
-    as SB3 requires."""
-    pair = train_freq if isinstance(train_freq, tuple) else (train_freq, "step")
-    ok = len(pair) == 2 and type(pair[0]) is int and pair[0] >= 1
-    if ok:
-        try:
-            TrainFrequencyUnit(pair[1])
-        except (ValueError, TypeError):
-            ok = False
-    if not ok:
-        raise ValueError(
-            'train_freq must be a Python int >= 1 or a (frequency >= 1, "step" | "episode") '
-            f"tuple, got {train_freq!r}"
-        )
-
-
-def _check_saved_by_d3ql(path: str | pathlib.Path | io.BufferedIOBase) -> None:
-    """Raise ``ValueError`` if the SB3 file ``path`` was not saved by D3QL.
-
-    Every D3QL file records ``double_q``; any other file is named by its policy class and the
-    algorithm whose ``policy_aliases`` hold it (or which its policy's package defines). A
-    file that cannot be read is left to SB3's ``load`` and its errors.
-    """
-    try:
-        if isinstance(path, (str, pathlib.Path)):
-            with open_path(path, "r", verbose=0, suffix="zip") as file:
-                data = _zip_data(file)
-        else:  # (ZipFile finds its entries wherever the file's position is)
-            data = _zip_data(path)
-    except Exception:  # an unreadable file: SB3's load says why
-        return
-    if "double_q" in data:
-        return
-    policy = data.get("policy_class")
-    module = policy.get("__module__", "") if isinstance(policy, dict) else ""
-    policy_class: Any = None
-    with contextlib.suppress(Exception):
-        policy_class = cloudpickle.loads(base64.b64decode(policy[":serialized:"].encode()))
-    name = getattr(policy_class, "__qualname__", "?")
-    algorithms = _algorithms_of(policy_class, module)
-    holds = " or ".join(algorithms) if algorithms else "another algorithm's"
-    use = " or ".join(f"{a}.load" for a in algorithms) or "the algorithm that saved it"
-    raise ValueError(
-        f"D3QL.load: {getattr(path, 'name', path)} holds a {holds} model (policy "
-        f"{module}.{name}), not a D3QL one: load it with {use}"
-    )
-
-
-def _zip_data(file: Any) -> dict[str, Any]:
-    """The JSON ``data`` entry of an SB3 ``.zip`` (not deserialized)."""
-    with zipfile.ZipFile(file) as archive:
-        return json.loads(archive.read("data"))
-
-
-def _algorithms_of(policy_class: Any, module: str) -> list[str]:
-    """Names (``package.Class``) of the algorithms that use ``policy_class``: those of its
-    top-level package whose ``policy_aliases`` hold it, else the algorithms that the package
-    of its module (``module`` minus the last part) defines."""
-    top, _, _ = module.partition(".")
-    package = module.rpartition(".")[0]
-    found: list[str] = []
-    for name, aliases_only in ((top, True), (package, False)):
-        try:
-            namespace = vars(importlib.import_module(name)) if name else {}
-        except ImportError:
-            continue
-        found = sorted(
-            f"{top}.{attribute}"
-            for attribute, obj in namespace.items()
-            if isinstance(obj, type)
-            and issubclass(obj, BaseAlgorithm)
-            and not issubclass(obj, D3QL)
-            and (not aliases_only or policy_class in obj.policy_aliases.values())
-        )
-        if found:
-            break
-    return found
 
 
 def _concat_observations(first: PyTorchObs, second: PyTorchObs) -> PyTorchObs:
