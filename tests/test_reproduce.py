@@ -446,11 +446,14 @@ def test_the_trend_table_pairs_the_first_and_last_settings_by_seed():
                                     ("E=200", 200, (0.9, 0.9, 0.9)),
                                     ("E=300", 300, (0.60, 0.61, 0.60))):  # fmt: skip
         rows += [{"setting": setting, "value": value, "algorithm": "d3ql", "seed": seed,
-                  "average_reward": r} for seed, r in enumerate(rewards)]  # fmt: skip
+                  "average_reward": r, "throughput": 0.5 - r / 2}
+                 for seed, r in enumerate(rewards)]  # fmt: skip
     lines = trend_table(pd.DataFrame(rows), ["lowest", "d3ql"]).splitlines()
     assert lines[0] == "| policy | runs | at E=100 | at E=300 | E=300 minus E=100 [95% interval] |"
     assert lines[2].startswith("| D3QL | 3 | 0.2033 | 0.6033 | +0.4000 [+0.3")
     assert len(lines) == 3  # the lowest speed has no run at E=100: no row
+    lines = trend_table(pd.DataFrame(rows), ["d3ql"], metric="throughput").splitlines()
+    assert lines[2].startswith("| D3QL | 3 | 0.3983 | 0.1983 | -0.2000 [-0.2")
 
 
 def test_the_model_figures_are_drawn_from_the_config(tmp_path):

@@ -93,6 +93,7 @@ def test_a_full_preset_summary_is_regenerated_from_its_records(tmp_path, monkeyp
                 "## Per setting: seeds, slots and training time",
                 "## D3QL-TL against D3QL, seed by seed",
                 "## From the first setting to the last, seed by seed",
+                "## Throughput from the first setting to the last, seed by seed",
             )
         ),
     ],

@@ -222,9 +222,12 @@ def write_outputs(
         figure = SWEEP_AXES[experiment][0].replace(". ", "").lower()
         written.append(plots.plot_sweep(runs, experiment, out / f"{figure}_{experiment}.png"))
         extra = "\n## Ratio to the exact optimum\n\n" + ratio_table(runs, SWEEP_LEARNERS)
-        trend = trend_table(runs, [*FIXED_SPEEDS, *OPTIMA, *SWEEP_LEARNERS])
+        policies = [*FIXED_SPEEDS, *OPTIMA, *SWEEP_LEARNERS]
+        trend = trend_table(runs, policies)
         if trend:
             extra += "\n## From the first setting to the last, seed by seed\n\n" + trend
+            extra += "\n## Throughput from the first setting to the last, seed by seed\n\n"
+            extra += trend_table(runs, policies, metric="throughput")
         per_setting = setting_table(runs, SWEEP_LEARNERS)
         if per_setting:
             extra += "\n## Per setting: seeds, slots and training time\n\n" + per_setting

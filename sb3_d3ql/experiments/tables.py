@@ -389,14 +389,18 @@ def curve_to_end_table(
     return "\n".join(header + rows) + "\n"
 
 
-def trend_table(runs: pd.DataFrame, algorithms: Sequence[str]) -> str:
-    """Markdown: each policy's average reward per slot at the last setting of a sweep minus at
-    the first, paired by seed (mean with its 95% interval; one run: the difference itself), the
-    evidence for a claim that the reward rises or falls along the sweep
+def trend_table(
+    runs: pd.DataFrame, algorithms: Sequence[str], metric: str = "average_reward"
+) -> str:
+    """Markdown: each policy's ``metric`` at the last setting of a sweep minus at the first,
+    paired by seed (mean with its 95% interval; one run: the difference itself), the evidence
+    for a claim that the metric rises or falls along the sweep
     (:func:`~sb3_d3ql.experiments.verdicts.verdict`: it holds when the interval excludes 0 in
     the claimed direction).
 
     :param runs: :func:`runs_table` rows of one sweep.
+    :param metric: a column of ``runs``: ``"average_reward"`` (per slot) or ``"throughput"``
+        (packets per slot).
     """
     from sb3_d3ql.experiments.verdicts import interval, paired_differences, signed
 
@@ -411,11 +415,7 @@ def trend_table(runs: pd.DataFrame, algorithms: Sequence[str]) -> str:
     for algorithm in algorithms:
         g = runs[runs["algorithm"] == algorithm]
         ends = [
-            {
-                int(s): float(r)
-                for s, r in zip(h["seed"], h["average_reward"], strict=True)
-                if pd.notna(r)
-            }
+            {int(s): float(r) for s, r in zip(h["seed"], h[metric], strict=True) if pd.notna(r)}
             for h in (g[g["setting"] == first], g[g["setting"] == last])
         ]
         if not ends[0] or not ends[1] or not set(ends[0]) & set(ends[1]):
