@@ -212,7 +212,7 @@ PRESETS["full"] = PRESETS["paper"].replace(
 
 
 def get_preset(name: str) -> Preset:
-    """The preset called ``name`` (``"quick"`` or ``"paper"``)."""
+    """The preset called ``name`` (``"quick"``, ``"paper"`` or ``"full"``)."""
     try:
         return PRESETS[name]
     except KeyError:
