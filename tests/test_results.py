@@ -122,6 +122,16 @@ def test_the_readmes_main_job_table_is_the_committed_output():
     assert evaluate and all(row in readme for row in evaluate)
 
 
+def test_the_readmes_baselines_table_is_the_command_beside_it(capsys):
+    from sb3_d3ql import cli
+
+    committed = (RESULTS / "baselines.md").read_text()
+    assert cli.main(["baselines", "--n-slots", "100000", "--seed", "0"]) == 0
+    assert capsys.readouterr().out == committed
+    rows = _table(committed)
+    assert len(rows) == 4 and all(row in (ROOT / "README.md").read_text() for row in rows)
+
+
 def _benchmark(name: str):
     """A module of ``benchmarks/`` (not a package) by file name."""
     import importlib.util
