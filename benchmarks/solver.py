@@ -8,8 +8,9 @@ baseline over ``--slots`` slots and prints each solve's time as a multiple of it
 
 Then the figures: the optimal gain (average reward per slot), the best NoRA gain, the exact
 average reward of the gamma = 0.9 and 0.99 discount-optimal policies (and the same, simulated
-by ``envs.evaluate`` over ``--slots`` slots), the fixed-speed baselines, and the gamma = 0.99
-Q-values at four states (return, slow, mid, fast).
+by ``envs.evaluate`` over ``--slots`` slots), the fixed-speed baselines, the returns, throughput
+and energy of the optimum, the NoRA optimum and the gamma = 0.9 policy over the simulated slots,
+and the gamma = 0.99 Q-values at four states (return, slow, mid, fast).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from envs import UAVConfig, evaluate, fixed_speed_policies, solve
+from envs.model import UAVModel
 from envs.solver import policy_gain
 
 Q_STATES = ((10, 300), (70, 200), (150, 150), (0, 30))
@@ -85,14 +87,37 @@ def main(argv: list[str] | None = None) -> int:
             f"  gamma={gamma} policy      exact {disc.policy_gain():.6f}  "
             f"simulated {sim:.6f} ({args.slots} slots)"
         )
-    sim = evaluate(opt.policy, source, n_slots=args.slots, seed=0).average_reward
-    print(f"  optimum, simulated      {sim:.6f} ({args.slots} slots)")
+    optimum_run = evaluate(opt.policy, source, n_slots=args.slots, seed=0)
+    print(f"  optimum, simulated      {optimum_run.average_reward:.6f} ({args.slots} slots)")
     for name, policy in fixed_speed_policies(source).items():
         exact = policy_gain(opt.table, np.full_like(opt.actions, policy.action))
         ratio = f"{opt.gain / exact:.3f}" if exact > 0 else "n/a"
         print(f"  always {name:<8}         exact {exact:.6f}  (optimum / it = {ratio})")
     if "M_S E=1000 average" in results:
         print(f"  E=1000 optimum gain     {results['M_S E=1000 average'].gain:.6f}")
+    print(
+        f"\nbehaviour over {args.slots} simulated slots (returns voluntary/forced, throughput "
+        "pkt/slot, energy units/slot, mean energy at return):"
+    )
+    behaving = {
+        "optimum": optimum_run,
+        "NoRA optimum": evaluate(
+            nora.policy, source.replace(allow_return=False), n_slots=args.slots, seed=0
+        ),
+        "gamma=0.9 policy": evaluate(
+            results["M_S discounted 0.9"].policy, source, n_slots=args.slots, seed=0
+        ),
+    }
+    for name, run in behaving.items():
+        print(
+            f"  {name:<18}{run.voluntary_returns:>6}/{run.forced_returns:<6}"
+            f"{run.throughput:>8.4f}{run.energy_per_slot:>8.4f}{run.mean_energy_at_return:>7.1f}"
+        )
+    e_back = round(optimum_run.mean_energy_at_return)
+    print(
+        f"  eq. 4 reward of a return at the station with e = {e_back}: "
+        f"{float(UAVModel(source).return_reward(e_back, 0)):.3f}"
+    )
     disc = results["M_S discounted 0.99"]
     print(f"\ngamma=0.99 Q-values (return, slow, mid, fast); residual {disc.residual:.2e}:")
     for s, e in Q_STATES:

@@ -217,6 +217,63 @@ def test_the_write_ups_screen_medians_are_its_csv():
     assert checked >= 4
 
 
+def test_the_solver_docs_figures_are_its_benchmark_output():
+    # docs/solver.md's "Figures on M_S": every number of its tables and of its behaviour lines
+    # is printed by `python benchmarks/solver.py` in solver.txt (digit groups "98 250" joined).
+    import re
+
+    output = (RESULTS / "benchmarks" / "solver.txt").read_text()
+    doc = (ROOT / "docs" / "solver.md").read_text()
+    section = doc.split("## Figures on `M_S`", 1)[1].split("\n## ", 1)[0]
+    lines = [
+        line
+        for line in section.splitlines()
+        if line.startswith("|") or "took" in line or "voluntary" in line or "forced back" in line
+    ]
+    assert len(lines) >= 20
+    number = r"-?\d+(?:\.\d+)?"
+    printed = set(re.findall(number, output))
+    text = re.sub(r"(\d) (\d{3})\b", r"\1\2", "\n".join(lines).replace("`M_S`", ""))
+    missing = [n for n in re.findall(number, text) if n not in printed]
+    assert not missing, missing
+
+
+def test_the_fixed_speed_gains_are_what_the_benchmark_computes(monkeypatch):
+    import csv
+
+    bench = _benchmark("fixed_speed_gains")
+    committed = list(csv.DictReader((RESULTS / "fixed_speed_gains.csv").open()))
+    assert len(committed) == 3 * 40
+    monkeypatch.setattr(bench, "PAPER_SWEEPS", {"t_b": (5, 50), "p3": (1.0,)})
+    computed = bench.rows(["t_b", "p3"])
+    chosen = [r for r in committed if r["setting"] in ("t_b=5", "t_b=50", "p3=1")]
+    assert [{k: str(v) for k, v in r.items()} for r in computed] == chosen
+    table = (RESULTS / "fixed_speed_gains.md").read_text()
+    assert bench.table(committed) in table
+
+
+@pytest.mark.parametrize(
+    ("heading", "sources"),
+    [
+        ("## Fig. 7: battery replacement time", [FULL / "t_b.md"]),
+        ("## Fig. 8: return speed", [FULL / "v_r.md"]),
+    ],
+)
+def test_every_four_digit_figure_of_a_full_sweep_section_is_printed(heading, sources):
+    # Rewards, gains and differences to 4 digits: each is in the sweep's summary, in the exact
+    # fixed-speed gains or a parameter of docs/model.md.
+    import re
+
+    text = (ROOT / "docs" / "RESULTS.md").read_text()
+    section = text.split(heading, 1)[1].split("\n## ", 1)[0]
+    quoted = set(re.findall(r"\d\.\d{4}\b", section))
+    assert len(quoted) >= 30
+    extra = [RESULTS / "fixed_speed_gains.md", ROOT / "docs" / "model.md"]
+    printed = "".join(path.read_text() for path in [*sources, *extra])
+    missing = sorted(q for q in quoted if q not in printed)
+    assert not missing, missing
+
+
 def test_the_readmes_benchmark_figures_are_their_committed_outputs():
     # Each Benchmarks row that writes docs/results/benchmarks/NAME.txt quotes only numbers
     # that file holds (as printed, thousands separators included).
