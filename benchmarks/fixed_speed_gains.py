@@ -2,9 +2,10 @@
 
 A fixed-speed policy is deterministic and the dynamics are deterministic given the action (only
 the packets are random), so its average reward from ``(0, E)`` (eq. 5) is exact:
-``envs.solver.policy_gain`` of the action table that flies at one speed everywhere (a depleted
-UAV is sent back whatever the action). The sweeps' 50 000-slot runs of these policies are one
-sample each; these are the values they sample, beside the exact optimum's gain. One row per
+``FixedSpeedPolicy.exact_gain``, ``envs.solver.policy_gain`` of the action table that flies at
+one speed everywhere (a depleted UAV is sent back whatever the action). The sweeps' 50 000-slot
+runs of these policies are one sample each; these are the values they sample, beside the exact
+optimum's gain. One row per
 (setting, policy) in ``--out``/fixed_speed_gains.csv (reward per slot and ratio to the optimum,
 4 digits) and a Markdown table in fixed_speed_gains.md.
 
@@ -17,10 +18,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
 from envs import UAVConfig, fixed_speed_policies, solve
-from envs.solver import policy_gain
 from sb3_d3ql.experiments import exact_ratios
 from sb3_d3ql.experiments.presets import PAPER_SWEEPS, setting_config
 
@@ -44,7 +42,7 @@ def rows(sweeps: list[str]) -> list[dict[str, object]]:
             optimum = solve(setting_config(setting))
             config: UAVConfig = optimum.table.config
             for name, policy in fixed_speed_policies(config).items():
-                gain = policy_gain(optimum.table, np.full_like(optimum.actions, policy.action))
+                gain = policy.exact_gain(optimum.table)
                 out.append(
                     {
                         "setting": setting,

@@ -21,11 +21,8 @@ import tracemalloc
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
-
 from envs import UAVConfig, evaluate, fixed_speed_policies, solve
 from envs.model import UAVModel
-from envs.solver import policy_gain
 
 Q_STATES = ((10, 300), (70, 200), (150, 150), (0, 30))
 
@@ -80,9 +77,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  optimum gain            {opt.gain:.6f}  bounds {opt.gain_bounds}")
     below = 100 * (1 - nora.gain / opt.gain)
     print(f"  NoRA optimum gain       {nora.gain:.6f}  ({below:.2f}% below the optimum)")
+    discounted_runs = {}
     for gamma in (0.9, 0.99):
         disc = results[f"M_S discounted {gamma}"]
-        sim = evaluate(disc.policy, source, n_slots=args.slots, seed=0).average_reward
+        discounted_runs[gamma] = evaluate(disc.policy, source, n_slots=args.slots, seed=0)
+        sim = discounted_runs[gamma].average_reward
         print(
             f"  gamma={gamma} policy      exact {disc.policy_gain():.6f}  "
             f"simulated {sim:.6f} ({args.slots} slots)"
@@ -90,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     optimum_run = evaluate(opt.policy, source, n_slots=args.slots, seed=0)
     print(f"  optimum, simulated      {optimum_run.average_reward:.6f} ({args.slots} slots)")
     for name, policy in fixed_speed_policies(source).items():
-        exact = policy_gain(opt.table, np.full_like(opt.actions, policy.action))
+        exact = policy.exact_gain(opt.table)
         ratio = f"{opt.gain / exact:.3f}" if exact > 0 else "n/a"
         print(f"  always {name:<8}         exact {exact:.6f}  (optimum / it = {ratio})")
     if "M_S E=1000 average" in results:
@@ -104,9 +103,7 @@ def main(argv: list[str] | None = None) -> int:
         "NoRA optimum": evaluate(
             nora.policy, source.replace(allow_return=False), n_slots=args.slots, seed=0
         ),
-        "gamma=0.9 policy": evaluate(
-            results["M_S discounted 0.9"].policy, source, n_slots=args.slots, seed=0
-        ),
+        "gamma=0.9 policy": discounted_runs[0.9],
     }
     for name, run in behaving.items():
         print(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from envs.config import UAVConfig
+from envs.solver import TransitionTable, policy_gain
 
 
 class FixedSpeedPolicy:
@@ -20,7 +21,8 @@ class FixedSpeedPolicy:
         if not isinstance(level, (int, np.integer)) or not 1 <= level <= config.n_speeds:
             raise ValueError(f"level must be an integer in [1, {config.n_speeds}], got {level!r}")
         self.level = int(level)
-        self.action = self.level - 1 + int(config.allow_return)
+        self.allow_return = bool(config.allow_return)
+        self.action = self.level - 1 + int(self.allow_return)
 
     def predict(
         self,
@@ -33,6 +35,24 @@ class FixedSpeedPolicy:
         observation = np.asarray(observation)
         shape = observation.shape[:-1] if observation.ndim > 1 else ()
         return np.full(shape, self.action, dtype=np.int64), state
+
+    def exact_gain(self, table: TransitionTable) -> float:
+        """Exact average reward per slot of this policy from ``(0, E)`` (eq. 5), reward units.
+
+        The dynamics are deterministic given the action (only the packets are random), so
+        this is the value every long simulated run of the policy samples.
+
+        :param table: the transition table of the scenario (``solve(config).table``).
+        """
+        config = table.config
+        if config.n_speeds < self.level or bool(config.allow_return) != self.allow_return:
+            raise ValueError(
+                f"table is for a scenario with {config.n_speeds} speed levels and "
+                f"allow_return={config.allow_return}; this policy flies level {self.level} "
+                f"as action {self.action}"
+            )
+        actions = np.full((config.loop_length, config.E + 1), self.action, dtype=np.int64)
+        return policy_gain(table, actions)
 
     def __repr__(self) -> str:
         return f"FixedSpeedPolicy(level={self.level})"

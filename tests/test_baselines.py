@@ -110,3 +110,25 @@ def test_invalid_speed_level(level):
 def test_evaluate_refuses_bad_arguments(kwargs, message):
     with pytest.raises(ValueError, match=message):
         evaluate(FixedSpeedPolicy(1), **kwargs)
+
+
+def test_the_exact_gain_of_a_fixed_speed_is_the_long_run_mean_of_its_path():
+    from envs import solve
+
+    config = UAVConfig.source(E=200)
+    table = solve(config).table
+    gains = {}
+    for name, policy in fixed_speed_policies(config).items():
+        mean, _ = expected_and_sigma(policy, config, 200_000)
+        gains[name] = policy.exact_gain(table)
+        # The path's mean differs from the cycle's mean by (transient) / n only.
+        assert gains[name] == pytest.approx(mean, abs=5e-4)
+    assert gains["lowest"] > gains["middle"] > gains["highest"]
+
+
+def test_the_exact_gain_refuses_a_table_of_another_action_layout():
+    from envs import solve
+
+    table = solve(UAVConfig.source(E=100)).table
+    with pytest.raises(ValueError, match="allow_return"):
+        FixedSpeedPolicy(1, UAVConfig(allow_return=False)).exact_gain(table)
