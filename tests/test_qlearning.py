@@ -179,3 +179,25 @@ def test_rejects_dict_observations() -> None:
 
     with pytest.raises(ValueError, match="observation_space must be Discrete, Box"):
         QLearning("TabularPolicy", DictObs())
+
+
+def test_a_continuous_observation_fills_the_table_and_stops_with_a_named_error() -> None:
+    model = QLearning("TabularPolicy", "CartPole-v1", policy_kwargs={"max_entries": 300}, seed=0)
+    with pytest.raises(ValueError, match="max_entries=300 distinct observations"):
+        model.learn(2_000)
+    assert model.policy.n_entries == 300
+    # A finite observation set stays below the same bound.
+    chain = make_chain_model(policy_kwargs={"max_entries": 6}).learn(2_000)
+    assert chain.policy.n_entries <= 6
+
+
+@pytest.mark.parametrize("bad", [0, -3, 2.5, True, "10"])
+def test_max_entries_is_an_integer_of_at_least_one(bad) -> None:
+    with pytest.raises(ValueError, match="max_entries must be an integer >= 1"):
+        TabularQPolicy(spaces.Discrete(3), spaces.Discrete(2), max_entries=bad)
+
+
+def test_max_entries_is_saved_with_the_model(tmp_path) -> None:
+    model = make_chain_model(policy_kwargs={"max_entries": 50}).learn(500)
+    model.save(tmp_path / "q")
+    assert QLearning.load(tmp_path / "q").policy.max_entries == 50

@@ -49,6 +49,9 @@ class TabularQPolicy(BasePolicy):
     :param observation_space: a ``Discrete``, ``Box``, ``MultiDiscrete`` or ``MultiBinary`` space.
     :param action_space: a ``Discrete`` space.
     :param initial_q: the Q-value of every action of an observation not met yet.
+    :param max_entries: the most distinct observations the table holds, >= 1. Meeting one more
+        raises ``ValueError``: a continuous observation (CartPole's) never repeats, so its table
+        would grow without bound. The exact solver counts 266 250 UAV states at E = 1000.
     """
 
     def __init__(
@@ -56,6 +59,7 @@ class TabularQPolicy(BasePolicy):
         observation_space: spaces.Space,
         action_space: spaces.Discrete,
         initial_q: float = 0.0,
+        max_entries: int = 1_000_000,
     ) -> None:
         super().__init__(observation_space, action_space)
         if not isinstance(observation_space, _TABULAR_SPACES):
@@ -65,7 +69,12 @@ class TabularQPolicy(BasePolicy):
             )
         if not isinstance(action_space, spaces.Discrete):
             raise ValueError(f"action_space must be Discrete, got {action_space}")
+        if isinstance(max_entries, bool) or not isinstance(max_entries, (int, np.integer)):
+            raise ValueError(f"max_entries must be an integer >= 1, got {max_entries!r}")
+        if max_entries < 1:
+            raise ValueError(f"max_entries must be an integer >= 1, got {max_entries}")
         self.initial_q = float(initial_q)
+        self.max_entries = int(max_entries)
         self.n_actions = int(action_space.n)
         self._dtype = np.dtype(observation_space.dtype)
         self._obs_size = int(np.prod(observation_space.shape, dtype=np.int64))
@@ -93,6 +102,13 @@ class TabularQPolicy(BasePolicy):
         index = self._index.get(key)
         if index is None:
             index = len(self._index)
+            if index >= self.max_entries:
+                raise ValueError(
+                    f"the Q-table holds max_entries={self.max_entries} distinct observations and "
+                    f"met another, {np.frombuffer(key, dtype=self._dtype)}: a table needs "
+                    "finitely many observations (a continuous Box never repeats); discretise "
+                    "the observations or raise policy_kwargs max_entries"
+                )
             if index == len(self._q):
                 grown = np.full((2 * index, self.n_actions), self.initial_q)
                 grown[:index] = self._q
@@ -138,6 +154,7 @@ class TabularQPolicy(BasePolicy):
             "observation_space": self.observation_space,
             "action_space": self.action_space,
             "initial_q": self.initial_q,
+            "max_entries": self.max_entries,
         }
 
     def get_extra_state(self) -> dict[str, th.Tensor]:
