@@ -486,3 +486,28 @@ def test_the_cycle_strip_shows_each_policy_up_to_its_first_return(tmp_path, monk
     assert path.read_bytes()[:4] == b"\x89PNG"
     # Six frames from slot 0 to the first return (slot 50), at the traced states.
     assert [s[:2] for s in shown] == [(2 * t, 300 - t) for t in (0, 10, 20, 30, 40, 50)]
+
+
+def test_the_run_table_lists_every_learner_run_with_its_ratio_and_behaviour():
+    import pandas as pd
+
+    from sb3_d3ql.experiments.tables import run_table
+
+    def row(setting, value, algorithm, seed, reward, exact=None, returns=(3, 1)):
+        return {"setting": setting, "value": value, "algorithm": algorithm, "seed": seed,
+                "average_reward": reward, "exact_gain": exact, "throughput": 0.25,
+                "energy_per_slot": 1.5, "voluntary_returns": returns[0],
+                "forced_returns": returns[1], "mean_energy_at_return": 12.0}  # fmt: skip
+
+    rows = [row("p3=0.5", 0.5, "optimum", 0, 0.5, exact=0.5), row("p3=0.1", 0.1, "optimum", 0,
+            0.4, exact=0.4), row("p3=0.5", 0.5, "d3ql", 11, 0.45), row("p3=0.5", 0.5, "d3ql",
+            10, 0.4), row("p3=0.1", 0.1, "d3ql_tl", 10, 0.3, returns=(0, 7)),
+            row("p3=0.1", 0.1, "lowest", 10, 0.2)]  # fmt: skip
+    lines = run_table(pd.DataFrame(rows), ["d3ql", "d3ql_tl"]).splitlines()[2:]
+    # Sweep order, then learner, then seed; fixed speeds and the optimum are not learners.
+    assert lines == [
+        "| p3=0.1 | D3QL-TL | 10 | 0.750 | 0.3000 | 0.2500 | 1.5000 | 0/7 | 12.0 |",
+        "| p3=0.5 | D3QL | 10 | 0.800 | 0.4000 | 0.2500 | 1.5000 | 3/1 | 12.0 |",
+        "| p3=0.5 | D3QL | 11 | 0.900 | 0.4500 | 0.2500 | 1.5000 | 3/1 | 12.0 |",
+    ]
+    assert run_table(pd.DataFrame(rows[2:]), ["d3ql"]) == ""  # no exact optimum: no ratios

@@ -57,6 +57,7 @@ from sb3_d3ql.experiments.tables import (
     paired_table,
     policy_table,
     ratio_table,
+    run_table,
     runs_table,
     save_csv,
     setting_table,
@@ -234,6 +235,9 @@ def write_outputs(
         paired = sweep_paired_table(runs, "d3ql_tl", "d3ql")
         if paired:
             extra += "\n## D3QL-TL against D3QL, seed by seed\n\n" + paired
+        every_run = run_table(runs, SWEEP_LEARNERS)
+        if every_run:
+            extra += "\n## Every learner run\n\n" + every_run
     elif experiment == "discount" and len(runs):
         written.append(plots.plot_discount(runs, out / "discount.png"))
     text = [f"# {experiment}\n"]

@@ -176,6 +176,40 @@ def setting_table(runs: pd.DataFrame, learners: Sequence[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def run_table(runs: pd.DataFrame, learners: Sequence[str]) -> str:
+    """Markdown: one row per learner run, in sweep order then learner then seed: its ratio to
+    the setting's exact optimum, average reward per slot, throughput (packets per slot), energy
+    (units per slot), returns by choice and forced, and the mean energy left at a return.
+
+    :param runs: :func:`runs_table` rows of one experiment, the ``optimum`` rows included.
+    """
+    optimum = runs[runs["algorithm"] == "optimum"].groupby("setting")["exact_gain"].first()
+    present = [a for a in learners if a in set(runs["algorithm"])]
+    if optimum.empty or not present:
+        return ""
+    lines = [
+        "| setting | learner | seed | ratio | avg reward/slot | throughput (pkt/slot) | "
+        "energy (units/slot) | returns (vol./forced) | energy at return |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    order = runs.drop_duplicates("setting").sort_values("value", kind="stable")["setting"]
+    for setting in order:
+        if setting not in optimum.index:
+            continue
+        for algorithm in present:
+            g = runs[(runs["setting"] == setting) & (runs["algorithm"] == algorithm)]
+            for row in g.sort_values("seed", kind="stable").itertuples(index=False):
+                reward = float(row.average_reward)
+                lines.append(
+                    f"| {setting} | {plots.label(algorithm)} | {int(row.seed)} | "
+                    f"{reward / float(optimum[setting]):.3f} | {reward:.4f} | "
+                    f"{float(row.throughput):.4f} | {float(row.energy_per_slot):.4f} | "
+                    f"{int(row.voluntary_returns)}/{int(row.forced_returns)} | "
+                    f"{float(row.mean_energy_at_return):.1f} |"
+                )
+    return "\n".join(lines) + "\n"
+
+
 def paired_table(runs: pd.DataFrame, reference: str, learners: Sequence[str]) -> str:
     """Markdown: each learner's ratio to the exact optimum over seeds (median, mean with its
     95% interval) and its paired per-seed difference to ``reference`` (learner - reference,
