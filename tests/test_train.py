@@ -215,3 +215,60 @@ def test_enjoy_answers_in_one_line(tmp_path, capsys):
     if __import__("importlib").util.find_spec("pygame") is None:
         assert cli_main(base) == 2
         assert "pass --no-render" in capsys.readouterr().err
+
+
+def test_enjoy_without_a_trained_model_answers_in_one_line(tmp_path, capsys):
+    (tmp_path / "d3ql").mkdir()
+    argv = ["enjoy", "--algo", "d3ql", "--env", ENV_ID, "-f", str(tmp_path), "--no-render"]
+    assert cli_main(argv) == 2
+    err = capsys.readouterr().err
+    assert "No model found for d3ql" in err and "Traceback" not in err
+
+
+def _study(tmp_path):
+    """A SQLite study ``s`` of two trials sampled by the zoo's D3QL sampler; their kwargs."""
+    import optuna
+
+    from sb3_d3ql.zoo import tuning
+
+    url = f"sqlite:///{tmp_path}/study.db"
+    sampler = optuna.samplers.RandomSampler(seed=0)
+    study = optuna.create_study(study_name="s", storage=url, sampler=sampler)
+    sampled = []
+    for _ in range(2):
+        trial = study.ask()
+        sampled.append(tuning.sample_d3ql_params(trial, 0, 1, {}))
+        study.tell(trial, 0.0)
+    return url, sampled
+
+
+@pytest.mark.parametrize("trial_id", [0, 1])
+def test_trial_id_applies_that_trial_including_trial_0(tmp_path, trial_id):
+    url, sampled = _study(tmp_path)
+    argv = ["train", "--algo", "d3ql", "--env", ENV_ID, "-f", str(tmp_path), "-n", "30",
+            "--storage", url, "--study-name", "s", "--trial-id", str(trial_id), "--no-progress",
+            *TINY]  # fmt: skip
+    assert cli_main(argv) == 0
+    config = _config(tmp_path)
+    assert sampled[0]["gamma"] != sampled[1]["gamma"]
+    assert config["gamma"] == pytest.approx(sampled[trial_id]["gamma"])
+    assert config["batch_size"] == sampled[trial_id]["batch_size"]
+    assert config["learning_starts"] == 20  # -params still override the trial
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--trial-id", "0"], "--trial-id needs --storage and --study-name"),
+        (["--trial-id", "2", "--study-name", "s"], "trial number of study 's' (0..1), got 2"),
+        (["--trial-id", "0", "--study-name", "other"], "--study-name 'other' is not a study"),
+    ],
+)  # fmt: skip
+def test_a_trial_id_that_cannot_be_read_is_one_line(tmp_path, capsys, flags, message):
+    url, _ = _study(tmp_path)
+    storage = ["--storage", url] if "--study-name" in flags else []
+    argv = ["train", "--algo", "d3ql", "--env", ENV_ID, "-f", str(tmp_path / "logs"), "-n", "30",
+            *storage, *flags]  # fmt: skip
+    assert cli_main(argv) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "logs").exists()

@@ -97,8 +97,8 @@ def main(argv: list[str] | None = None) -> int:
     rl_zoo3.utils.get_wrapper_class = per_slot_wrapper_class
     try:
         rl_zoo3.enjoy.enjoy()
-    except (AssertionError, FileNotFoundError) as error:
-        # rl-zoo3 asserts that the log folder and the model exist.
+    except (AssertionError, FileNotFoundError, ValueError) as error:
+        # rl-zoo3 asserts that the log folder exists and raises ValueError for no model.
         print(f"sb3-d3ql enjoy: error: {error}", file=sys.stderr)
         return 2
     finally:

@@ -144,6 +144,11 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
         # --env-kwargs; here each is merged over the one before.
         given, self.env_kwargs = self.env_kwargs, {}
         custom = dict(self.custom_hyperparams or {})
+        if self.trial_id == 0 and self.storage and self.study_name:
+            # rl-zoo3 reads a trial only for a truthy id; trial 0 goes between the entry and
+            # the overrides, where the zoo puts any other trial.
+            print("Loading from Optuna study...")
+            custom = {**self.load_trial(self.storage, self.study_name, 0), **custom}
         override = custom.pop("env_kwargs", None) or {}
         saved_custom, self.custom_hyperparams = self.custom_hyperparams, custom
         try:
@@ -370,6 +375,7 @@ def _peek_parser() -> argparse.ArgumentParser:
     parser.add_argument("--eval-episodes", default=None)
     parser.add_argument("--n-trials", type=int, default=500)
     parser.add_argument("-n", "--n-timesteps", type=int, default=-1)
+    parser.add_argument("--trial-id", type=int, default=None)
     return parser
 
 
@@ -411,6 +417,26 @@ def check_algo_env(algo: str, env_id: str, prefix: str = "") -> None:
         raise ValueError(f"{prefix}{name} {env_id!r} is not a registered Gymnasium id{hint}")
 
 
+def check_trial_id(storage: str | None, study_name: str | None, trial_id: int) -> None:
+    """``ValueError`` naming the flag when ``--trial-id`` cannot be read: no ``--storage`` or
+    ``--study-name`` (rl-zoo3 would ignore it), no such study, or no trial of that number."""
+    import optuna
+
+    if storage is None or study_name is None:
+        raise ValueError("--trial-id needs --storage and --study-name (the study to read it from)")
+    tuning.check_storage_url(storage)
+    try:
+        study = optuna.load_study(study_name=study_name, storage=storage)
+    except KeyError:
+        raise ValueError(f"--study-name {study_name!r} is not a study in {storage}") from None
+    numbers = [t.number for t in study.trials]
+    if trial_id not in numbers:
+        last = f"0..{max(numbers)}" if numbers else "none"
+        raise ValueError(
+            f"--trial-id must be a trial number of study {study_name!r} ({last}), got {trial_id}"
+        )
+
+
 def check_argv(argv: list[str]) -> None:
     """Refuse, before anything is written, what rl-zoo3 would answer with a traceback or an
     empty run folder: an unknown algorithm or env id, a budget below 1, ``--n-trials`` below 1,
@@ -422,6 +448,8 @@ def check_argv(argv: list[str]) -> None:
         raise ValueError(f"--max-slots must be an integer >= 1, got {own.max_slots}")
     if args.n_timesteps == 0 or args.n_timesteps < -1:
         raise ValueError(f"-n/--n-timesteps must be an integer >= 1, got {args.n_timesteps}")
+    if args.trial_id is not None:
+        check_trial_id(args.storage, args.study_name, args.trial_id)
     if args.optimize_hyperparameters:
         if args.n_trials < 1:
             raise ValueError(f"--n-trials must be an integer >= 1, got {args.n_trials}")
