@@ -511,3 +511,33 @@ def test_the_run_table_lists_every_learner_run_with_its_ratio_and_behaviour():
         "| p3=0.5 | D3QL | 11 | 0.900 | 0.4500 | 0.2500 | 1.5000 | 3/1 | 12.0 |",
     ]
     assert run_table(pd.DataFrame(rows[2:]), ["d3ql"]) == ""  # no exact optimum: no ratios
+
+
+def test_runs_recorded_under_another_zoo_entry_are_found_by_their_key(tmp_path):
+    stored = "E|E=100|d3ql|seed0|steps10|eval5|zooaaaa|variant1"
+    grid.write_record(tmp_path, {"key": stored, "average_reward": 0.1})
+    grid.write_record(tmp_path, {"key": "E|E=300|d3ql|seed0|steps10|eval5|zoobbbb"})
+    wanted = [
+        "E|E=100|d3ql|seed0|steps10|eval5|zoobbbb|variant1",  # the same run, another entry
+        "E|E=100|d3ql|seed1|steps10|eval5|zoobbbb|variant1",  # another seed: not recorded
+        "E|E=300|d3ql|seed0|steps10|eval5|zoobbbb",  # recorded under this very key
+    ]
+    assert grid.other_entry_records(tmp_path, wanted) == {wanted[0]: stored}
+
+
+def test_report_only_with_pending_runs_exits_1_and_names_the_zoo_entries(
+    tmp_path, monkeypatch, capsys
+):
+    key = "E|E=100|d3ql|seed0|steps10|eval5|zoobbbb"
+    grid.write_record(tmp_path, {"key": key.replace("zoobbbb", "zooaaaa")})
+
+    def partial(name, *args, **kwargs):
+        return {"records": {}, "pending": [key], "files": []}
+
+    monkeypatch.setattr(reproduce, "run_experiment", partial)
+    argv = ["reproduce", "E", "--out", str(tmp_path), "--no-progress"]
+    assert cli_main([*argv, "--report-only"]) == 1
+    err = capsys.readouterr().err
+    assert "1 run(s) pending" in err and "1 of them have records" in err
+    assert "SB3_D3QL_ZOO_CONFIGS" in err
+    assert cli_main(argv) == 0  # a run that leaves runs pending (failed ones) reports them only

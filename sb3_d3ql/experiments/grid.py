@@ -111,6 +111,25 @@ def read_local_record(out: Path, key: str) -> dict[str, Any] | None:
     return record if record.get("key") == key else None
 
 
+def _without_entry(key: str) -> str:
+    """``key`` without its ``zoo<digest>`` field (the learner's zoo entry)."""
+    return "|".join(part for part in key.split("|") if not part.startswith("zoo"))
+
+
+def other_entry_records(out: Path, keys: Sequence[str]) -> dict[str, str]:
+    """The runs of ``keys`` that ``OUT/runs`` holds only under another zoo entry: each such
+    key, mapped to the key of the record found (the same run with another ``zoo<digest>``)."""
+    wanted = {_without_entry(key): key for key in keys}
+    found: dict[str, str] = {}
+    for path in sorted((Path(out) / "runs").glob("*.json")):
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            stored = str(json.loads(path.read_text()).get("key"))
+            key = wanted.get(_without_entry(stored))
+            if key is not None and stored != key:
+                found.setdefault(key, stored)
+    return found
+
+
 def _storage_records(study: optuna.Study) -> dict[str, dict[str, Any]]:
     """First (lowest trial number) COMPLETE record of each run key in the study."""
     records: dict[str, dict[str, Any]] = {}

@@ -40,7 +40,7 @@ import pandas as pd
 
 from envs import UAVConfig
 from sb3_d3ql.experiments import plots, transfer
-from sb3_d3ql.experiments.grid import collect, default_storage, run_grid
+from sb3_d3ql.experiments.grid import collect, default_storage, other_entry_records, run_grid
 from sb3_d3ql.experiments.options import add_n_jobs, check_output
 from sb3_d3ql.experiments.presets import PRESETS, SWEEP_AXES, Preset, get_preset
 from sb3_d3ql.experiments.runners import (
@@ -341,7 +341,8 @@ def main(argv: list[str]) -> int:
     add_n_jobs(parser, help="worker processes on this machine")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--report-only", action="store_true",
-                        help="run nothing; write the outputs from the results so far")  # fmt: skip
+                        help="run nothing; write the outputs from the results so far "
+                        "(exit code 1 when runs are pending)")  # fmt: skip
     args = parser.parse_args(argv)
     overrides: dict[str, Any] = {}
     if args.seeds:
@@ -355,6 +356,7 @@ def main(argv: list[str]) -> int:
         parser.error(str(error))
     check_output(parser, args.out, args.storage)
     names = EXPERIMENTS if args.name == "all" else (args.name,)
+    incomplete = False
     for name in names:
         try:
             result = run_experiment(
@@ -363,11 +365,21 @@ def main(argv: list[str]) -> int:
             )  # fmt: skip
         except StorageError as error:
             parser.error(str(error))
-        if result["pending"]:
-            print(f"[{name}] {len(result['pending'])} run(s) pending", file=sys.stderr)
         for path in result["files"]:
             print(f"[{name}] wrote {path}")
-    return 0
+        if result["pending"]:
+            print(f"[{name}] {len(result['pending'])} run(s) pending", file=sys.stderr)
+            incomplete = True
+            other = other_entry_records(args.out, result["pending"])
+            if other:
+                print(
+                    f"[{name}] {len(other)} of them have records in {args.out / 'runs'} made with "
+                    "another zoo entry (the zoo<digest> of their keys differs), so the outputs "
+                    "leave them out; to report those runs, point SB3_D3QL_ZOO_CONFIGS at the "
+                    "entries they ran with (a grid keeps them in OUT/zoo_configs)",
+                    file=sys.stderr,
+                )
+    return 1 if args.report_only and incomplete else 0
 
 
 if __name__ == "__main__":
