@@ -93,12 +93,25 @@ def test_a_file_that_is_not_a_d3ql_model_is_a_parser_error(tmp_path, capsys, mon
     assert "Traceback" not in err
 
 
-@pytest.mark.usefixtures("no_work")
+@pytest.mark.parametrize("zoo_folder", [False, True])
 @pytest.mark.parametrize("given", ["m.zip", "m"])
-def test_a_d3ql_model_is_found_with_or_without_its_zip_suffix(tmp_path: Path, given: str):
+def test_a_d3ql_model_is_found_with_or_without_its_zip_suffix(
+    tmp_path: Path, given: str, zoo_folder: bool, monkeypatch: pytest.MonkeyPatch
+):
+    loaded = []
+
+    def load(path: object, **kwargs: object) -> None:
+        loaded.append(Path(str(path)))
+        raise Reached
+
+    monkeypatch.setattr(D3QL, "load", load)
+    monkeypatch.setattr(solver, "solve", _reached)
     (tmp_path / "m.zip").write_bytes(b"")
+    if zoo_folder:  # rl-zoo3 saves a folder of the same name beside the model
+        (tmp_path / "m").mkdir()
     with pytest.raises(Reached):  # got to D3QL.load, before any solve
         main(["evaluate", "--d3ql-model", str(tmp_path / given)])
+    assert loaded == [tmp_path / "m.zip"]
 
 
 @pytest.mark.parametrize("offset", ["a", None, True, float("nan"), float("inf")])

@@ -32,6 +32,9 @@ def test_a_sweep_run_trains_the_zoo_entry_on_its_own_setting(tmp_path):
     assert record["zoo_algo"] == "d3ql" and 800 <= record["training_slots"] < 800 + 200
     assert record["model_steps"] < record["training_slots"]  # decisions, not slots
     model = D3QL.load(run.model_path)
+    assert runners.model_path(spec, RunContext(tmp_path)) == run.model_path
+    with pytest.raises(ValueError, match="'lowest' is not a learner"):
+        runners.model_path(RunSpec("t_b", "lowest", 0), RunContext(tmp_path))
     # The saved model replays 15-m decisions of the setting it learned.
     replay = model.decision_format["replay_kwargs"]
     assert replay["segment"] == 15 and replay["config"]["t_b"] == 45

@@ -81,7 +81,8 @@ def evaluate_main(argv: list[str]) -> int:
         "--log-folder",
         type=Path,
         default=Path("logs"),
-        help="where sb3-d3ql train writes the D3QL run",
+        help="folder of the trained models, one zoo run per training "
+        "(<digest>/<algo>/UAVDataCollection-v0_1/UAVDataCollection-v0.zip); a rerun reuses them",
     )
     parser.add_argument(
         "--d3ql-model",
@@ -102,7 +103,9 @@ def evaluate_main(argv: list[str]) -> int:
         from sb3_d3ql.d3ql import D3QL
 
         path = args.d3ql_model
-        if not (path.is_file() or Path(f"{path}.zip").is_file()):
+        if not path.is_file() and Path(f"{path}.zip").is_file():
+            path = Path(f"{path}.zip")  # the zoo keeps a folder of the same name beside it
+        if not path.is_file():
             parser.error(f"--d3ql-model {path}: no such file (nor {path}.zip)")
         try:
             model = D3QL.load(path, device="cpu")
@@ -113,6 +116,7 @@ def evaluate_main(argv: list[str]) -> int:
     started = time.perf_counter()
     records: list[tuple[str, dict[str, Any]]] = []
     phases: dict[str, float] = {}
+    saved: Path | None = None
     for index, (phase, algorithm, label) in enumerate(ROWS):
         since = time.perf_counter()
         if algorithm == "d3ql" and model is not None:
@@ -126,6 +130,8 @@ def evaluate_main(argv: list[str]) -> int:
             spec = RunSpec("evaluate", algorithm, args.seed, budget=budget,
                            eval_slots=args.n_slots, scenario=args.scenario)  # fmt: skip
             record = runners.execute(spec, context)
+            if algorithm == "d3ql":
+                saved = runners.model_path(spec, context)
             if learner:
                 steps = record["model_steps"]
                 decisions = f", {steps} decisions" if steps != record["training_slots"] else ""
@@ -147,6 +153,8 @@ def evaluate_main(argv: list[str]) -> int:
         + ", ".join(f"{name} {seconds:.0f} s" for name, seconds in phases.items())
         + ")"
     )
+    if saved is not None:
+        print(f"D3QL model: {saved} (`--d3ql-model {saved}` scores it again)")
     return 0
 
 

@@ -291,6 +291,15 @@ def _training(
     )
 
 
+def model_path(spec: RunSpec, context: RunContext) -> Path:
+    """Where :func:`execute` keeps (or finds) the trained model of the learner ``spec``: the zoo
+    run of its algorithm's entry in ``context.models``, ``<training digest>/<algo>/<env id>_1/``."""
+    algorithm = get_algorithm(spec.algorithm)
+    if algorithm.zoo_algo is None:
+        raise ValueError(f"{spec.algorithm!r} is not a learner trained through a zoo entry")
+    return _training(spec, algorithm.zoo_algo, context).model_path
+
+
 def load_model(algo: str, path: Path) -> Any:
     """The saved model of a zoo training of ``algo`` (its class from rl-zoo3's ``ALGOS``)."""
     from rl_zoo3.utils import ALGOS
