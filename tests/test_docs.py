@@ -399,3 +399,25 @@ def test_readme_lists_every_registered_id():
     assert registered <= set(listed), f"not in the README's env table: {registered - set(listed)}"
     assert set(listed) <= registered, f"not registered: {set(listed) - registered}"
     assert all(len(what.split()) >= 3 for what in listed.values()), listed
+
+
+def test_the_d3ql_tl_entry_of_the_zoo_guide_keeps_the_entrys_callbacks():
+    # A `callback:` key replaces the entry's list, so the guide's D3QL-TL entry repeats it.
+    text = (ROOT / "docs" / "zoo.md").read_text()
+    section = text.split("## Transfer learning (D3QL-TL) as one config entry", 1)[1]
+    block = re.search(r"```yaml\n(.*?)```", section, re.S).group(1)
+    (target,) = yaml.safe_load(block).values()
+    with open(ZOO_FILE) as f:
+        entry = yaml.safe_load(f)[ZOO_ENV]
+
+    def names(items):
+        return [next(iter(i)) if isinstance(i, dict) else i for i in items]
+
+    assert names(target["callback"])[0] == "sb3_d3ql.TransferCallback"
+    assert names(target["callback"])[1:] == names(entry["callback"])
+    step = ".GradientStepsPerSlot"
+    assert _item(target["callback"], step) == _item(entry["callback"], step)
+    rate = _item(target["callback"], ".GreedyRewardRate")
+    assert rate["horizon"] == _item(entry["callback"], ".GreedyRewardRate")["horizon"]
+    assert rate["initial"] is None and rate["prior_slots"] == rate["horizon"]
+    assert target["learning_starts"] == TL_OVERRIDES["learning_starts"]
