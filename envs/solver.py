@@ -257,11 +257,23 @@ class SolverResult:
 
     def q(self, s: int, e: int) -> np.ndarray:
         """Q-values ``(n_actions,)`` of the working state ``(s, e)``."""
+        self._check_state(s, e)
         return self.q_values[s, e]
 
     def action(self, s: int, e: int) -> int:
         """Optimal action of the working state ``(s, e)``."""
+        self._check_state(s, e)
         return int(self.actions[s, e])
+
+    def _check_state(self, s: int, e: int) -> None:
+        """``ValueError`` unless ``(s, e)`` is a working state: metres in ``[0, L)``, energy
+        units in ``[0, E]``, both integers."""
+        config = self.table.config
+        for name, value, high in (("s", s, config.loop_length - 1), ("e", e, config.E)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise ValueError(f"{name} must be an integer in [0, {high}], got {value!r}")
+            if not 0 <= value <= high:
+                raise ValueError(f"{name} must be an integer in [0, {high}], got {value}")
 
 
 def solve(

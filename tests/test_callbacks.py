@@ -186,3 +186,10 @@ def test_slot_progress_bar_counts_slots_of_the_budget_and_shows_the_evaluation(c
     assert f"last evaluation {evaluation.last_mean_reward:.4f}" in err
     # The last decision passes the budget; the bar ends full, at the budget.
     assert budget.slots > 2_000 and "2000/2000" in err and f"{budget.slots}slot" not in err
+
+
+def test_slot_budget_takes_an_integral_float_as_yaml_writes_it():
+    assert StopTrainingOnSlotBudget(max_slots=1.5e5).max_slots == 150_000
+    assert isinstance(StopTrainingOnSlotBudget(max_slots=1.5e5).max_slots, int)
+    with pytest.raises(ValueError, match="max_slots must be an integer >= 1"):
+        StopTrainingOnSlotBudget(max_slots=float("inf"))

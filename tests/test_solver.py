@@ -422,3 +422,26 @@ def test_cli_max_states(capsys) -> None:
     with pytest.raises(SystemExit):
         main([*argv, str(n_states - 1)])
     assert f"more than max_states = {n_states - 1:,}" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("s", "e", "message"),
+    [(-1, 3, "s must be an integer in"), (None, 3, "s must be"), (0, -1, "e must be"),
+     (0, 3.0, "e must be"), (True, 0, "s must be")],
+)  # fmt: skip
+def test_q_and_action_refuse_a_state_outside_the_working_states(s, e, message):
+    result = solve(TINY)
+    with pytest.raises(ValueError, match=message):
+        result.q(s, e)
+    with pytest.raises(ValueError, match=message):
+        result.action(s, e)
+    last = (TINY.loop_length - 1, TINY.E)
+    assert result.action(*last) == int(np.argmax(result.q(*last)))
+    with pytest.raises(
+        ValueError, match=rf"s must be an integer in \[0, {last[0]}\], got {last[0] + 1}"
+    ):
+        result.q(last[0] + 1, 0)
+    with pytest.raises(
+        ValueError, match=rf"e must be an integer in \[0, {last[1]}\], got {last[1] + 1}"
+    ):
+        result.action(0, last[1] + 1)

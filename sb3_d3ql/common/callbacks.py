@@ -152,6 +152,8 @@ class StopTrainingOnSlotBudget(BaseCallback):
 
     def __init__(self, max_slots: int, progress: bool = False, verbose: int = 0) -> None:
         super().__init__(verbose)
+        if isinstance(max_slots, float) and max_slots.is_integer():
+            max_slots = int(max_slots)  # YAML's 1.5e5 (``!!float``)
         if isinstance(max_slots, bool) or not isinstance(max_slots, int) or max_slots < 1:
             raise ValueError(f"max_slots must be an integer >= 1, got {max_slots!r}")
         self.max_slots = max_slots
