@@ -150,8 +150,10 @@ def test_loader_reads_every_format_identically(source, tmp_path):
     npz = export_experiences(source, tmp_path / "all.npz")
     live = load_experiences(source)
     assert len(live) == 600 and live.timeouts.sum() == 3  # 600 steps, time limit 200
+    source.save_replay_buffer(tmp_path / "named")  # SB3 writes named.pkl
     for other in (
         load_experiences(pkl),
+        load_experiences(tmp_path / "named"),  # the name given to save_replay_buffer
         load_experiences(npz),
         load_experiences(source.replay_buffer),
     ):
