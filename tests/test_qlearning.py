@@ -201,3 +201,17 @@ def test_max_entries_is_saved_with_the_model(tmp_path) -> None:
     model = make_chain_model(policy_kwargs={"max_entries": 50}).learn(500)
     model.save(tmp_path / "q")
     assert QLearning.load(tmp_path / "q").policy.max_entries == 50
+
+
+def test_load_refuses_another_algorithms_file_and_names_it(tmp_path) -> None:
+    from sb3_d3ql import D3QL
+
+    D3QL("MlpPolicy", "CartPole-v1", learning_starts=0).save(tmp_path / "d3ql")
+    with pytest.raises(
+        ValueError, match=r"holds a sb3_d3ql\.D3QL model .* load it with sb3_d3ql\.D3QL\.load"
+    ):
+        QLearning.load(tmp_path / "d3ql")
+    make_chain_model().learn(100).save(tmp_path / "q")
+    with pytest.raises(ValueError, match=r"holds a sb3_d3ql\.QLearning model"):
+        D3QL.load(tmp_path / "q")
+    assert QLearning.load(tmp_path / "q").policy.n_entries > 0

@@ -18,15 +18,18 @@ from stable_baselines3.common.save_util import open_path
 
 
 def check_saved_by(
-    path: str | pathlib.Path | io.BufferedIOBase, algorithm: type[BaseAlgorithm], marker: str
+    path: str | pathlib.Path | io.BufferedIOBase,
+    algorithm: type[BaseAlgorithm],
+    marker: str | None = None,
+    policy_module: str | None = None,
 ) -> None:
     """Raise ``ValueError`` if the SB3 file ``path`` was not saved by ``algorithm`` (or a
     subclass of it).
 
-    Every file of ``algorithm`` records the parameter ``marker`` in its ``data``; any other file
-    is named by its policy class and the algorithm whose ``policy_aliases`` hold it (or which
-    its policy's package defines). A file that cannot be read is left to SB3's ``load`` and its
-    errors.
+    Every file of ``algorithm`` records the parameter ``marker`` in its ``data``, or has a
+    policy class from the module ``policy_module``; any other file is named by its policy class
+    and the algorithm whose ``policy_aliases`` hold it (or which its policy's package defines).
+    A file that cannot be read is left to SB3's ``load`` and its errors.
     """
     try:
         if isinstance(path, (str, pathlib.Path)):
@@ -36,10 +39,12 @@ def check_saved_by(
             data = _zip_data(path)
     except Exception:  # an unreadable file: SB3's load says why
         return
-    if marker in data:
+    if marker is not None and marker in data:
         return
     policy = data.get("policy_class")
     module = policy.get("__module__", "") if isinstance(policy, dict) else ""
+    if policy_module is not None and module == policy_module:
+        return
     policy_class: Any = None
     with contextlib.suppress(Exception):
         policy_class = cloudpickle.loads(base64.b64decode(policy[":serialized:"].encode()))

@@ -33,6 +33,7 @@ from stable_baselines3.dqn import DQN
 
 from sb3_d3ql.common.checks import check_number
 from sb3_d3ql.common.files import atomic_write_bytes
+from sb3_d3ql.common.saved_files import check_saved_by
 
 SelfQLearning = TypeVar("SelfQLearning", bound="QLearning")
 
@@ -340,6 +341,31 @@ class QLearning(BaseAlgorithm):
         self.logger.record("train/n_states", self.policy.n_entries)
         if td_errors:
             self.logger.record("train/td_error_abs", float(np.mean(np.abs(td_errors))))
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfQLearning],
+        path: str | pathlib.Path | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfQLearning:
+        """SB3's ``load`` (same parameters) for a file saved by QLearning. A file of another
+        algorithm (D3QL, DQN, ...) is refused with a ``ValueError`` that names what it holds
+        and the class to load it with."""
+        check_saved_by(path, QLearning, policy_module=TabularQPolicy.__module__)
+        return super().load(
+            path,
+            env=env,
+            device=device,
+            custom_objects=custom_objects,
+            print_system_info=print_system_info,
+            force_reset=force_reset,
+            **kwargs,
+        )
 
     def save(
         self,
