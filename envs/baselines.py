@@ -36,6 +36,17 @@ class FixedSpeedPolicy:
         shape = observation.shape[:-1] if observation.ndim > 1 else ()
         return np.full(shape, self.action, dtype=np.int64), state
 
+    def check_config(self, config: UAVConfig) -> None:
+        """``ValueError`` unless ``config``'s env has this policy's action layout (the same
+        ``allow_return``, at least ``level`` speeds). ``envs.evaluate`` calls it."""
+        if config.n_speeds < self.level or bool(config.allow_return) != self.allow_return:
+            raise ValueError(
+                f"this policy flies level {self.level} as action {self.action} "
+                f"(allow_return={self.allow_return}); the env has {config.n_speeds} speed levels "
+                f"and allow_return={config.allow_return}: build it with that env's config, "
+                "fixed_speed_policies(config)"
+            )
+
     def exact_gain(self, table: TransitionTable) -> float:
         """Exact average reward per slot of this policy from ``(0, E)`` (eq. 5), reward units.
 
@@ -45,12 +56,7 @@ class FixedSpeedPolicy:
         :param table: the transition table of the scenario (``solve(config).table``).
         """
         config = table.config
-        if config.n_speeds < self.level or bool(config.allow_return) != self.allow_return:
-            raise ValueError(
-                f"table is for a scenario with {config.n_speeds} speed levels and "
-                f"allow_return={config.allow_return}; this policy flies level {self.level} "
-                f"as action {self.action}"
-            )
+        self.check_config(config)
         actions = np.full((config.loop_length, config.E + 1), self.action, dtype=np.int64)
         return policy_gain(table, actions)
 

@@ -75,7 +75,8 @@ def evaluate(
     numbers of a single-copy evaluation with seed ``seed + i``.
 
     :param policy: an object with SB3's ``predict(obs, state, episode_start, deterministic)``;
-        it receives observations of shape ``(n_envs, 3)``.
+        it receives observations of shape ``(n_envs, 3)``. A ``check_config(config)`` method, if
+        it has one, may refuse a scenario it was not built for (``ValueError``).
     :param config_or_env: a :class:`UAVConfig`, a scenario name, a UAV env, or ``None``
         (``M_S``).
     :param n_slots: slots per copy (>= 1).
@@ -87,6 +88,9 @@ def evaluate(
     if not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
         raise ValueError(f"n_envs must be an integer >= 1, got {n_envs!r}")
     config = _config_of(config_or_env)
+    check = getattr(policy, "check_config", None)
+    if callable(check):  # a policy built for one scenario (fixed speeds, the exact optimum)
+        check(config)
     envs = [UAVDataCollectionEnv(config) for _ in range(n_envs)]
     seeds = [None if seed is None else seed + i for i in range(n_envs)]
     obs = np.stack([env.reset(seed=s)[0] for env, s in zip(envs, seeds, strict=True)])

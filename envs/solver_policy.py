@@ -69,5 +69,25 @@ class OptimalPolicy:
             return actions.reshape(()), state
         return actions, state
 
+    def check_config(self, config: UAVConfig) -> None:
+        """``ValueError`` unless the table can act in ``config``'s env: the same loop, the same
+        capacity ``E`` and the same actions (``allow_return``). ``envs.evaluate`` calls it."""
+        own = self.config
+        differs = [
+            name
+            for name, same in (
+                ("loop", np.array_equal(config.model.obs_xy, own.model.obs_xy)),
+                ("E", config.E == own.E),
+                ("allow_return", config.allow_return == own.allow_return),
+            )
+            if not same
+        ]
+        if differs:
+            raise ValueError(
+                f"this OptimalPolicy was computed for scenario {own.name!r}; the env's "
+                f"{', '.join(differs)} differ ({config.name!r}): its table of (s, e) actions "
+                "does not apply there (solve the env's scenario)"
+            )
+
     def __repr__(self) -> str:
         return f"OptimalPolicy(scenario={self.config.name!r}, states={self.actions.shape})"

@@ -132,3 +132,29 @@ def test_the_exact_gain_refuses_a_table_of_another_action_layout():
     table = solve(UAVConfig.source(E=100)).table
     with pytest.raises(ValueError, match="allow_return"):
         FixedSpeedPolicy(1, UAVConfig(allow_return=False)).exact_gain(table)
+
+
+def test_evaluate_refuses_a_fixed_speed_built_for_another_action_layout():
+    nora = UAVConfig.source(allow_return=False)
+    lowest = fixed_speed_policies(UAVConfig.source())["lowest"]  # action 1: level 1 with return
+    with pytest.raises(
+        ValueError, match=r"allow_return=True\); the env has 3 speed levels and allow_return=False"
+    ):
+        evaluate(lowest, nora, n_slots=10)
+    fitting = fixed_speed_policies(nora)["lowest"]
+    assert evaluate(fitting, nora, n_slots=2_000).energy_per_slot == pytest.approx(
+        evaluate(lowest, UAVConfig.source(), n_slots=2_000).energy_per_slot
+    )
+
+
+def test_evaluate_refuses_an_exact_policy_of_another_loop_or_capacity():
+    from envs import solve
+
+    small = UAVConfig.source(E=20)
+    policy = solve(small).policy
+    with pytest.raises(ValueError, match=r"computed for scenario .* E differ"):
+        evaluate(policy, UAVConfig.source(), n_slots=10)
+    with pytest.raises(ValueError, match="allow_return differ"):
+        evaluate(policy, small.replace(allow_return=False), n_slots=10)
+    # Another packet probability keeps the states and actions: the table applies.
+    assert evaluate(policy, small.replace(p=(0.5, 0.5, 0.5, 0.5)), n_slots=100).n_slots == 100
