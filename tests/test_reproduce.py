@@ -541,3 +541,12 @@ def test_report_only_with_pending_runs_exits_1_and_names_the_zoo_entries(
     assert "1 run(s) pending" in err and "1 of them have records" in err
     assert "SB3_D3QL_ZOO_CONFIGS" in err
     assert cli_main(argv) == 0  # a run that leaves runs pending (failed ones) reports them only
+
+
+def test_algorithms_that_an_experiment_does_not_run_are_a_parser_error(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        cli_main(["reproduce", "ablation", "--algorithms", "lowest", "--out", str(tmp_path)])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "--algorithms lowest: ablation runs none of them; its algorithms: d3ql " in err
+    assert not (tmp_path / "ablation.md").exists()

@@ -356,6 +356,14 @@ def main(argv: list[str]) -> int:
         parser.error(str(error))
     check_output(parser, args.out, args.storage)
     names = EXPERIMENTS if args.name == "all" else (args.name,)
+    if args.algorithms:
+        empty = {n for n in names if n not in ("model", "transfer")
+                 and not build_grid(n, preset, args.algorithms)}  # fmt: skip
+        if empty and (args.name != "all" or len(empty) == len(names) - 2):
+            runs = sorted({s.algorithm for n in empty for s in build_grid(n, preset)})
+            parser.error(f"--algorithms {' '.join(args.algorithms)}: {args.name} runs none of "
+                         f"them; its algorithms: {' '.join(runs)}")  # fmt: skip
+        names = tuple(n for n in names if n not in empty)
     incomplete = False
     for name in names:
         try:
