@@ -215,3 +215,16 @@ def test_load_refuses_another_algorithms_file_and_names_it(tmp_path) -> None:
     with pytest.raises(ValueError, match=r"holds a sb3_d3ql\.QLearning model"):
         D3QL.load(tmp_path / "q")
     assert QLearning.load(tmp_path / "q").policy.n_entries > 0
+
+
+def test_a_decision_level_env_is_refused_at_construction_and_in_set_env() -> None:
+    from envs.wrappers import make_decision_env
+
+    with pytest.raises(ValueError, match="decision-level"):
+        QLearning("TabularPolicy", make_decision_env(gamma=0.99), gamma=0.9)
+    model = QLearning("TabularPolicy", UAVDataCollectionEnv(), seed=0)
+    env = model.get_env()
+    with pytest.raises(ValueError, match=r"gamma \*\* k"):
+        model.set_env(make_decision_env(gamma=0.9))
+    assert model.get_env() is env
+    model.learn(200)

@@ -254,6 +254,7 @@ class QLearning(BaseAlgorithm):
             self._setup_model()
 
     def _setup_model(self) -> None:
+        self._check_per_step_env(self.env)
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
         self.policy = self.policy_class(  # type: ignore[assignment]
@@ -263,6 +264,29 @@ class QLearning(BaseAlgorithm):
         self.exploration_schedule = LinearSchedule(
             self.exploration_initial_eps, self.exploration_final_eps, self.exploration_fraction
         )
+
+    @staticmethod
+    def _check_per_step_env(env: Any) -> None:
+        """``ValueError`` for a decision-level env (one with a ``decision_format``, such as
+        ``envs.wrappers.DecisionWrapper``): Algorithm 1 bootstraps every step with ``gamma``,
+        where a decision of ``k`` slots needs ``gamma ** k``."""
+        if env is not None and env.has_attr("decision_format"):
+            raise ValueError(
+                "QLearning learns per-step transitions (Algorithm 1), and this env is "
+                "decision-level (it has a decision_format): a decision of k slots would be "
+                "discounted by gamma instead of gamma ** k. Use the per-slot env, or D3QL, "
+                "which learns decisions as a semi-MDP"
+            )
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        """SB3's ``set_env``; a decision-level env is refused (see :meth:`_check_per_step_env`)."""
+        before = (self.env, self.n_envs, self._last_obs)
+        super().set_env(env, force_reset)
+        try:
+            self._check_per_step_env(self.env)
+        except ValueError:
+            self.env, self.n_envs, self._last_obs = before  # the model keeps its env
+            raise
 
     # SB3's own implementations, which only use BaseAlgorithm attributes: epsilon-greedy
     # ``predict`` (DQN) and the ``time/`` and ``rollout/`` logs (off-policy algorithms).
