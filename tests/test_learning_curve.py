@@ -66,3 +66,7 @@ def test_bad_parameters():
         LearningCurveCallback("M_S", eval_freq=10, n_slots=0)
     with pytest.raises(ValueError, match="log_path"):
         LearningCurveCallback("M_S", eval_freq=10, log_path="curve.txt")
+    with pytest.raises(ValueError, match="eval_config_or_env: unknown scenario 'bogus'"):
+        LearningCurveCallback("bogus", eval_freq=10)
+    with pytest.raises(ValueError, match="eval_config_or_env: config must be a UAVConfig"):
+        LearningCurveCallback(3, eval_freq=10)

@@ -19,6 +19,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from envs import EvaluationResult, UAVConfig, evaluate
+from envs.config import as_config
 from sb3_d3ql.common.callbacks import step_slots
 from sb3_d3ql.common.files import atomic_write_bytes
 from sb3_d3ql.transfer.metrics import LearningCurve
@@ -81,6 +82,11 @@ class LearningCurveCallback(BaseCallback):
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
         if log_path is not None and pathlib.Path(log_path).suffix != ".csv":
             raise ValueError(f"log_path must end in '.csv', got {str(log_path)!r}")
+        if not isinstance(eval_config_or_env, gym.Env):
+            try:  # a bad scenario fails here, not at the first evaluation
+                as_config(eval_config_or_env)
+            except ValueError as error:
+                raise ValueError(f"eval_config_or_env: {error}") from None
         self.eval_config_or_env = eval_config_or_env
         self.eval_freq = int(eval_freq)
         self.n_slots = int(n_slots)
