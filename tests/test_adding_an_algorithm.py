@@ -68,6 +68,22 @@ def test_a_toy_algorithm_runs_in_the_grid_under_its_zoo_name(toy):
     assert any(part.startswith("zoo") for part in spec.key.split("|"))  # keyed by its entry
 
 
+def test_the_documented_reproduce_command_schedules_the_new_algorithm(toy):
+    from sb3_d3ql.experiments.presets import get_preset
+    from sb3_d3ql.experiments.reproduce import build_grid
+
+    quick = get_preset("quick")
+    grid = build_grid("convergence", quick, ["toy"])
+    assert [s.algorithm for s in grid] == ["toy"] * len(quick.seeds)
+    assert {s.budget for s in grid} == {quick.train_steps}
+    sweep = build_grid("t_b", quick, ["toy", "lowest"])
+    assert {s.algorithm for s in sweep} == {"toy", "lowest"}
+    assert len([s for s in sweep if s.algorithm == "toy"]) == len(quick.sweeps["t_b"]) * len(
+        quick.sweep_seed_list
+    )
+    assert "toy" not in {s.algorithm for s in build_grid("convergence", quick)}  # only if named
+
+
 def test_without_its_line_the_algorithm_is_unknown(toy, monkeypatch):
     monkeypatch.delitem(zoo.ZOO_ALGOS, "toy")
     with pytest.raises(ValueError, match="unknown algorithm 'toy'"):

@@ -50,6 +50,7 @@ from sb3_d3ql.experiments.runners import (
     RunSpec,
     algorithm_names,
     get_algorithm,
+    zoo_learners,
 )
 from sb3_d3ql.experiments.tables import (
     curve_paired_table,
@@ -106,6 +107,8 @@ def build_grid(
 
     :param algorithms: restrict to these algorithm names (default: the experiment's own);
         ``ValueError`` naming the accepted ones for a name :func:`get_algorithm` does not know.
+        A zoo learner named here (:func:`~sb3_d3ql.experiments.runners.zoo_learners`, e.g. a
+        newly added algorithm) runs as a learner of ``convergence`` and of the sweeps.
     """
     if experiment not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {experiment!r}; accepted: {[*EXPERIMENTS, 'all']}")
@@ -117,6 +120,8 @@ def build_grid(
     def keep(names: Sequence[str]) -> list[str]:
         return [n for n in names if algorithms is None or n in algorithms]
 
+    added = [n for n in algorithms or () if n in zoo_learners()]
+
     first = preset.seeds[0]
     specs: list[RunSpec] = []
     if experiment == "convergence":
@@ -124,7 +129,7 @@ def build_grid(
             specs.append(RunSpec(experiment, name, first, eval_slots=preset.eval_slots))
         for name in preset.convergence_controls:
             get_algorithm(name)
-        for name in keep(list(dict.fromkeys([*LEARNERS, *preset.convergence_controls]))):
+        for name in keep(list(dict.fromkeys([*LEARNERS, *preset.convergence_controls, *added]))):
             specs += [_convergence_run(preset, name, seed) for seed in preset.seeds]
     elif experiment == "ablation":
         for name in keep(OPTIMA):
@@ -150,7 +155,7 @@ def build_grid(
             for name in keep([*FIXED_SPEEDS, *OPTIMA]):
                 specs.append(RunSpec(experiment, name, first, sweep=experiment,
                                      value=float(value), eval_slots=preset.eval_slots))  # fmt: skip
-            for name in keep(SWEEP_LEARNERS):
+            for name in keep([*SWEEP_LEARNERS, *added]):
                 tl = name == "d3ql_tl"
                 budgets = {
                     "budget": preset.sweep_tl_steps if tl else preset.sweep_steps,
