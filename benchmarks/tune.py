@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import math
 import multiprocessing
 import statistics
@@ -54,6 +55,7 @@ from optuna.distributions import (
 
 import envs
 from sb3_d3ql import zoo
+from sb3_d3ql.common.files import atomic_write_bytes
 from sb3_d3ql.experiments import runners
 from sb3_d3ql.experiments.options import add_n_jobs
 from sb3_d3ql.experiments.presets import PAPER_BUDGET, setting_config
@@ -215,16 +217,16 @@ def export_csv(study: optuna.Study, path: Path) -> None:
     trials = study.get_trials(deepcopy=False)
     params = sorted({k for t in trials for k in t.params})
     attrs = sorted({k for t in trials for k in t.user_attrs})
-    tmp = path.with_suffix(".csv.tmp")
-    with open(tmp, "w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(["trial", "state", "value", *params, *attrs])
-        for t in trials:
-            row = [t.number, t.state.name, "" if t.value is None else t.value]
-            row += [t.params.get(k, "") for k in params]
-            row += [t.user_attrs.get(k, "") for k in attrs]
-            writer.writerow(row)
-    tmp.replace(path)
+    text = io.StringIO(newline="")
+    writer = csv.writer(text)
+    writer.writerow(["trial", "state", "value", *params, *attrs])
+    for t in trials:
+        row = [t.number, t.state.name, "" if t.value is None else t.value]
+        row += [t.params.get(k, "") for k in params]
+        row += [t.user_attrs.get(k, "") for k in attrs]
+        writer.writerow(row)
+    # A temporary file of its own per call: workers of one study export at the same time.
+    atomic_write_bytes(path, text.getvalue().encode())
 
 
 def read_param(name: str, distribution: BaseDistribution, text: str) -> Any:

@@ -90,3 +90,50 @@ def test_without_overwrite_the_first_write_wins(tmp_path):
     assert not atomic_write_text(path, "second", overwrite=False)
     assert path.read_text() == "first"
     assert _names(tmp_path) == ["record.json"]
+
+
+@pytest.mark.parametrize("algorithm", ["d3ql", "qlearning"])
+def test_a_save_that_fails_midway_leaves_the_earlier_save_whole(tmp_path, monkeypatch, algorithm):
+    from stable_baselines3.common.base_class import BaseAlgorithm
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+    from sb3_d3ql import D3QL, QLearning
+
+    if algorithm == "d3ql":
+        model = D3QL("MlpPolicy", "CartPole-v1", learning_starts=0, buffer_size=500).learn(20)
+    else:
+        model = QLearning("TabularPolicy", "FrozenLake-v1").learn(20)
+    model.save(tmp_path / "m")  # .zip added, as SB3 does
+    before = (tmp_path / "m.zip").read_bytes()
+    saves = [("save", BaseAlgorithm, "m", "m.zip")]
+    if algorithm == "d3ql":
+        model.save_replay_buffer(tmp_path / "rb")
+        saves.append(("save_replay_buffer", OffPolicyAlgorithm, "rb", "rb.pkl"))
+    kept = {name: (tmp_path / name).read_bytes() for *_, name in saves}
+    assert kept["m.zip"] == before
+
+    def crash(self, path, *args, **kwargs):
+        path.write(b"half a file")  # what SB3 had written when the disk filled up
+        raise OSError("No space left on device")
+
+    for method, owner, given, name in saves:
+        monkeypatch.setattr(owner, method, crash)
+        with pytest.raises(OSError, match="No space left"):
+            getattr(model, method)(tmp_path / given)
+        assert (tmp_path / name).read_bytes() == kept[name]
+        assert sorted(p.name for p in tmp_path.iterdir()) == sorted(kept)  # no temporary left
+
+
+@pytest.mark.parametrize("cut", [0.1, 0.5, 0.9])
+def test_loading_a_truncated_model_names_the_file(tmp_path, cut):
+    from sb3_d3ql import D3QL, QLearning
+
+    D3QL("MlpPolicy", "CartPole-v1", learning_starts=0).save(tmp_path / "d")
+    QLearning("TabularPolicy", "FrozenLake-v1").save(tmp_path / "q")
+    for cls, name in ((D3QL, "d.zip"), (QLearning, "q.zip")):
+        whole = (tmp_path / name).read_bytes()
+        (tmp_path / name).write_bytes(whole[: int(len(whole) * cut)])
+        with pytest.raises(
+            ValueError, match=rf"{cls.__name__}.load: .*{name} is not a readable SB3 model file"
+        ):
+            cls.load(tmp_path / name)

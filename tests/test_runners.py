@@ -150,3 +150,20 @@ def test_a_policy_transfer_keeps_the_transferred_rate_for_the_rates_horizon():
     entry = zoo.entry("d3ql", runners.ZOO_ENV_ID)
     (item,) = [c for c in keep_transferred_rate(zoo.entry_callbacks(entry)) if rate in str(c)]
     assert item[rate]["initial"] is None and item[rate]["prior_slots"] > 0
+
+
+def test_a_model_saved_without_its_replay_buffer_is_trained_again(tmp_path):
+    # rl-zoo3 saves the model, then the buffer: a crash between the two leaves no buffer, which
+    # a D3QL-TL run of this source would need.
+    spec = RunSpec("convergence", "d3ql", 0, budget=400, eval_slots=100, hyperparameters=TINY_HP)
+    run = runners._training(spec, "d3ql", RunContext(tmp_path))
+    execute(spec, RunContext(tmp_path))
+    assert run.replay_buffer_path.is_file()
+    run.replay_buffer_path.unlink()
+    (run.run_folder / "stale.txt").write_text("left by the crashed training")
+    execute(spec, RunContext(tmp_path))
+    assert run.replay_buffer_path.is_file() and run.model_path.is_file()
+    assert not (run.run_folder / "stale.txt").exists()  # started afresh
+    stamp = run.model_path.stat().st_mtime_ns
+    execute(spec, RunContext(tmp_path))  # complete: reused, not trained again
+    assert run.model_path.stat().st_mtime_ns == stamp

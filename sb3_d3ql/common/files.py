@@ -7,9 +7,12 @@ grid never sees half a file.
 
 from __future__ import annotations
 
+import io
 import os
 import pathlib
 import tempfile
+from collections.abc import Callable
+from typing import Any
 
 
 def _default_file_mode() -> int:
@@ -85,6 +88,25 @@ def atomic_write_text(
     :return: whether ``text`` was written (see ``overwrite`` in :func:`atomic_write_bytes`).
     """
     return atomic_write_bytes(path, text.encode(encoding), overwrite=overwrite)
+
+
+def save_atomically(path: Any, suffix: str, write: Callable[[Any], None]) -> None:
+    """Run ``write(target)`` for an SB3 ``save``-like call, atomically for a file path.
+
+    ``path`` a ``str`` or path: ``write`` fills an in-memory buffer, written with
+    :func:`atomic_write_bytes` to ``path`` (``suffix``, e.g. ``".zip"``, added when it has
+    none, as SB3 adds it), so a crash or a failing call never leaves a half-written file over
+    an earlier save. Any other ``path`` (an open file) is passed to ``write`` as it is.
+    """
+    if not isinstance(path, (str, os.PathLike)):
+        write(path)
+        return
+    target = pathlib.Path(path)
+    if target.suffix == "":
+        target = target.with_suffix(suffix)
+    buffer = io.BytesIO()
+    write(buffer)
+    atomic_write_bytes(target, buffer.getvalue())
 
 
 def _fsync_directory(directory: pathlib.Path) -> None:

@@ -29,7 +29,8 @@ def check_saved_by(
     Every file of ``algorithm`` records the parameter ``marker`` in its ``data``, or has a
     policy class from the module ``policy_module``; any other file is named by its policy class
     and the algorithm whose ``policy_aliases`` hold it (or which its policy's package defines).
-    A file that cannot be read is left to SB3's ``load`` and its errors.
+    A file that is there but is no SB3 archive (truncated, corrupted) is a ``ValueError`` too;
+    one that cannot be opened is left to SB3's ``load`` and its errors.
     """
     try:
         if isinstance(path, (str, pathlib.Path)):
@@ -37,7 +38,13 @@ def check_saved_by(
                 data = _zip_data(file)
         else:  # (ZipFile finds its entries wherever the file's position is)
             data = _zip_data(path)
-    except Exception:  # an unreadable file: SB3's load says why
+    except (zipfile.BadZipFile, KeyError, EOFError, ValueError) as error:
+        # A file that is there but is no SB3 archive: truncated, or not a model at all.
+        raise ValueError(
+            f"{algorithm.__name__}.load: {getattr(path, 'name', path)} is not a readable SB3 "
+            f"model file (truncated or corrupted? {type(error).__name__}: {error})"
+        ) from None
+    except Exception:  # no such file, no permission: SB3's load says why
         return
     if marker is not None and marker in data:
         return

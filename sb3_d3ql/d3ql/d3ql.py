@@ -30,6 +30,7 @@ from torch.nn import functional as F
 from sb3_d3ql.common.buffers import SemiMDPReplayBuffer
 from sb3_d3ql.common.checks import check_number, check_train_freq, is_number
 from sb3_d3ql.common.exploration import WeightedDiscrete
+from sb3_d3ql.common.files import save_atomically
 from sb3_d3ql.common.imports import import_object
 from sb3_d3ql.common.prioritized import PrioritizedReplayBuffer
 from sb3_d3ql.common.saved_files import check_saved_by
@@ -594,6 +595,24 @@ class D3QL(DQN):
             "_warned",
             "progress_source",
         ]
+
+    def save(
+        self,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        exclude: Any = None,
+        include: Any = None,
+    ) -> None:
+        """SB3's ``save``, but a file path is written atomically
+        (:func:`~sb3_d3ql.common.files.save_atomically`): a crash or a failing call never
+        leaves a half-written file over an earlier save. A path without suffix gets ``.zip``."""
+        save_atomically(
+            path, ".zip", lambda target: super(D3QL, self).save(target, exclude, include)
+        )
+
+    def save_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
+        """SB3's ``save_replay_buffer``, written atomically as :meth:`save` (``.pkl`` added to
+        a path without suffix)."""
+        save_atomically(path, ".pkl", lambda target: super(D3QL, self).save_replay_buffer(target))
 
     @classmethod
     def load(  # type: ignore[override]

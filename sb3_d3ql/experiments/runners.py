@@ -312,13 +312,16 @@ def train(training: Training) -> tuple[Path, float]:
     """Train ``training`` unless its model exists; return the model's path and the wall time
     (seconds) of the training that saved it (``nan`` if not recorded).
 
-    A folder left by an interrupted training is started afresh; a training whose
+    A folder left by an interrupted training (no model, or no replay buffer where one is
+    saved) is started afresh; a training whose
     ``n_timesteps`` ended before its slot budget leaves no model (the error is raised).
     """
     from sb3_d3ql.zoo.train import BudgetNotMetError, train_model
 
     seconds_path = training.run_folder / "train_seconds.txt"
-    if not training.model_path.is_file():
+    # rl-zoo3 saves the model, then the replay buffer: a crash between them leaves no buffer.
+    missing_buffer = training.save_replay_buffer and not training.replay_buffer_path.is_file()
+    if not training.model_path.is_file() or missing_buffer:
         if training.run_folder.exists():
             shutil.rmtree(training.run_folder)
         started = time.perf_counter()

@@ -32,7 +32,7 @@ from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.dqn import DQN
 
 from sb3_d3ql.common.checks import check_number
-from sb3_d3ql.common.files import atomic_write_bytes
+from sb3_d3ql.common.files import save_atomically
 from sb3_d3ql.common.saved_files import check_saved_by
 
 SelfQLearning = TypeVar("SelfQLearning", bound="QLearning")
@@ -400,12 +400,6 @@ class QLearning(BaseAlgorithm):
         """SB3's ``save``, but a file path is written atomically
         (:func:`~sb3_d3ql.common.files.atomic_write_bytes`), so an existing save is never left
         half-written. A path without suffix gets ``.zip``."""
-        if not isinstance(path, (str, os.PathLike)):
-            super().save(path, exclude, include)
-            return
-        target = pathlib.Path(path)
-        if target.suffix == "":
-            target = target.with_suffix(".zip")
-        archive = io.BytesIO()
-        super().save(archive, exclude, include)
-        atomic_write_bytes(target, archive.getvalue())
+        save_atomically(
+            path, ".zip", lambda target: super(QLearning, self).save(target, exclude, include)
+        )
