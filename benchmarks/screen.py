@@ -25,6 +25,7 @@ import argparse
 import concurrent.futures
 import contextlib
 import csv
+import io
 import multiprocessing
 import os
 import statistics
@@ -33,6 +34,7 @@ from typing import Any
 
 from envs import ENV_IDS, UAVConfig, solve
 from sb3_d3ql import zoo
+from sb3_d3ql.common.files import atomic_write_text
 from sb3_d3ql.experiments.options import add_n_jobs
 from sb3_d3ql.experiments.presets import setting_config
 
@@ -198,8 +200,10 @@ def make_run(out: Path, option: str, name: str, seed: int, overrides: dict[str, 
 
 
 def execute(run: dict[str, Any], config: UAVConfig, eval_slots: int) -> dict[str, Any]:
-    """Train ``run`` (a child process, one torch thread; an interrupted run's folder is started
-    afresh) and score its final model."""
+    """Train ``run`` (a child process, one torch thread) and score its final model. A scored run
+    keeps its scores in ``result.json`` beside its model and is not trained again; a folder
+    without one (an interrupted run) is started afresh."""
+    import json
     import shutil
 
     import torch
@@ -210,6 +214,9 @@ def execute(run: dict[str, Any], config: UAVConfig, eval_slots: int) -> dict[str
 
     torch.set_num_threads(1)
     run_folder = Path(run["folder"]) / run["algo"] / f"{run['env_id']}_1"
+    scored = run_folder / "result.json"
+    if scored.is_file():
+        return json.loads(scored.read_text())
     shutil.rmtree(run_folder, ignore_errors=True)
     with open(os.devnull, "w") as quiet, contextlib.redirect_stdout(quiet):
         model = D3QL.load(train_model(**run), device="cpu")
@@ -220,8 +227,7 @@ def execute(run: dict[str, Any], config: UAVConfig, eval_slots: int) -> dict[str
     buffer_file = run_folder / "replay_buffer.pkl"
     buffer = load_from_pkl(buffer_file)
     slots = int(buffer.slots[: buffer.buffer_size if buffer.full else buffer.pos].sum())
-    buffer_file.unlink()
-    return {
+    scores = {
         "average_reward": result.average_reward,
         "training_slots": slots,
         "decisions": int(model.num_timesteps),
@@ -229,6 +235,9 @@ def execute(run: dict[str, Any], config: UAVConfig, eval_slots: int) -> dict[str
         "voluntary_returns": result.voluntary_returns,
         "forced_returns": result.forced_returns,
     }
+    atomic_write_text(scored, json.dumps(scores))
+    buffer_file.unlink()  # only its slots were needed
+    return scores
 
 
 def read_rows(path: Path) -> list[dict[str, str]]:
@@ -239,13 +248,14 @@ def read_rows(path: Path) -> list[dict[str, str]]:
 
 
 def append_row(path: Path, row: dict[str, Any]) -> None:
-    new = not path.is_file()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=FIELDS)
-        if new:
-            writer.writeheader()
-        writer.writerow(row)
+    """Add ``row`` to the CSV ``path``, rewriting the file atomically (never a torn line)."""
+    text = io.StringIO(newline="")
+    if path.is_file():
+        text.write(path.read_bytes().decode())
+    else:
+        csv.DictWriter(text, fieldnames=FIELDS).writeheader()
+    csv.DictWriter(text, fieldnames=FIELDS).writerow(row)
+    atomic_write_text(path, text.getvalue())
 
 
 def summary(rows: list[dict[str, str]], options: list[str], settings: list[str], seeds) -> str:

@@ -30,3 +30,36 @@ def test_optimality_rows_merge_by_setting_algorithm_and_seed(tmp_path):
     assert rows[("M_T2", "1")]["ratio"] == "0.9" and rows[("M_T2", "1")]["slots"] == "5"
     assert rows[("M_T1", "0")]["ratio"] == "0.7"
     assert not list(tmp_path.glob("*.tmp*"))
+
+
+def test_screen_rows_are_added_whole_keeping_the_earlier_ones_byte_for_byte(tmp_path):
+    screen = _benchmark("screen")
+    path = tmp_path / "robust.csv"
+    first = {name: f"a{i}" for i, name in enumerate(screen.FIELDS)}
+    screen.append_row(path, first)
+    before = path.read_bytes()
+    screen.append_row(path, {**first, "seed": "7"})
+    assert path.read_bytes().startswith(before)  # \r\n line ends kept as the csv module wrote
+    rows = screen.read_rows(path)
+    assert [r["seed"] for r in rows] == [first["seed"], "7"]
+    assert not [p for p in tmp_path.iterdir() if p != path]  # no temporary left
+
+
+def test_a_scored_screen_run_is_read_back_not_trained_again(tmp_path, monkeypatch):
+    import json
+
+    import sb3_d3ql.zoo.train
+
+    screen = _benchmark("screen")
+    folder = tmp_path / "run" / "d3ql" / "UAVDataCollection-v0_1"
+    folder.mkdir(parents=True)
+    scores = {"average_reward": 0.5, "training_slots": 150000, "decisions": 9000}
+    (folder / "result.json").write_text(json.dumps(scores))
+
+    def train_model(**kwargs):
+        raise AssertionError("a scored run must not be trained again")
+
+    monkeypatch.setattr(sb3_d3ql.zoo.train, "train_model", train_model)
+    run = {"folder": str(tmp_path / "run"), "algo": "d3ql", "env_id": "UAVDataCollection-v0"}
+    assert screen.execute(run, None, 100) == scores
+    assert (folder / "result.json").is_file()
