@@ -258,6 +258,7 @@ def test_the_fixed_speed_gains_are_what_the_benchmark_computes(monkeypatch):
         ("## Fig. 7: battery replacement time", [FULL / "t_b.md"]),
         ("## Fig. 8: return speed", [FULL / "v_r.md"]),
         ("## Fig. 9: packet probability", [FULL / "p3.md"]),
+        ("## Fig. 10: energy capacity", [FULL / "E.md"]),
     ],
 )
 def test_every_four_digit_figure_of_a_full_sweep_section_is_printed(heading, sources):
@@ -313,6 +314,7 @@ def test_the_throughput_table_in_the_docs_is_its_committed_output():
         ("## Fig. 7: battery replacement time", [FULL / "t_b.md"]),
         ("## Fig. 8: return speed", [FULL / "v_r.md"]),
         ("## Fig. 9: packet probability", [FULL / "p3.md"]),
+        ("## Fig. 10: energy capacity", [FULL / "E.md"]),
         ("## Fig. 11: transfer learning", [RESULTS / "transfer1.md", RESULTS / "transfer2.md"]),
     ],
 )
