@@ -1,5 +1,6 @@
 """Which algorithm saved an SB3 ``.zip``: a clear error before SB3's ``load`` builds the wrong
-model from another algorithm's file."""
+model from another algorithm's file; and :class:`SavedFilesMixin`, the ``save``/``load`` pair
+that writes a model atomically and reads only its own algorithm's files."""
 
 from __future__ import annotations
 
@@ -10,11 +11,80 @@ import io
 import json
 import pathlib
 import zipfile
-from typing import Any
+from typing import Any, ClassVar, TypeVar
 
 import cloudpickle
+import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.save_util import open_path
+from stable_baselines3.common.type_aliases import GymEnv
+
+from sb3_d3ql.common.files import save_atomically
+
+SelfSaved = TypeVar("SelfSaved", bound=BaseAlgorithm)
+
+
+class SavedFilesMixin:
+    """SB3's ``save`` and ``load`` for an algorithm (list the mixin before the SB3 base class):
+    ``save`` writes a file path atomically (:func:`~sb3_d3ql.common.files.save_atomically`),
+    so a crash or a failing call never leaves a half-written file over an earlier save, and
+    ``load`` refuses, with a ``ValueError`` from :func:`check_saved_by`, a file that another
+    algorithm saved.
+
+    A subclass sets :attr:`saved_by_marker` or :attr:`saved_by_policy_module` (or both): what
+    :func:`check_saved_by` recognises its files by.
+    """
+
+    #: A parameter every file of the algorithm records in its ``data``.
+    saved_by_marker: ClassVar[str | None] = None
+    #: The module of the policy class every file of the algorithm has.
+    saved_by_policy_module: ClassVar[str | None] = None
+
+    def save(
+        self,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        exclude: Any = None,
+        include: Any = None,
+    ) -> None:
+        """SB3's ``save`` (same parameters), written atomically to a file path (``.zip`` added
+        to a path without suffix, as SB3 adds it)."""
+        save_atomically(
+            path,
+            ".zip",
+            lambda target: super(SavedFilesMixin, self).save(  # type: ignore[misc]
+                target, exclude, include
+            ),
+        )
+
+    @classmethod
+    def load(
+        cls: type[SelfSaved],
+        path: str | pathlib.Path | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfSaved:
+        """SB3's ``load`` (same parameters) for a file this algorithm (or a subclass) saved;
+        another algorithm's file is a ``ValueError`` that names what it holds and the class to
+        load it with."""
+        check_saved_by(
+            path,
+            cls,
+            marker=cls.saved_by_marker,  # type: ignore[attr-defined]
+            policy_module=cls.saved_by_policy_module,  # type: ignore[attr-defined]
+        )
+        return super().load(  # type: ignore[misc]
+            path,
+            env=env,
+            device=device,
+            custom_objects=custom_objects,
+            print_system_info=print_system_info,
+            force_reset=force_reset,
+            **kwargs,
+        )
 
 
 def check_saved_by(

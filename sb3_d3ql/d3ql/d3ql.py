@@ -33,13 +33,13 @@ from sb3_d3ql.common.exploration import WeightedDiscrete
 from sb3_d3ql.common.files import save_atomically
 from sb3_d3ql.common.imports import import_object
 from sb3_d3ql.common.prioritized import PrioritizedReplayBuffer
-from sb3_d3ql.common.saved_files import check_saved_by
+from sb3_d3ql.common.saved_files import SavedFilesMixin
 from sb3_d3ql.d3ql.policies import CnnPolicy, MlpPolicy, MultiInputPolicy
 
 SelfD3QL = TypeVar("SelfD3QL", bound="D3QL")
 
 
-class D3QL(DQN):
+class D3QL(SavedFilesMixin, DQN):
     """Deep Dueling Double Q-Learning (D3QL).
 
     SB3's :class:`~stable_baselines3.DQN` with
@@ -138,6 +138,7 @@ class D3QL(DQN):
         "CnnPolicy": CnnPolicy,
         "MultiInputPolicy": MultiInputPolicy,
     }
+    saved_by_marker = "double_q"
 
     def __init__(
         self,
@@ -596,49 +597,10 @@ class D3QL(DQN):
             "progress_source",
         ]
 
-    def save(
-        self,
-        path: str | pathlib.Path | io.BufferedIOBase,
-        exclude: Any = None,
-        include: Any = None,
-    ) -> None:
-        """SB3's ``save``, but a file path is written atomically
-        (:func:`~sb3_d3ql.common.files.save_atomically`): a crash or a failing call never
-        leaves a half-written file over an earlier save. A path without suffix gets ``.zip``."""
-        save_atomically(
-            path, ".zip", lambda target: super(D3QL, self).save(target, exclude, include)
-        )
-
     def save_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
         """SB3's ``save_replay_buffer``, written atomically as :meth:`save` (``.pkl`` added to
         a path without suffix)."""
         save_atomically(path, ".pkl", lambda target: super(D3QL, self).save_replay_buffer(target))
-
-    @classmethod
-    def load(  # type: ignore[override]
-        cls: type[SelfD3QL],
-        path: str | pathlib.Path | io.BufferedIOBase,
-        env: GymEnv | None = None,
-        device: th.device | str = "auto",
-        custom_objects: dict[str, Any] | None = None,
-        print_system_info: bool = False,
-        force_reset: bool = True,
-        **kwargs: Any,
-    ) -> SelfD3QL:
-        """SB3's ``load`` (same parameters) for a file saved by D3QL (this class or a
-        subclass). A file of another algorithm, such as SB3's DQN (no dueling network) or
-        sb3-contrib's QR-DQN, is refused with a ``ValueError`` that names what it holds and
-        the class to load it with."""
-        check_saved_by(path, D3QL, marker="double_q")
-        return super().load(
-            path,
-            env=env,
-            device=device,
-            custom_objects=custom_objects,
-            print_system_info=print_system_info,
-            force_reset=force_reset,
-            **kwargs,
-        )
 
     def learn(
         self: SelfD3QL,

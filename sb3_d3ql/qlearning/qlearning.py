@@ -16,9 +16,6 @@ the greedy action there is action 0 (ties go to the lowest index, as ``numpy.arg
 
 from __future__ import annotations
 
-import io
-import os
-import pathlib
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -32,8 +29,7 @@ from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.dqn import DQN
 
 from sb3_d3ql.common.checks import check_number
-from sb3_d3ql.common.files import save_atomically
-from sb3_d3ql.common.saved_files import check_saved_by
+from sb3_d3ql.common.saved_files import SavedFilesMixin
 
 SelfQLearning = TypeVar("SelfQLearning", bound="QLearning")
 
@@ -185,7 +181,7 @@ class TabularQPolicy(BasePolicy):
         self._q[: len(keys)] = q_values
 
 
-class QLearning(BaseAlgorithm):
+class QLearning(SavedFilesMixin, BaseAlgorithm):
     """Tabular Q-learning, the paper's Algorithm 1, with SB3's ``learn``/``predict``/``save``.
 
     :param policy: ``"TabularPolicy"`` (or the class :class:`TabularQPolicy`).
@@ -206,6 +202,7 @@ class QLearning(BaseAlgorithm):
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"TabularPolicy": TabularQPolicy}
+    saved_by_policy_module = TabularQPolicy.__module__
     policy: TabularQPolicy
     exploration_schedule: Schedule
 
@@ -365,41 +362,3 @@ class QLearning(BaseAlgorithm):
         self.logger.record("train/n_states", self.policy.n_entries)
         if td_errors:
             self.logger.record("train/td_error_abs", float(np.mean(np.abs(td_errors))))
-
-    @classmethod
-    def load(  # type: ignore[override]
-        cls: type[SelfQLearning],
-        path: str | pathlib.Path | io.BufferedIOBase,
-        env: GymEnv | None = None,
-        device: th.device | str = "auto",
-        custom_objects: dict[str, Any] | None = None,
-        print_system_info: bool = False,
-        force_reset: bool = True,
-        **kwargs: Any,
-    ) -> SelfQLearning:
-        """SB3's ``load`` (same parameters) for a file saved by QLearning. A file of another
-        algorithm (D3QL, DQN, ...) is refused with a ``ValueError`` that names what it holds
-        and the class to load it with."""
-        check_saved_by(path, QLearning, policy_module=TabularQPolicy.__module__)
-        return super().load(
-            path,
-            env=env,
-            device=device,
-            custom_objects=custom_objects,
-            print_system_info=print_system_info,
-            force_reset=force_reset,
-            **kwargs,
-        )
-
-    def save(
-        self,
-        path: str | os.PathLike | Any,
-        exclude: Any = None,
-        include: Any = None,
-    ) -> None:
-        """SB3's ``save``, but a file path is written atomically
-        (:func:`~sb3_d3ql.common.files.atomic_write_bytes`), so an existing save is never left
-        half-written. A path without suffix gets ``.zip``."""
-        save_atomically(
-            path, ".zip", lambda target: super(QLearning, self).save(target, exclude, include)
-        )
