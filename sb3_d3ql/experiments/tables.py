@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -138,6 +138,22 @@ def ratio_table(runs: pd.DataFrame, learners: Sequence[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _setting_groups(
+    runs: pd.DataFrame, learners: Sequence[str]
+) -> Iterator[tuple[str, str, pd.DataFrame, float]]:
+    """``(setting, learner, its rows, the setting's exact gain)`` for every setting with an
+    ``optimum`` row, in sweep order (by ``value``), and every learner of ``learners`` that
+    ``runs`` holds, in that order (its rows may be empty at a setting)."""
+    optimum = runs[runs["algorithm"] == "optimum"].groupby("setting")["exact_gain"].first()
+    present = [a for a in learners if a in set(runs["algorithm"])]
+    order = runs.drop_duplicates("setting").sort_values("value", kind="stable")["setting"]
+    for setting in order:
+        if setting in optimum.index:
+            for algorithm in present:
+                rows = runs[(runs["setting"] == setting) & (runs["algorithm"] == algorithm)]
+                yield setting, algorithm, rows, float(optimum[setting])
+
+
 def setting_table(runs: pd.DataFrame, learners: Sequence[str]) -> str:
     """Markdown: one row per setting and learner with its ratio to the exact optimum over the
     seeds (median, min, how many seeds reach :data:`FAIL_RATIO`), and the median training slots
@@ -145,24 +161,17 @@ def setting_table(runs: pd.DataFrame, learners: Sequence[str]) -> str:
 
     :param runs: :func:`runs_table` rows of one experiment, the ``optimum`` rows included.
     """
-    optimum = runs[runs["algorithm"] == "optimum"].groupby("setting")["exact_gain"].first()
-    present = [a for a in learners if a in set(runs["algorithm"])]
-    if optimum.empty or not present:
+    groups = list(_setting_groups(runs, learners))
+    if not groups:
         return ""
     lines = [
         f"| setting | learner | seeds | median ratio | min ratio | seeds >= {FAIL_RATIO:g} | "
         "training slots (median) | training seconds (median) |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    order = runs.drop_duplicates("setting").sort_values("value", kind="stable")["setting"]
-    for setting in order:
-        if setting not in optimum.index:
-            continue
-        for algorithm in present:
-            g = runs[(runs["setting"] == setting) & (runs["algorithm"] == algorithm)]
-            if g.empty:
-                continue
-            ratios = g["average_reward"].astype(float) / float(optimum[setting])
+    for setting, algorithm, g, gain in groups:
+        if not g.empty:
+            ratios = g["average_reward"].astype(float) / gain
             seconds = pd.to_numeric(g["train_seconds"], errors="coerce").dropna()
             slots = pd.to_numeric(g["training_slots"], errors="coerce").dropna()
             lines.append(
@@ -183,30 +192,24 @@ def run_table(runs: pd.DataFrame, learners: Sequence[str]) -> str:
 
     :param runs: :func:`runs_table` rows of one experiment, the ``optimum`` rows included.
     """
-    optimum = runs[runs["algorithm"] == "optimum"].groupby("setting")["exact_gain"].first()
-    present = [a for a in learners if a in set(runs["algorithm"])]
-    if optimum.empty or not present:
+    groups = list(_setting_groups(runs, learners))
+    if not groups:
         return ""
     lines = [
         "| setting | learner | seed | ratio | avg reward/slot | throughput (pkt/slot) | "
         "energy (units/slot) | returns (vol./forced) | energy at return |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    order = runs.drop_duplicates("setting").sort_values("value", kind="stable")["setting"]
-    for setting in order:
-        if setting not in optimum.index:
-            continue
-        for algorithm in present:
-            g = runs[(runs["setting"] == setting) & (runs["algorithm"] == algorithm)]
-            for row in g.sort_values("seed", kind="stable").itertuples(index=False):
-                reward = float(row.average_reward)
-                lines.append(
-                    f"| {setting} | {plots.label(algorithm)} | {int(row.seed)} | "
-                    f"{reward / float(optimum[setting]):.3f} | {reward:.4f} | "
-                    f"{float(row.throughput):.4f} | {float(row.energy_per_slot):.4f} | "
-                    f"{int(row.voluntary_returns)}/{int(row.forced_returns)} | "
-                    f"{float(row.mean_energy_at_return):.1f} |"
-                )
+    for setting, algorithm, g, gain in groups:
+        for row in g.sort_values("seed", kind="stable").itertuples(index=False):
+            reward = float(row.average_reward)
+            lines.append(
+                f"| {setting} | {plots.label(algorithm)} | {int(row.seed)} | "
+                f"{reward / gain:.3f} | {reward:.4f} | "
+                f"{float(row.throughput):.4f} | {float(row.energy_per_slot):.4f} | "
+                f"{int(row.voluntary_returns)}/{int(row.forced_returns)} | "
+                f"{float(row.mean_energy_at_return):.1f} |"
+            )
     return "\n".join(lines) + "\n"
 
 
