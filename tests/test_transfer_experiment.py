@@ -96,6 +96,29 @@ def test_the_paired_matrix_gives_row_minus_column_seed_by_seed():
     assert cells["PT"][2].strip() == ""  # the diagonal
 
 
+def test_slots_to_threshold_are_paired_over_the_seeds_that_reach_it():
+    inf = math.inf
+    rows = [
+        {"scheme": scheme, "seed": seed, "slots_to_threshold": value}
+        for scheme, values in (("D3QL", (80000, inf, 90000)), ("PT", (20000, 30000, 40000)))
+        for seed, value in enumerate(values)
+    ]
+    lines = transfer.paired_matrix(pd.DataFrame(rows), "slots_to_threshold", 0).splitlines()
+    cells = {line.split("|")[1].strip(): line.split("|")[2:-1] for line in lines[2:]}
+    # Seeds 0 and 2 reach it in both: PT - D3QL = -60000 and -50000.
+    assert cells["PT"][0].strip().startswith("-55000 [")
+    assert cells["PT"][0].strip().endswith("] (n=2 of 3)")
+    table = transfer.markdown(
+        1,
+        pd.DataFrame(rows).assign(
+            initial=0.0, final=0.5, final_ratio=0.9, jump_start=0.0, asymptotic_gain=0.0
+        ),
+        0.6,
+        [],
+    )
+    assert "## slots to threshold: each scheme minus another, seed by seed" in table
+
+
 def test_bad_scenarios_are_refused():
     with pytest.raises(ValueError, match=r"scenario must be one of \[1, 2\]"):
         transfer.build_grid(3, QUICK)

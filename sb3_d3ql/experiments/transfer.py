@@ -162,18 +162,26 @@ def markdown(scenario: int, metrics: pd.DataFrame, optimum: float, notes: Sequen
             f"{_cell(g['final'])} | {_cell(g['final_ratio'])} | {_cell(g['asymptotic_gain'])} | "
             f"{_cell(g['slots_to_threshold'], 0)} |\n"
         )
-    for title, column in (("final / optimum", "final_ratio"), ("initial", "initial")):
-        matrix = paired_matrix(metrics, column)
+    for title, column, digits in (
+        ("final / optimum", "final_ratio", 3),
+        ("initial", "initial", 3),
+        ("slots to threshold", "slots_to_threshold", 0),
+    ):
+        matrix = paired_matrix(metrics, column, digits)
         if matrix:
             lines.append(f"\n## {title}: each scheme minus another, seed by seed\n\n{matrix}")
     return "".join(lines)
 
 
-def paired_matrix(metrics: pd.DataFrame, column: str) -> str:
+def paired_matrix(metrics: pd.DataFrame, column: str, digits: int = 3) -> str:
     """Markdown: ``column`` of the row's scheme minus the column's, paired by seed, as the mean
-    difference with its 95% t-interval (:func:`~sb3_d3ql.experiments.verdicts.interval`); a
-    claim "row better than column" holds when the interval is above 0 and does not reproduce
-    when it is below (:func:`~sb3_d3ql.experiments.verdicts.verdict`).
+    difference with its 95% t-interval (:func:`~sb3_d3ql.experiments.verdicts.interval`), to
+    ``digits`` decimals; a claim "row above column" holds when the interval is above 0 and does
+    not reproduce when it is below (:func:`~sb3_d3ql.experiments.verdicts.verdict`).
+
+    Only finite values are paired: a seed that never reaches the threshold
+    (``slots_to_threshold`` is ``inf``) is left out of that pair, and a cell paired over fewer
+    seeds than the pair shares says how many (``n=3 of 5``).
 
     :param metrics: :func:`scheme_metrics` rows.
     """
@@ -186,6 +194,10 @@ def paired_matrix(metrics: pd.DataFrame, column: str) -> str:
         name: dict(zip(g["seed"].astype(int), g[column].astype(float), strict=True))
         for name, g in metrics.groupby("scheme")
     }
+    finite = {
+        name: {seed: v for seed, v in by_seed.items() if math.isfinite(v)}
+        for name, by_seed in values.items()
+    }
     lines = [
         "| row minus column | " + " | ".join(present) + " |",
         "|---|" + "---|" * len(present),
@@ -194,10 +206,15 @@ def paired_matrix(metrics: pd.DataFrame, column: str) -> str:
         cells = []
         for other in present:
             shared = set(values[row]) & set(values[other])
-            if row == other or not shared:
+            paired = set(finite[row]) & set(finite[other])
+            if row == other or not paired:
                 cells.append("")
                 continue
-            cells.append(signed(interval(paired_differences(values[row], values[other]))))
+            found = interval(paired_differences(finite[row], finite[other]))
+            cell = signed(found, digits)
+            if len(paired) < len(shared):
+                cell += f" (n={len(paired)} of {len(shared)})"
+            cells.append(cell)
         lines.append(f"| {row} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
