@@ -225,15 +225,21 @@ def test_enjoy_without_a_trained_model_answers_in_one_line(tmp_path, capsys):
     assert "No model found for d3ql" in err and "Traceback" not in err
 
 
-def _study(tmp_path):
-    """A SQLite study ``s`` of two trials sampled by the zoo's D3QL sampler; their kwargs."""
+def _study(tmp_path, kind="sqlite"):
+    """A study ``s`` (SQLite, or a ``.log`` journal file for ``kind="journal"``) of two trials
+    sampled by the zoo's D3QL sampler: its ``--storage`` and their kwargs."""
     import optuna
+    from optuna.storages.journal import JournalFileBackend, JournalStorage
 
     from sb3_d3ql.zoo import tuning
 
-    url = f"sqlite:///{tmp_path}/study.db"
+    if kind == "journal":
+        url = str(tmp_path / "study.log")
+        storage = JournalStorage(JournalFileBackend(url))
+    else:
+        url = storage = f"sqlite:///{tmp_path}/study.db"
     sampler = optuna.samplers.RandomSampler(seed=0)
-    study = optuna.create_study(study_name="s", storage=url, sampler=sampler)
+    study = optuna.create_study(study_name="s", storage=storage, sampler=sampler)
     sampled = []
     for _ in range(2):
         trial = study.ask()
@@ -242,9 +248,9 @@ def _study(tmp_path):
     return url, sampled
 
 
-@pytest.mark.parametrize("trial_id", [0, 1])
-def test_trial_id_applies_that_trial_including_trial_0(tmp_path, trial_id):
-    url, sampled = _study(tmp_path)
+@pytest.mark.parametrize(("trial_id", "kind"), [(0, "sqlite"), (1, "sqlite"), (1, "journal")])
+def test_trial_id_applies_that_trial_including_trial_0(tmp_path, trial_id, kind):
+    url, sampled = _study(tmp_path, kind)
     argv = ["train", "--algo", "d3ql", "--env", ENV_ID, "-f", str(tmp_path), "-n", "30",
             "--storage", url, "--study-name", "s", "--trial-id", str(trial_id), "--no-progress",
             *TINY]  # fmt: skip
@@ -254,6 +260,27 @@ def test_trial_id_applies_that_trial_including_trial_0(tmp_path, trial_id):
     assert config["gamma"] == pytest.approx(sampled[trial_id]["gamma"])
     assert config["batch_size"] == sampled[trial_id]["batch_size"]
     assert config["learning_starts"] == 20  # -params still override the trial
+
+
+@pytest.mark.parametrize(
+    ("storage", "message"),
+    [
+        ("missing.log", "missing.log: no such journal file"),
+        ("sqlite:///{tmp}/missing.db", "no such database file"),
+        ("postgresql+psycopg2://user:secret@127.0.0.1:1/db", "user:***@127.0.0.1:1"),
+    ],
+)
+def test_a_trial_id_storage_that_is_not_there_is_one_line_and_not_created(
+    tmp_path, capsys, storage, message
+):
+    storage = storage.replace("{tmp}", str(tmp_path))
+    before = set(tmp_path.iterdir())
+    argv = ["train", "--algo", "d3ql", "--env", ENV_ID, "-f", str(tmp_path / "logs"), "-n", "30",
+            "--storage", storage, "--study-name", "s", "--trial-id", "0"]  # fmt: skip
+    assert cli_main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and "secret" not in err and len(err.splitlines()) == 1
+    assert set(tmp_path.iterdir()) == before  # no database, no log folder
 
 
 @pytest.mark.parametrize(

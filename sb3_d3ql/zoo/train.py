@@ -425,10 +425,27 @@ def check_trial_id(storage: str | None, study_name: str | None, trial_id: int) -
     if storage is None or study_name is None:
         raise ValueError("--trial-id needs --storage and --study-name (the study to read it from)")
     tuning.check_storage_url(storage)
+    where = tuning.describe(storage) if tuning.is_rdb_url(storage) else storage
+    database = tuning.sqlite_file(storage)
+    if storage.endswith(".log"):  # a journal file, as rl-zoo3's load_trial reads it
+        if not Path(storage).is_file():
+            raise ValueError(f"--storage {storage}: no such journal file")
+        from optuna.storages.journal import JournalFileBackend, JournalStorage
+
+        source: Any = JournalStorage(JournalFileBackend(storage))
+    elif database is not None and not database.is_file():  # load_study would create it
+        raise ValueError(f"--storage {where}: no such database file {database}")
+    else:
+        source = storage
     try:
-        study = optuna.load_study(study_name=study_name, storage=storage)
+        study = optuna.load_study(study_name=study_name, storage=source)
     except KeyError:
-        raise ValueError(f"--study-name {study_name!r} is not a study in {storage}") from None
+        raise ValueError(f"--study-name {study_name!r} is not a study in {where}") from None
+    except Exception as error:  # not a storage URL, a database that cannot be read
+        raise ValueError(
+            f"--storage {where} cannot be read: {type(error).__name__}: "
+            + (str(error).splitlines() or [""])[0]
+        ) from None
     numbers = [t.number for t in study.trials]
     if trial_id not in numbers:
         last = f"0..{max(numbers)}" if numbers else "none"

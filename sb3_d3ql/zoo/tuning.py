@@ -329,11 +329,10 @@ def check_storage_url(url: str) -> None:
     and the package to install); other storages pass."""
     if not is_rdb_url(url):
         return
-    scheme, _, rest = normalize_url(url).partition("://")
-    if scheme == "sqlite" and rest.startswith("/") and rest != "/:memory:":
-        folder = Path(rest[1:]).parent
-        if not folder.is_dir():
-            raise ValueError(f"--storage {url}: the folder {folder} does not exist")
+    scheme = normalize_url(url).partition("://")[0]
+    database = sqlite_file(url)
+    if database is not None and not database.parent.is_dir():
+        raise ValueError(f"--storage {url}: the folder {database.parent} does not exist")
     module = _DRIVERS.get(scheme)
     if module is not None and not _installed(module):
         package = {"psycopg": "psycopg[binary]", "psycopg2": "psycopg2-binary"}.get(module, module)
@@ -343,7 +342,18 @@ def check_storage_url(url: str) -> None:
         )
 
 
-def _describe(url: str) -> str:
+def sqlite_file(url: str) -> Path | None:
+    """The database file of a ``sqlite:///`` URL (``None`` for any other storage and for
+    ``sqlite:///:memory:``)."""
+    if not is_rdb_url(url):
+        return None
+    scheme, _, rest = normalize_url(url).partition("://")
+    if scheme != "sqlite" or not rest.startswith("/") or rest == "/:memory:":
+        return None
+    return Path(rest[1:])
+
+
+def describe(url: str) -> str:
     """``url`` without its password."""
     import sqlalchemy.engine
 
@@ -408,7 +418,7 @@ def make_storage(
             # server that cannot be reached: retried, then one line naming the storage.
             if attempt == SCHEMA_ATTEMPTS - 1:
                 reason = str(error.orig).strip().splitlines()[0] if error.orig else str(error)
-                raise StorageError(f"cannot open the storage {_describe(url)}: {reason}") from None
+                raise StorageError(f"cannot open the storage {describe(url)}: {reason}") from None
             time.sleep(0.5 * (attempt + 1))
     raise AssertionError("unreachable")
 
