@@ -71,13 +71,15 @@ class OptimalPolicy:
 
     def check_config(self, config: UAVConfig) -> None:
         """``ValueError`` unless the table can act in ``config``'s env: the same loop, the same
-        capacity ``E`` and the same actions (``allow_return``). ``envs.evaluate`` calls it."""
+        capacity ``E`` and the same actions (the number of speed levels, ``allow_return``).
+        ``envs.evaluate`` calls it."""
         own = self.config
         differs = [
             name
             for name, same in (
                 ("loop", np.array_equal(config.model.obs_xy, own.model.obs_xy)),
                 ("E", config.E == own.E),
+                ("speed levels", config.n_speeds == own.n_speeds),
                 ("allow_return", config.allow_return == own.allow_return),
             )
             if not same

@@ -156,5 +156,7 @@ def test_evaluate_refuses_an_exact_policy_of_another_loop_or_capacity():
         evaluate(policy, UAVConfig.source(), n_slots=10)
     with pytest.raises(ValueError, match="allow_return differ"):
         evaluate(policy, small.replace(allow_return=False), n_slots=10)
+    with pytest.raises(ValueError, match="speed levels differ"):
+        evaluate(policy, small.replace(speeds=(1.0, 3.0), costs=(2.0, 3.0)), n_slots=10)
     # Another packet probability keeps the states and actions: the table applies.
     assert evaluate(policy, small.replace(p=(0.5, 0.5, 0.5, 0.5)), n_slots=100).n_slots == 100
