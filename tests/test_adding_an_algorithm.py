@@ -84,6 +84,26 @@ def test_the_documented_reproduce_command_schedules_the_new_algorithm(toy):
     assert "toy" not in {s.algorithm for s in build_grid("convergence", quick)}  # only if named
 
 
+def test_a_new_algorithm_of_a_sweep_has_rows_in_every_table_of_the_sweep(tmp_path):
+    import json
+    import pathlib
+
+    from sb3_d3ql.experiments.reproduce import write_outputs
+
+    runs = pathlib.Path(__file__).resolve().parents[1] / "docs/results/full/runs"
+    records = [json.loads(f.read_text()) for f in sorted(runs.glob("*.json"))]
+    records = [r for r in records if r.get("experiment") == "t_b" and r["algorithm"] != "d3ql_tl"]
+    toy = [{**r, "algorithm": "toy", "key": r["key"] + "|toy"} for r in records
+           if r["algorithm"] == "d3ql"]  # fmt: skip
+    assert toy
+    write_outputs("t_b", records + toy, tmp_path)
+    text = (tmp_path / "t_b.md").read_text()
+    for title in ("## Ratio to the exact optimum", "## From the first setting to the last",
+                  "## Per setting", "## Every learner run"):  # fmt: skip
+        section = text.split(title, 1)[1].split("\n## ", 1)[0]
+        assert "toy" in section, title
+
+
 def test_without_its_line_the_algorithm_is_unknown(toy, monkeypatch):
     monkeypatch.delitem(zoo.ZOO_ALGOS, "toy")
     with pytest.raises(ValueError, match="unknown algorithm 'toy'"):

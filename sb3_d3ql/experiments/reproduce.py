@@ -227,20 +227,26 @@ def write_outputs(
     elif experiment in SWEEP_AXES and len(runs):
         figure = SWEEP_AXES[experiment][0].replace(". ", "").lower()
         written.append(plots.plot_sweep(runs, experiment, out / f"{figure}_{experiment}.png"))
-        extra = "\n## Ratio to the exact optimum\n\n" + ratio_table(runs, SWEEP_LEARNERS)
-        policies = [*FIXED_SPEEDS, *OPTIMA, *SWEEP_LEARNERS]
+        # The sweep's learners, then any other (a zoo learner named in --algorithms).
+        learners = [*SWEEP_LEARNERS] + [
+            a
+            for a in dict.fromkeys(runs["algorithm"])
+            if a not in REFERENCES and a not in SWEEP_LEARNERS
+        ]
+        extra = "\n## Ratio to the exact optimum\n\n" + ratio_table(runs, learners)
+        policies = [*FIXED_SPEEDS, *OPTIMA, *learners]
         trend = trend_table(runs, policies)
         if trend:
             extra += "\n## From the first setting to the last, seed by seed\n\n" + trend
             extra += "\n## Throughput from the first setting to the last, seed by seed\n\n"
             extra += trend_table(runs, policies, metric="throughput")
-        per_setting = setting_table(runs, SWEEP_LEARNERS)
+        per_setting = setting_table(runs, learners)
         if per_setting:
             extra += "\n## Per setting: seeds, slots and training time\n\n" + per_setting
         paired = sweep_paired_table(runs, "d3ql_tl", "d3ql")
         if paired:
             extra += "\n## D3QL-TL against D3QL, seed by seed\n\n" + paired
-        every_run = run_table(runs, SWEEP_LEARNERS)
+        every_run = run_table(runs, learners)
         if every_run:
             extra += "\n## Every learner run\n\n" + every_run
     elif experiment == "discount" and len(runs):
