@@ -24,6 +24,10 @@ def test_a_sweep_run_trains_the_zoo_entry_on_its_own_setting(tmp_path):
     nora = runners._training(spec, "d3ql", RunContext(tmp_path), allow_return=False)
     assert nora.env_kwargs["allow_return"] is False
     assert nora.folder != run.folder
+    nora_spec = RunSpec("t_b", "d3ql_nora", 0, sweep="t_b", value=45.0, budget=800)
+    assert runners.model_path(nora_spec, RunContext(tmp_path)).parent.parent.parent == (
+        runners._training(nora_spec, "d3ql", RunContext(tmp_path), allow_return=False).folder
+    )
     # A per-slot entry has no slot budget: its budget is its model steps.
     qlearning = runners._training(spec, "qlearning", RunContext(tmp_path))
     assert qlearning.n_timesteps == 800 and qlearning.max_slots is None

@@ -188,6 +188,9 @@ class Algorithm:
     #: ``overrides(spec)``: hyperparameters over the zoo entry that make this learner a variant
     #: of it (an ablation); part of the run keys.
     overrides: Callable[[RunSpec], dict[str, Any]] | None = None
+    #: Whether a learner's env has the return action (``False``: trained and scored without it,
+    #: as D3QL-NoRA; its models are kept apart from those of the env with it).
+    allow_return: bool = True
 
 
 # ---------------------------------------------------------------------- non-learners
@@ -297,7 +300,7 @@ def model_path(spec: RunSpec, context: RunContext) -> Path:
     algorithm = get_algorithm(spec.algorithm)
     if algorithm.zoo_algo is None:
         raise ValueError(f"{spec.algorithm!r} is not a learner trained through a zoo entry")
-    return _training(spec, algorithm.zoo_algo, context).model_path
+    return _training(spec, algorithm.zoo_algo, context, algorithm.allow_return).model_path
 
 
 def load_model(algo: str, path: Path) -> Any:
@@ -449,11 +452,10 @@ def _train(
 
 
 def _learner(
-    algo: str,
-    allow_return: bool = True,
-    overrides: Callable[[RunSpec], dict[str, Any]] | None = None,
+    algo: str, overrides: Callable[[RunSpec], dict[str, Any]] | None = None
 ) -> Callable[[RunSpec, RunContext], Result]:
     def run(spec: RunSpec, context: RunContext) -> Result:
+        allow_return = get_algorithm(spec.algorithm).allow_return
         config = spec.config().replace(allow_return=allow_return)
         extra = overrides(spec) if overrides is not None else None
         trained = _train(spec, algo, context, allow_return, overrides=extra)
@@ -614,7 +616,7 @@ ALGORITHMS: dict[str, Algorithm] = {
         Algorithm("q_learning", "Q-learning", _learner("qlearning"), True, "qlearning"),
         Algorithm("dqn", "DQN (SB3)", _learner("dqn"), True, "dqn"),
         Algorithm("d3ql", "D3QL", _learner("d3ql"), True, "d3ql"),
-        Algorithm("d3ql_nora", "D3QL-NoRA", _learner("d3ql", allow_return=False), True, "d3ql"),
+        Algorithm("d3ql_nora", "D3QL-NoRA", _learner("d3ql"), True, "d3ql", allow_return=False),
         Algorithm("d3ql_tl", "D3QL-TL", _d3ql_tl, True, "d3ql"),
         Algorithm("tl_experience", "ET", _scheme("experience"), True, "d3ql"),
         Algorithm("tl_policy", "PT", _scheme("policy"), True, "d3ql"),
