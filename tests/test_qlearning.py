@@ -227,4 +227,10 @@ def test_a_decision_level_env_is_refused_at_construction_and_in_set_env() -> Non
     with pytest.raises(ValueError, match=r"gamma \*\* k"):
         model.set_env(make_decision_env(gamma=0.9))
     assert model.get_env() is env
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    refused = VecNormalize(DummyVecEnv([lambda: make_decision_env(gamma=0.9)]))
+    with pytest.raises(ValueError, match=r"gamma \*\* k"):
+        model.set_env(refused)
+    assert model.get_env() is env and model.get_vec_normalize_env() is None
     model.learn(200)

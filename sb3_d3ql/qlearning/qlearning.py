@@ -276,14 +276,11 @@ class QLearning(SavedFilesMixin, BaseAlgorithm):
             )
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
-        """SB3's ``set_env``; a decision-level env is refused (see :meth:`_check_per_step_env`)."""
-        before = (self.env, self.n_envs, self._last_obs)
-        super().set_env(env, force_reset)
-        try:
-            self._check_per_step_env(self.env)
-        except ValueError:
-            self.env, self.n_envs, self._last_obs = before  # the model keeps its env
-            raise
+        """SB3's ``set_env``; a decision-level env is refused, before the model changes (see
+        :meth:`_check_per_step_env`)."""
+        wrapped = self._wrap_env(env, self.verbose)  # as SB3's set_env wraps it (idempotent)
+        self._check_per_step_env(wrapped)
+        super().set_env(wrapped, force_reset)
 
     # SB3's own implementations, which only use BaseAlgorithm attributes: epsilon-greedy
     # ``predict`` (DQN) and the ``time/`` and ``rollout/`` logs (off-policy algorithms).
