@@ -27,7 +27,7 @@ FILE_MODE = _default_file_mode()
 
 
 def atomic_write_bytes(
-    path: str | os.PathLike[str], data: bytes, *, overwrite: bool = True
+    path: str | os.PathLike[str], data: bytes | memoryview, *, overwrite: bool = True
 ) -> bool:
     """Write ``data`` to ``path`` atomically; its directory is created if missing.
 
@@ -106,7 +106,7 @@ def save_atomically(path: Any, suffix: str, write: Callable[[Any], None]) -> Non
         target = target.with_suffix(suffix)
     buffer = io.BytesIO()
     write(buffer)
-    atomic_write_bytes(target, buffer.getvalue())
+    atomic_write_bytes(target, buffer.getbuffer())  # (a view: no second copy in memory)
 
 
 def _fsync_directory(directory: pathlib.Path) -> None:
