@@ -540,7 +540,9 @@ def test_report_only_with_pending_runs_exits_1_and_names_the_zoo_entries(
     err = capsys.readouterr().err
     assert "1 run(s) pending" in err and "1 of them have records" in err
     assert "SB3_D3QL_ZOO_CONFIGS" in err
-    assert cli_main(argv) == 0  # a run that leaves runs pending (failed ones) reports them only
+    assert cli_main(argv) == 1  # a run that leaves runs pending (failed ones) says so too
+    monkeypatch.setattr(reproduce, "run_experiment", lambda *a, **k: {"pending": [], "files": []})
+    assert cli_main(argv) == 0
 
 
 def test_algorithms_that_an_experiment_does_not_run_are_a_parser_error(tmp_path, capsys):

@@ -124,3 +124,14 @@ def test_bad_scenarios_are_refused():
         transfer.build_grid(3, QUICK)
     with pytest.raises(SystemExit):
         main(["transfer", "--scenario", "3"])
+
+
+def test_pending_runs_give_exit_code_1(tmp_path, monkeypatch, capsys):
+    def partial(scenario, *args, **kwargs):
+        return {"records": {}, "pending": ["a", "b"] if scenario == 2 else [], "files": []}
+
+    monkeypatch.setattr(transfer, "run_scenario", partial)
+    argv = ["transfer", "--out", str(tmp_path), "--no-progress"]
+    assert main([*argv, "--scenario", "1"]) == 0
+    assert main([*argv, "--scenario", "1", "2"]) == 1
+    assert "[transfer2] 2 run(s) pending" in capsys.readouterr().err

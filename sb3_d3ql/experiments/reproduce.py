@@ -41,7 +41,7 @@ import pandas as pd
 from envs import UAVConfig
 from sb3_d3ql.experiments import plots, transfer
 from sb3_d3ql.experiments.grid import collect, default_storage, other_entry_records, run_grid
-from sb3_d3ql.experiments.options import add_n_jobs, check_output
+from sb3_d3ql.experiments.options import EXIT_CODES, add_n_jobs, check_output
 from sb3_d3ql.experiments.presets import PRESETS, SWEEP_AXES, Preset, get_preset
 from sb3_d3ql.experiments.runners import (
     ABLATIONS,
@@ -352,8 +352,8 @@ def main(argv: list[str]) -> int:
     add_n_jobs(parser, help="worker processes on this machine")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--report-only", action="store_true",
-                        help="run nothing; write the outputs from the results so far "
-                        "(exit code 1 when runs are pending)")  # fmt: skip
+                        help="run nothing; write the outputs from the results so far")  # fmt: skip
+    parser.epilog = EXIT_CODES
     args = parser.parse_args(argv)
     overrides: dict[str, Any] = {}
     if args.seeds:
@@ -368,9 +368,9 @@ def main(argv: list[str]) -> int:
     check_output(parser, args.out, args.storage)
     names = EXPERIMENTS if args.name == "all" else (args.name,)
     if args.algorithms:
-        empty = {n for n in names if n not in ("model", "transfer")
-                 and not build_grid(n, preset, args.algorithms)}  # fmt: skip
-        if empty and (args.name != "all" or len(empty) == len(names) - 2):
+        candidates = {n for n in names if n not in ("model", "transfer")}
+        empty = {n for n in candidates if not build_grid(n, preset, args.algorithms)}
+        if empty and (args.name != "all" or empty == candidates):
             runs = sorted({s.algorithm for n in empty for s in build_grid(n, preset)})
             parser.error(f"--algorithms {' '.join(args.algorithms)}: {args.name} runs none of "
                          f"them; its algorithms: {' '.join(runs)}")  # fmt: skip
@@ -398,7 +398,7 @@ def main(argv: list[str]) -> int:
                     "entries they ran with (a grid keeps them in OUT/zoo_configs)",
                     file=sys.stderr,
                 )
-    return 1 if args.report_only and incomplete else 0
+    return 1 if incomplete else 0
 
 
 if __name__ == "__main__":

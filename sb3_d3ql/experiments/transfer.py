@@ -31,7 +31,7 @@ import pandas as pd
 from envs import UAVConfig, solve
 from sb3_d3ql.experiments import plots
 from sb3_d3ql.experiments.grid import collect, default_storage, run_grid
-from sb3_d3ql.experiments.options import add_n_jobs, check_output
+from sb3_d3ql.experiments.options import EXIT_CODES, add_n_jobs, check_output
 from sb3_d3ql.experiments.presets import PRESETS, Preset, get_preset
 from sb3_d3ql.experiments.runners import RunSpec
 from sb3_d3ql.experiments.tables import runs_table, write_text
@@ -292,6 +292,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.add_argument("--report-only", action="store_true",
                         help="run nothing; write the outputs from the results so far")  # fmt: skip
+    parser.epilog = EXIT_CODES
     args = parser.parse_args(argv)
     preset = get_preset(args.preset)
     if args.seeds:
@@ -300,6 +301,7 @@ def main(argv: list[str]) -> int:
         except ValueError as error:
             parser.error(str(error))
     check_output(parser, args.out, args.storage)
+    incomplete = False
     for scenario in args.scenario:
         try:
             result = run_scenario(
@@ -310,6 +312,7 @@ def main(argv: list[str]) -> int:
             parser.error(str(error))
         if result["pending"]:
             print(f"[transfer{scenario}] {len(result['pending'])} run(s) pending", file=sys.stderr)
+            incomplete = True
         for path in result["files"]:
             print(f"[transfer{scenario}] wrote {path}")
-    return 0
+    return 1 if incomplete else 0
