@@ -200,9 +200,10 @@ def make_run(out: Path, option: str, name: str, seed: int, overrides: dict[str, 
 
 
 def execute(run: dict[str, Any], config: UAVConfig, eval_slots: int) -> dict[str, Any]:
-    """Train ``run`` (a child process, one torch thread) and score its final model. A scored run
-    keeps its scores in ``result.json`` beside its model and is not trained again; a folder
-    without one (an interrupted run) is started afresh."""
+    """Train ``run`` (a child process, one torch thread) and score its final model over
+    ``eval_slots`` slots. A scored run keeps its scores in ``result.json`` beside its model and
+    is not trained again (a call with other ``eval_slots`` scores the saved model again); a
+    folder without one (an interrupted run) is started afresh."""
     import json
     import shutil
 
@@ -216,7 +217,19 @@ def execute(run: dict[str, Any], config: UAVConfig, eval_slots: int) -> dict[str
     run_folder = Path(run["folder"]) / run["algo"] / f"{run['env_id']}_1"
     scored = run_folder / "result.json"
     if scored.is_file():
-        return json.loads(scored.read_text())
+        scores = json.loads(scored.read_text())
+        if scores.get("eval_slots", eval_slots) == eval_slots:  # (older files: as asked)
+            return scores
+        model = D3QL.load(run_folder / f"{run['env_id']}.zip", device="cpu")
+        result = envs.evaluate(model, config, n_slots=eval_slots, seed=1000 + run["seed"])
+        scores.update(
+            average_reward=result.average_reward,
+            voluntary_returns=result.voluntary_returns,
+            forced_returns=result.forced_returns,
+            eval_slots=eval_slots,
+        )
+        atomic_write_text(scored, json.dumps(scores))
+        return scores
     shutil.rmtree(run_folder, ignore_errors=True)
     with open(os.devnull, "w") as quiet, contextlib.redirect_stdout(quiet):
         model = D3QL.load(train_model(**run), device="cpu")
@@ -234,6 +247,7 @@ def execute(run: dict[str, Any], config: UAVConfig, eval_slots: int) -> dict[str
         "average_reward_used": float(getattr(model, "average_reward", 0.0)),
         "voluntary_returns": result.voluntary_returns,
         "forced_returns": result.forced_returns,
+        "eval_slots": eval_slots,
     }
     atomic_write_text(scored, json.dumps(scores))
     buffer_file.unlink()  # only its slots were needed

@@ -63,3 +63,27 @@ def test_a_scored_screen_run_is_read_back_not_trained_again(tmp_path, monkeypatc
     run = {"folder": str(tmp_path / "run"), "algo": "d3ql", "env_id": "UAVDataCollection-v0"}
     assert screen.execute(run, None, 100) == scores
     assert (folder / "result.json").is_file()
+
+
+def test_a_scored_screen_run_asked_for_other_eval_slots_is_scored_again(tmp_path, monkeypatch):
+    import json
+
+    import envs
+    import sb3_d3ql.zoo.train
+    from sb3_d3ql import D3QL
+
+    screen = _benchmark("screen")
+    folder = tmp_path / "run" / "d3ql" / "UAVDataCollection-v0_1"
+    folder.mkdir(parents=True)
+    D3QL("MlpPolicy", envs.UAVDataCollectionEnv(), seed=0).save(folder / "UAVDataCollection-v0")
+    scores = {"average_reward": 9.0, "training_slots": 150000, "decisions": 9000,
+              "eval_slots": 100}  # fmt: skip
+    (folder / "result.json").write_text(json.dumps(scores))
+    monkeypatch.setattr(sb3_d3ql.zoo.train, "train_model", lambda **kwargs: 1 / 0)
+    run = {"folder": str(tmp_path / "run"), "algo": "d3ql", "env_id": "UAVDataCollection-v0",
+           "seed": 0}  # fmt: skip
+    assert screen.execute(run, envs.UAVConfig.source(), 100) == scores  # as scored
+    again = screen.execute(run, envs.UAVConfig.source(), 300)
+    assert again["eval_slots"] == 300 and again["average_reward"] < 1.0  # a real score
+    assert again["training_slots"] == 150000  # the training's count is kept
+    assert json.loads((folder / "result.json").read_text()) == again

@@ -371,8 +371,12 @@ def test_refusal_of_buffers_that_would_corrupt_transitions(source):
 
 
 def test_loader_errors(tmp_path):
-    with pytest.raises(FileNotFoundError, match="no such file"):
+    with pytest.raises(
+        FileNotFoundError, match=r"no such file '.*missing.npz' \(nor '.*missing.npz.pkl'\)$"
+    ):
         load_experiences(tmp_path / "missing.npz")
+    with pytest.raises(FileNotFoundError, match=r"no such file '.*buffer.pkl'$"):
+        load_experiences(tmp_path / "buffer.pkl")
     (tmp_path / "x.txt").write_text("hello")
     with pytest.raises(ValueError, match="unknown file type"):
         load_experiences(tmp_path / "x.txt")

@@ -150,7 +150,8 @@ def _load_file(path: pathlib.Path) -> Experiences:
     if not path.is_file() and path.with_name(path.name + ".pkl").is_file():
         path = path.with_name(path.name + ".pkl")  # as SB3's save/load_replay_buffer name it
     if not path.is_file():
-        raise FileNotFoundError(f"experiences: no such file {str(path)!r} (nor {str(path)!r}.pkl)")
+        tried = f" (nor {str(path) + '.pkl'!r})" if path.suffix != ".pkl" else ""
+        raise FileNotFoundError(f"experiences: no such file {str(path)!r}{tried}")
     if path.suffix == ".npz":
         with np.load(path, allow_pickle=False) as data:
             missing = [name for name in FIELDS if name not in data]
