@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -171,3 +173,21 @@ def test_a_model_saved_without_its_replay_buffer_is_trained_again(tmp_path):
     stamp = run.model_path.stat().st_mtime_ns
     execute(spec, RunContext(tmp_path))  # complete: reused, not trained again
     assert run.model_path.stat().st_mtime_ns == stamp
+
+
+def test_a_curve_left_by_a_training_that_never_saved_its_model_is_not_reused(tmp_path):
+    context = RunContext(tmp_path)
+    curved = RunSpec("convergence", "d3ql", 0, budget=400, eval_slots=100, curve_points=3,
+                     curve_eval_slots=50, hyperparameters=TINY_HP)  # fmt: skip
+    plain = dataclasses.replace(curved, curve_points=0, curve_eval_slots=0)
+    run = runners._training(curved, "d3ql", context)
+    assert runners._training(plain, "d3ql", context).folder == run.folder  # one training
+    # A training with the curve was killed after its first point; then a run of the same
+    # training without a curve trains the model.
+    run.folder.mkdir(parents=True)
+    partial = runners._curve_path(curved, run.folder)
+    partial.write_text("timesteps,slots,average_reward\n0,0,-0.5\n")
+    execute(plain, context)
+    assert run.model_path.is_file()
+    record = execute(curved, context)
+    assert len(record["curve"]) == 3 and record["curve"][0][1] != -0.5

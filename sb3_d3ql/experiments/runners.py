@@ -327,6 +327,10 @@ def train(training: Training) -> tuple[Path, float]:
     if not training.model_path.is_file() or missing_buffer:
         if training.run_folder.exists():
             shutil.rmtree(training.run_folder)
+        # A learning curve already here belongs to a training that never saved its model (a
+        # complete one would have): it must not pass for the curve of the one starting now.
+        for stale in Path(training.folder).glob(_CURVE_GLOB):
+            stale.unlink()
         started = time.perf_counter()
         try:
             train_model(
@@ -371,6 +375,10 @@ def _curve_callback(spec: RunSpec, config: UAVConfig, folder: Path) -> LearningC
         log_path=_curve_path(spec, folder),
         unit="slots",
     )
+
+
+#: The learning-curve files of a training folder (:func:`_curve_path`).
+_CURVE_GLOB = "curve*x*.csv"
 
 
 def _curve_path(spec: RunSpec, folder: Path) -> Path:
