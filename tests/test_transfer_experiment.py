@@ -79,6 +79,15 @@ def test_scheme_metrics_compare_each_seed_with_d3ql_of_that_seed():
     assert "| PT | 2 |" in table and "1/2 reach it, median 200" in table
 
 
+def test_the_ratio_at_the_papers_budget_is_the_last_point_at_or_before_it(monkeypatch):
+    monkeypatch.setattr(transfer, "EARLY_SLOTS", 200)
+    curve = [[0, 0.1], [100, 0.2], [200, 0.3], [300, 0.6]]
+    (row,) = transfer.scheme_metrics(
+        [{"scheme": "D3QL", "seed": 0, "curve": curve}], optimum=0.6
+    ).to_dict("records")
+    assert row["early_ratio"] == pytest.approx(0.3 / 0.6)
+
+
 def test_the_paired_matrix_gives_row_minus_column_seed_by_seed():
     rows = [
         {"scheme": scheme, "seed": seed, "final_ratio": value}
@@ -111,7 +120,12 @@ def test_slots_to_threshold_are_paired_over_the_seeds_that_reach_it():
     table = transfer.markdown(
         1,
         pd.DataFrame(rows).assign(
-            initial=0.0, final=0.5, final_ratio=0.9, jump_start=0.0, asymptotic_gain=0.0
+            initial=0.0,
+            final=0.5,
+            final_ratio=0.9,
+            jump_start=0.0,
+            asymptotic_gain=0.0,
+            early_ratio=0.8,
         ),
         0.6,
         [],

@@ -13,7 +13,10 @@ Outputs in ``--out``: ``transfer<k>.csv`` (one row per run), ``transfer<k>_curve
 ``fig11_transfer<k>.png`` (mean and 95% band over seeds) and ``transfer<k>.md``: per scheme,
 mean (min..max over seeds) of the initial greedy performance, its jump-start over D3QL, the
 final performance (mean of the last :data:`WINDOW` curve points), its asymptotic gain over D3QL,
-and the training slots to reach 90% of the target's exact optimum.
+the training slots to reach 90% of the target's exact optimum, and the ratio to that optimum
+at the paper's target budget (the last curve point at or before :data:`EARLY_SLOTS`); then
+each scheme minus every other, paired by seed, for the final ratio, the initial performance,
+the slots to 90% and the ratio at the paper's budget.
 """
 
 from __future__ import annotations
@@ -54,6 +57,10 @@ SCHEMES: tuple[tuple[str, str, int], ...] = (
 WINDOW = 3
 #: Time-to-threshold level, as a fraction of the target's exact optimal gain.
 THRESHOLD = 0.9
+#: The paper's target budget (training slots): ``early_ratio`` is the last curve point at or
+#: before it, over the target's exact optimum.
+EARLY_SLOTS = 50_000
+_EARLY = f"at <= {EARLY_SLOTS} slots / optimum"
 
 
 def schemes(preset: Preset) -> list[tuple[str, str, int]]:
@@ -99,14 +106,17 @@ def _slots_to(curve: Sequence[Sequence[float]], level: float) -> float:
 
 def scheme_metrics(records: Sequence[dict[str, Any]], optimum: float) -> pd.DataFrame:
     """One row per scheme and seed: ``initial``, ``final`` (average reward per slot),
-    ``jump_start`` and ``asymptotic_gain`` (minus D3QL's of the same seed) and
-    ``slots_to_threshold`` (to :data:`THRESHOLD` x ``optimum``; ``inf``: never)."""
+    ``jump_start`` and ``asymptotic_gain`` (minus D3QL's of the same seed),
+    ``slots_to_threshold`` (to :data:`THRESHOLD` x ``optimum``; ``inf``: never) and
+    ``early_ratio`` (the last curve point at or before :data:`EARLY_SLOTS` training slots, over
+    ``optimum``)."""
     rows = []
     for r in records:
         curve = r.get("curve") or []
         if not curve:
             continue
         values = np.array([v for _, v in curve])
+        early = [v for slots, v in curve if slots <= EARLY_SLOTS]
         rows.append(
             {
                 "scheme": r["scheme"],
@@ -115,6 +125,7 @@ def scheme_metrics(records: Sequence[dict[str, Any]], optimum: float) -> pd.Data
                 "final": float(values[-WINDOW:].mean()),
                 "final_ratio": float(values[-WINDOW:].mean()) / optimum,
                 "slots_to_threshold": _slots_to(curve, THRESHOLD * optimum),
+                "early_ratio": float(early[-1]) / optimum if early else math.nan,
             }
         )
     frame = pd.DataFrame(rows)
@@ -151,7 +162,8 @@ def markdown(scenario: int, metrics: pd.DataFrame, optimum: float, notes: Sequen
     )
     lines.append(
         "| scheme | seeds | initial | jump-start vs D3QL | final | final / optimum | "
-        "asymptotic gain vs D3QL | slots to threshold |\n|---|---|---|---|---|---|---|---|\n"
+        f"asymptotic gain vs D3QL | slots to threshold | {_EARLY} |\n"
+        "|---|---|---|---|---|---|---|---|---|\n"
     )
     for name, _, _ in SCHEMES:
         g = metrics[metrics["scheme"] == name] if len(metrics) else metrics
@@ -160,12 +172,13 @@ def markdown(scenario: int, metrics: pd.DataFrame, optimum: float, notes: Sequen
         lines.append(
             f"| {name} | {len(g)} | {_cell(g['initial'])} | {_cell(g['jump_start'])} | "
             f"{_cell(g['final'])} | {_cell(g['final_ratio'])} | {_cell(g['asymptotic_gain'])} | "
-            f"{_cell(g['slots_to_threshold'], 0)} |\n"
+            f"{_cell(g['slots_to_threshold'], 0)} | {_cell(g['early_ratio'])} |\n"
         )
     for title, column, digits in (
         ("final / optimum", "final_ratio", 3),
         ("initial", "initial", 3),
         ("slots to threshold", "slots_to_threshold", 0),
+        (_EARLY, "early_ratio", 3),
     ):
         matrix = paired_matrix(metrics, column, digits)
         if matrix:
