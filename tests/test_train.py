@@ -63,6 +63,10 @@ def test_evaluation_envs_get_the_setting_without_training_only_kwargs(tmp_path):
     hyperparams, saved = manager.read_hyperparameters()
     assert hyperparams["env_kwargs"]["random_start"] is True and saved["env_kwargs"]["t_b"] == 30
     assert manager.eval_env_kwargs == {"t_b": 30, "max_episode_steps": UAV_EVAL_SLOTS}
+    # An explicit --eval-env-kwargs is merged over the setting, not in place of it.
+    manager = _manager(tmp_path, env_kwargs={"t_b": 30}, eval_env_kwargs={"max_episode_steps": 20})
+    manager.read_hyperparameters()
+    assert manager.eval_env_kwargs == {"t_b": 30, "max_episode_steps": 20}
 
 
 def test_an_env_kwargs_override_is_merged_too(tmp_path):

@@ -170,14 +170,16 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
             import gymnasium as gym
 
             gym.make(self.env_name.gym_id, **merged).close()
-        if self._eval_env_kwargs_args is None:
-            if self.env_name.gym_id in zoo.uav_env_ids():
-                self.eval_env_kwargs = {
-                    **{k: v for k, v in merged.items() if k not in TRAINING_ONLY_ENV_KWARGS},
-                    "max_episode_steps": UAV_EVAL_SLOTS,
-                }
-            else:
-                self.eval_env_kwargs = merged
+        if self.env_name.gym_id in zoo.uav_env_ids():
+            # The setting trained on, one long episode from s = 0, e = E; an explicit
+            # --eval-env-kwargs is merged over it (so it keeps the setting's config fields).
+            self.eval_env_kwargs = {
+                **{k: v for k, v in merged.items() if k not in TRAINING_ONLY_ENV_KWARGS},
+                "max_episode_steps": UAV_EVAL_SLOTS,
+                **(self._eval_env_kwargs_args or {}),
+            }
+        elif self._eval_env_kwargs_args is None:
+            self.eval_env_kwargs = merged
         self._apply_slot_budget(hyperparams)
         saved.update({k: hyperparams[k] for k in ("callback", "n_timesteps") if k in hyperparams})
         return hyperparams, saved
