@@ -303,3 +303,15 @@ def test_a_trial_id_that_cannot_be_read_is_one_line(tmp_path, capsys, flags, mes
     assert cli_main(argv) == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "logs").exists()
+
+
+def test_the_help_lists_the_projects_own_train_options(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        cli_main(["train", "--help"])
+    assert exit_.value.code == 0
+    out = capsys.readouterr().out
+    own = out.split("Options of sb3-d3ql train", 1)[1].split("usage: sb3-d3ql train [-h]", 1)[0]
+    for flag in ("--max-slots", "--no-progress", "--heartbeat-interval", "--grace-period",
+                 "--max-retry"):  # fmt: skip
+        assert f"  {flag}" in own, flag
+    assert "--algo" in out.split("usage: sb3-d3ql train [-h]", 1)[1]  # then the zoo's own

@@ -338,7 +338,8 @@ def main(argv: list[str]) -> int:
         "figure. Reruns skip the runs already in the output.",
     )
     parser.add_argument("name", choices=[*EXPERIMENTS, "all"], help="experiment (figure)")
-    parser.add_argument("--preset", default="quick", choices=sorted(PRESETS))
+    parser.add_argument("--preset", default="quick", choices=sorted(PRESETS),
+                        help="budgets and seeds (default: quick, small budgets)")  # fmt: skip
     parser.add_argument("--seeds", type=int, nargs="+", help="seeds of the learner runs")
     parser.add_argument("--train-steps", type=int, help="override the preset's training steps")
     parser.add_argument("--sweep-train-steps", type=int, help="training steps of sweep learners")
@@ -346,7 +347,8 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--curve-eval-slots", type=int, help="slots per learning-curve point")
     parser.add_argument("--algorithms", nargs="+", choices=algorithm_names(),
                         help="run only these algorithms")  # fmt: skip
-    parser.add_argument("--out", type=Path, default=Path("results"), help="output directory")
+    parser.add_argument("--out", type=Path, default=Path("results"),
+                        help="output directory (default: results)")  # fmt: skip
     parser.add_argument("--storage", help="Optuna storage shared by the workers "
                         "(default: sqlite in OUT); e.g. postgresql://user@host/db")  # fmt: skip
     add_n_jobs(parser, help="worker processes on this machine")

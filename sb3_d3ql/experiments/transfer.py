@@ -297,9 +297,11 @@ def main(argv: list[str]) -> int:
     )
     parser.add_argument("--scenario", type=int, nargs="+", choices=sorted(SCENARIOS),
                         default=sorted(SCENARIOS))  # fmt: skip
-    parser.add_argument("--preset", default="quick", choices=sorted(PRESETS))
+    parser.add_argument("--preset", default="quick", choices=sorted(PRESETS),
+                        help="budgets and seeds (default: quick, small budgets)")  # fmt: skip
     parser.add_argument("--seeds", type=int, nargs="+", help="seeds (default: the preset's)")
-    parser.add_argument("--out", type=Path, default=Path("results"), help="output directory")
+    parser.add_argument("--out", type=Path, default=Path("results"),
+                        help="output directory (default: results)")  # fmt: skip
     parser.add_argument("--storage", help="Optuna storage shared by the workers")
     add_n_jobs(parser, help="worker processes on this machine")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")

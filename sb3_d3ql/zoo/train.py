@@ -355,12 +355,26 @@ def train_model(
 
 # ---------------------------------------------------------------------- the command line
 def _own_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="sb3-d3ql train", add_help=False, allow_abbrev=False)
-    parser.add_argument("--heartbeat-interval", type=int, default=tuning.DEFAULT_HEARTBEAT_INTERVAL)
-    parser.add_argument("--grace-period", type=int, default=None)
-    parser.add_argument("--max-retry", type=int, default=tuning.DEFAULT_MAX_RETRY)
-    parser.add_argument("--no-progress", action="store_true")
-    parser.add_argument("--max-slots", type=int, default=None)
+    parser = argparse.ArgumentParser(
+        prog="sb3-d3ql train",
+        add_help=False,
+        allow_abbrev=False,
+        usage="sb3-d3ql train [these options] [rl-zoo3's train options]",
+    )
+    parser.add_argument("--max-slots", type=int, default=None,
+                        help="training budget in slots, replacing the entry's "
+                        "StopTrainingOnSlotBudget (default: the entry's)")  # fmt: skip
+    parser.add_argument("--no-progress", action="store_true", help="no slot progress bar")
+    parser.add_argument("--heartbeat-interval", type=int,
+                        default=tuning.DEFAULT_HEARTBEAT_INTERVAL,
+                        help="seconds between heartbeats of a running trial, RDB --storage "
+                        f"(default: {tuning.DEFAULT_HEARTBEAT_INTERVAL})")  # fmt: skip
+    parser.add_argument("--grace-period", type=int, default=None,
+                        help="seconds without a heartbeat before a trial is stale "
+                        "(default: Optuna's, twice the interval)")  # fmt: skip
+    parser.add_argument("--max-retry", type=int, default=tuning.DEFAULT_MAX_RETRY,
+                        help="times a stale trial is run again "
+                        f"(default: {tuning.DEFAULT_MAX_RETRY})")  # fmt: skip
     return parser
 
 
@@ -483,6 +497,8 @@ def main(argv: list[str] | None = None) -> int:
     own, rest = _own_parser().parse_known_args(argv)
     if any(arg in ("-h", "--help") for arg in argv):
         print(__doc__)
+        print("Options of sb3-d3ql train, read before rl-zoo3's (which follow):\n")
+        print(_own_parser().format_help())
     zoo.register()
     import rl_zoo3.train
 
