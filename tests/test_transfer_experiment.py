@@ -149,3 +149,19 @@ def test_pending_runs_give_exit_code_1(tmp_path, monkeypatch, capsys):
     assert main([*argv, "--scenario", "1"]) == 0
     assert main([*argv, "--scenario", "1", "2"]) == 1
     assert "[transfer2] 2 run(s) pending" in capsys.readouterr().err
+
+
+def test_the_final_models_table_gives_each_schemes_scored_ratio():
+    records = [
+        {"setting": "M_T1", "scheme": scheme, "seed": seed, "average_reward": reward,
+         "training_slots": 1000, "train_seconds": 2.0}
+        for scheme, rewards in (("D3QL", (0.3, 0.5, 0.55)), ("PT", (0.57, 0.58, 0.6)))
+        for seed, reward in enumerate(rewards)
+    ]  # fmt: skip
+    rows = {
+        line.split("|")[2].strip(): [c.strip() for c in line.split("|")[3:-1]]
+        for line in transfer.final_models_table(records, optimum=0.6).splitlines()[2:]
+    }
+    assert rows["D3QL"][:4] == ["3", "0.833", "0.500", "1"]  # median 0.5/0.6; 0.55 >= 0.9 x 0.6
+    assert rows["PT"][:4] == ["3", "0.967", "0.950", "3"]
+    assert transfer.final_models_table([], optimum=0.6) == ""

@@ -37,7 +37,7 @@ from sb3_d3ql.experiments.grid import collect, default_storage, run_grid
 from sb3_d3ql.experiments.options import EXIT_CODES, add_n_jobs, check_output
 from sb3_d3ql.experiments.presets import PRESETS, Preset, get_preset
 from sb3_d3ql.experiments.runners import RunSpec
-from sb3_d3ql.experiments.tables import runs_table, write_text
+from sb3_d3ql.experiments.tables import runs_table, setting_table, write_text
 from sb3_d3ql.zoo.tuning import StorageError
 
 #: scenario -> target MDP.
@@ -186,6 +186,28 @@ def markdown(scenario: int, metrics: pd.DataFrame, optimum: float, notes: Sequen
     return "".join(lines)
 
 
+def final_models_table(records: Sequence[dict[str, Any]], optimum: float) -> str:
+    """Markdown (:func:`~sb3_d3ql.experiments.tables.setting_table`): per scheme, the ratio of
+    its final models' average reward per slot (each scored over the records' ``eval_slots``
+    slots) to the target's exact ``optimum``: median, min, seeds at 0.9 or above, and the median
+    training slots and seconds.
+
+    :param records: the scenario's run records, each with its ``scheme``.
+    """
+    rows = [
+        {"setting": r["setting"], "value": 0.0, "algorithm": r["scheme"], "seed": r["seed"],
+         "average_reward": r["average_reward"], "training_slots": r.get("training_slots"),
+         "train_seconds": r.get("train_seconds"), "exact_gain": None}
+        for r in records
+        if r.get("average_reward") is not None
+    ]  # fmt: skip
+    if not rows:
+        return ""
+    optimum_row = {**rows[0], "algorithm": "optimum", "exact_gain": optimum}
+    frame = pd.DataFrame([optimum_row, *rows])
+    return setting_table(frame, [name for name, _, _ in SCHEMES])
+
+
 def paired_matrix(metrics: pd.DataFrame, column: str, digits: int = 3) -> str:
     """Markdown: ``column`` of the row's scheme minus the column's, paired by seed, as the mean
     difference with its 95% t-interval (:func:`~sb3_d3ql.experiments.verdicts.interval`), to
@@ -284,7 +306,12 @@ def run_scenario(
         notes.append(f"{len(pending)} run(s) without a result yet")
     metrics = scheme_metrics(ordered, optimum)
     files.append(out / f"{experiment}.md")
-    write_text(files[-1], markdown(scenario, metrics, optimum, notes))
+    text = markdown(scenario, metrics, optimum, notes)
+    final = final_models_table(ordered, optimum)
+    if final:
+        eval_slots = ordered[0].get("eval_slots")
+        text += f"\n## The final models, each scored over {eval_slots} slots\n\n{final}"
+    write_text(files[-1], text)
     return {"records": records, "pending": pending, "files": files}
 
 
