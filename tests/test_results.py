@@ -276,6 +276,22 @@ def test_every_four_digit_figure_of_a_full_sweep_section_is_printed(heading, sou
     assert not missing, missing
 
 
+def test_every_figure_of_the_full_transfer_section_is_printed():
+    # Ratios and rewards (3-4 decimals) and slot counts: each is in a scenario's summary or the
+    # decision ceiling it cites.
+    import re
+
+    text = (ROOT / "docs" / "RESULTS.md").read_text()
+    section = text.split("## Fig. 11: transfer learning", 1)[1].split("\n## ", 1)[0]
+    decimals = set(re.findall(r"(?<![\d.])\d\.\d{3,4}\b", section))
+    slots = set(re.findall(r"(?<![\d.,\[+-])\d{5,6}\b", section))
+    assert len(decimals) >= 100 and len(slots) >= 20
+    sources = [FULL / "transfer1.md", FULL / "transfer2.md", RESULTS / "decision_ceiling.md"]
+    printed = "".join(path.read_text() for path in sources)
+    missing = sorted(q for q in decimals | slots if q not in printed)
+    assert not missing, missing
+
+
 def test_the_readmes_benchmark_figures_are_their_committed_outputs():
     # Each Benchmarks row that writes docs/results/benchmarks/NAME.txt quotes only numbers
     # that file holds (as printed, thousands separators included).
@@ -315,17 +331,23 @@ def test_the_throughput_table_in_the_docs_is_its_committed_output():
         ("## Fig. 8: return speed", [FULL / "v_r.md"]),
         ("## Fig. 9: packet probability", [FULL / "p3.md"]),
         ("## Fig. 10: energy capacity", [FULL / "E.md"]),
-        ("## Fig. 11: transfer learning", [RESULTS / "transfer1.md", RESULTS / "transfer2.md"]),
+        (
+            "## Fig. 11 with the `paper`-run entry",
+            [RESULTS / "transfer1.md", RESULTS / "transfer2.md"],
+        ),
+        ("## Fig. 11: transfer learning", [FULL / "transfer1.md", FULL / "transfer2.md"]),
     ],
 )
 def test_every_interval_a_section_quotes_is_in_its_summaries(heading, sources):
-    # "+0.304 [+0.240, +0.368]" (or to 4 digits): each signed interval of the write-up's
-    # section is printed in one of the summaries it is judged on.
+    # "+0.304 [+0.240, +0.368]" (or to 4 digits, or whole slots "-33007 [-48590, -17423]"):
+    # each signed interval of the write-up's section is printed in one of the summaries it is
+    # judged on.
     import re
 
     text = (ROOT / "docs" / "RESULTS.md").read_text()
     section = text.split(heading, 1)[1].split("\n## ", 1)[0]
-    quoted = re.findall(r"[-+]\d\.\d{3,4} \[[-+]\d\.\d{3,4}, [-+]\d\.\d{3,4}\]", section)
+    number = r"[-+]\d+(?:\.\d{3,4})?"
+    quoted = re.findall(rf"{number} \[{number}, {number}\]", section)
     assert len(quoted) >= 5
     printed = "".join(path.read_text() for path in sources)
     missing = [q for q in quoted if q not in printed]
