@@ -352,3 +352,17 @@ def test_every_interval_a_section_quotes_is_in_its_summaries(heading, sources):
     printed = "".join(path.read_text() for path in sources)
     missing = [q for q in quoted if q not in printed]
     assert not missing, missing
+
+
+def test_the_readmes_ci_timing_is_the_committed_dry_run():
+    import re
+
+    record = (RESULTS / "benchmarks" / "ci.txt").read_text()
+    minutes, seconds = re.search(r"^real\s+(\d+)m([\d.]+)s$", record, re.M).groups()
+    total = round(int(minutes) * 60 + float(seconds))
+    tests = round(float(re.search(r" in ([\d.]+)s ", record).group(1)))
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    said = (
+        f"took {total // 60} min {total % 60} s in all, the tests {tests // 60} min {tests % 60} s"
+    )
+    assert said in readme
