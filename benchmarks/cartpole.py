@@ -34,6 +34,7 @@ from stable_baselines3.common.monitor import Monitor
 from sb3_d3ql import D3QL
 from sb3_d3ql.common.files import atomic_write_text
 from sb3_d3ql.experiments.options import add_n_jobs
+from sb3_d3ql.experiments.runners import EVAL_SEED_OFFSET
 
 ENV_ID = "CartPole-v1"
 ALGORITHMS = {"DQN": DQN, "D3QL": D3QL}
@@ -57,7 +58,7 @@ def run(algo_name: str, seed: int, timesteps: int, eval_episodes: int) -> tuple[
     model = ALGORITHMS[algo_name](policy, ENV_ID, seed=seed, device="cpu", **hyperparams)
     model.learn(timesteps)
     eval_env = Monitor(gym.make(ENV_ID))
-    eval_env.reset(seed=10_000 + seed)
+    eval_env.reset(seed=EVAL_SEED_OFFSET + seed)
     mean_return, _ = evaluate_policy(model, eval_env, n_eval_episodes=eval_episodes)
     return algo_name, seed, float(mean_return)
 

@@ -46,6 +46,7 @@ from sb3_d3ql.experiments.compare import learner_budget
 from sb3_d3ql.experiments.options import add_n_jobs
 from sb3_d3ql.experiments.presets import PAPER_BUDGET
 from sb3_d3ql.experiments.runners import RunContext, RunSpec
+from sb3_d3ql.experiments.tables import FAIL_RATIO
 
 #: The learners this benchmark compares (the runner's names).
 ALGORITHMS = ("d3ql", "d3ql_tl", "dqn", "qrdqn")
@@ -90,7 +91,7 @@ def make_spec(args: argparse.Namespace, algo: str, seed: int) -> RunSpec:
 def measure(algo: str, record: dict[str, Any], optimum: float) -> dict[str, Any]:
     """The benchmark's row of a finished run: its record plus the optimality figures."""
     curve = record["curve"]
-    hit = [slots for slots, reward in curve if reward / optimum >= 0.9]
+    hit = [slots for slots, reward in curve if reward / optimum >= FAIL_RATIO]
     within = [reward for slots, reward in curve if slots <= PAPER_BUDGET]
     return {
         "algo": algo,

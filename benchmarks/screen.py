@@ -37,10 +37,13 @@ from sb3_d3ql import zoo
 from sb3_d3ql.common.files import atomic_write_text
 from sb3_d3ql.experiments.options import add_n_jobs
 from sb3_d3ql.experiments.presets import setting_config
+from sb3_d3ql.zoo.train import SLOT_BUDGET
 
 ENTRY_ENV_ID = "UAVDataCollection-v0"
-BUDGET = "sb3_d3ql.common.callbacks.StopTrainingOnSlotBudget"
 METRICS = "sb3_d3ql.common.callbacks.UAVMetricsCallback"
+#: Evaluation seed of a run: this plus its training seed (every row of the screen's CSVs was
+#: scored so; the reproduce grid's runs use ``runners.EVAL_SEED_OFFSET``).
+EVAL_SEED_OFFSET = 1000
 GREEDY = "sb3_d3ql.common.reward_rate.GreedyRewardRate"
 FIXED = "sb3_d3ql.experiments.fixed_policy_rate.FixedPolicyRewardRate"
 WRAPPER = "envs.wrappers.DecisionWrapper"
@@ -90,7 +93,7 @@ ORIGINAL = {
     "reward_centering": False,
     "centering_step_size": 0.05,
     "gradient_steps": 4,
-    "callback": [METRICS, {BUDGET: {"max_slots": 150_000}}],
+    "callback": [METRICS, {SLOT_BUDGET: {"max_slots": 150_000}}],
 }
 
 
@@ -109,9 +112,9 @@ def _callbacks(*extra: Any, progress: bool = False, less: int = 0) -> list[Any]:
     ``progress``), then ``extra``."""
     out = []
     for item in ORIGINAL["callback"]:
-        if isinstance(item, dict) and BUDGET in item:
-            kwargs = {**item[BUDGET], "max_slots": int(item[BUDGET]["max_slots"]) - less}
-            item = {BUDGET: {**kwargs, **({"progress": True} if progress else {})}}
+        if isinstance(item, dict) and SLOT_BUDGET in item:
+            kwargs = {**item[SLOT_BUDGET], "max_slots": int(item[SLOT_BUDGET]["max_slots"]) - less}
+            item = {SLOT_BUDGET: {**kwargs, **({"progress": True} if progress else {})}}
         out.append(item)
     return [*out, *extra]
 
@@ -221,7 +224,9 @@ def execute(run: dict[str, Any], config: UAVConfig, eval_slots: int) -> dict[str
         if scores.get("eval_slots", eval_slots) == eval_slots:  # (older files: as asked)
             return scores
         model = D3QL.load(run_folder / f"{run['env_id']}.zip", device="cpu")
-        result = envs.evaluate(model, config, n_slots=eval_slots, seed=1000 + run["seed"])
+        result = envs.evaluate(
+            model, config, n_slots=eval_slots, seed=EVAL_SEED_OFFSET + run["seed"]
+        )
         scores.update(
             average_reward=result.average_reward,
             voluntary_returns=result.voluntary_returns,
@@ -233,7 +238,7 @@ def execute(run: dict[str, Any], config: UAVConfig, eval_slots: int) -> dict[str
     shutil.rmtree(run_folder, ignore_errors=True)
     with open(os.devnull, "w") as quiet, contextlib.redirect_stdout(quiet):
         model = D3QL.load(train_model(**run), device="cpu")
-    result = envs.evaluate(model, config, n_slots=eval_slots, seed=1000 + run["seed"])
+    result = envs.evaluate(model, config, n_slots=eval_slots, seed=EVAL_SEED_OFFSET + run["seed"])
     # The slots of every stored decision.
     from stable_baselines3.common.save_util import load_from_pkl
 

@@ -132,7 +132,7 @@ def main() -> None:
     parser.add_argument("--values", nargs="+", type=float, required=True)
     parser.add_argument("--algorithms", nargs="+", choices=SWEEP_LEARNERS, default=["d3ql"])
     parser.add_argument("--budget", type=int, default=300_000, help="training slots")
-    parser.add_argument("--seeds", nargs="+", type=int, default=[10, 11])
+    parser.add_argument("--seeds", nargs="+", type=int, default=list(PAPER.sweep_seeds))
     parser.add_argument("--eval-slots", type=int, default=PAPER.eval_slots)
     parser.add_argument("--curve-points", type=int, default=7)
     parser.add_argument("--curve-eval-slots", type=int, default=PAPER.curve_eval_slots)

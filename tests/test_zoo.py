@@ -353,3 +353,12 @@ def test_transfer_callback_declared_in_yaml_makes_a_d3ql_tl_run(tmp_path, monkey
     transferred = target_buffer.observations[:300, 0]
     source_rows = {tuple(o) for o in source_buffer.observations[: source_buffer.pos, 0]}
     assert all(tuple(o) in source_rows for o in transferred)
+
+
+def test_every_uav_entry_trains_for_the_papers_budget():
+    from sb3_d3ql.experiments.presets import PAPER_BUDGET
+
+    env_id = "UAVDataCollection-v0"
+    assert zoo.slot_budget(zoo.entry("d3ql", env_id)) == PAPER_BUDGET  # slots
+    for algo in ("dqn", "qrdqn", "qlearning"):  # per-slot entries: one step, one slot
+        assert zoo.entry(algo, env_id)["n_timesteps"] == PAPER_BUDGET, algo

@@ -49,13 +49,13 @@ from optuna.trial import TrialState
 from sb3_d3ql.common.files import FILE_MODE as FILE_MODE
 from sb3_d3ql.common.files import atomic_write_text
 from sb3_d3ql.experiments.runners import RunContext, RunSpec, execute
-from sb3_d3ql.zoo.tuning import make_storage
+from sb3_d3ql.zoo.tuning import DEFAULT_MAX_RETRY, make_storage
 
 #: Heartbeat of RDB storages (seconds) and the silence after which a trial is stale.
 HEARTBEAT_INTERVAL = 5
 GRACE_PERIOD = 30
 #: Retries of a trial whose worker vanished (heartbeat stale).
-MAX_RETRY = 3
+MAX_RETRY = DEFAULT_MAX_RETRY
 
 
 def default_storage(out: Path) -> str:

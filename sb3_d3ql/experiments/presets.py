@@ -194,7 +194,7 @@ PRESETS: dict[str, Preset] = {
         curve_points=16,
         curve_eval_slots=10_000,
         policy_slots=300,
-        sweep_tl_train_steps=75_000,
+        sweep_tl_train_steps=PAPER_BUDGET // 2,
         sweep_seeds=(10, 11),
     ),
 }

@@ -377,6 +377,8 @@ def _curve_callback(spec: RunSpec, config: UAVConfig, folder: Path) -> LearningC
     )
 
 
+#: The file of a training folder where :class:`SlotCounter` writes the training slots.
+SLOTS_FILE = "training_slots.txt"
 #: The learning-curve files of a training folder (:func:`_curve_path`).
 _CURVE_GLOB = "curve*x*.csv"
 
@@ -396,7 +398,7 @@ def _read_curve(spec: RunSpec, folder: Path) -> list[list[float]]:
 
 def _read_slots(folder: Path) -> int:
     """The training slots a :class:`SlotCounter` wrote to ``folder/training_slots.txt``."""
-    return int((folder / "training_slots.txt").read_text())
+    return int((folder / SLOTS_FILE).read_text())
 
 
 @contextlib.contextmanager
@@ -446,7 +448,7 @@ def _train(
     chain = [
         *callbacks,
         *run.hyperparams["callback"],
-        SlotCounter(run.folder / "training_slots.txt"),
+        SlotCounter(run.folder / SLOTS_FILE),
     ]
     if spec.curve_points > 0:
         chain.append(_curve_callback(spec, config, run.folder))

@@ -125,7 +125,7 @@ def ratio_table(runs: pd.DataFrame, learners: Sequence[str]) -> str:
                 cells.append("-")
                 continue
             median = float(ratios.median())
-            mark = " **<0.9**" if median < FAIL_RATIO else ""
+            mark = f" **<{FAIL_RATIO:g}**" if median < FAIL_RATIO else ""
             if median < FAIL_RATIO:
                 failing.append(f"{plots.label(algorithm)} at {setting} ({median:.3f})")
             cells.append(

@@ -37,7 +37,7 @@ from sb3_d3ql.experiments.grid import collect, default_storage, run_grid
 from sb3_d3ql.experiments.options import EXIT_CODES, add_n_jobs, check_output
 from sb3_d3ql.experiments.presets import PRESETS, Preset, get_preset
 from sb3_d3ql.experiments.runners import RunSpec
-from sb3_d3ql.experiments.tables import runs_table, setting_table, write_text
+from sb3_d3ql.experiments.tables import FAIL_RATIO, runs_table, setting_table, write_text
 from sb3_d3ql.zoo.tuning import StorageError
 
 #: scenario -> target MDP.
@@ -56,10 +56,10 @@ SCHEMES: tuple[tuple[str, str, int], ...] = (
 #: Curve points averaged for the final (asymptotic) performance.
 WINDOW = 3
 #: Time-to-threshold level, as a fraction of the target's exact optimal gain.
-THRESHOLD = 0.9
+THRESHOLD = FAIL_RATIO
 #: The paper's target budget (training slots): ``early_ratio`` is the last curve point at or
 #: before it, over the target's exact optimum.
-EARLY_SLOTS = 50_000
+EARLY_SLOTS = PRESETS["paper"].transfer_train_steps
 _EARLY = f"at <= {EARLY_SLOTS} slots / optimum"
 
 
