@@ -81,6 +81,7 @@ SPACE: dict[str, BaseDistribution] = {
     "exploration_fraction": FloatDistribution(0.05, 0.3),
     "exploration_final_eps": FloatDistribution(0.01, 0.1, log=True),
     "prioritized_replay": CategoricalDistribution((False, True)),
+    "learning_starts": CategoricalDistribution((0, 250, 1000)),
 }
 #: ``--objective``: how a trial's value combines the settings' mean ratios.
 OBJECTIVES = ("mean", "worst")
