@@ -219,43 +219,36 @@ def execute(run: dict[str, Any], config: UAVConfig, eval_slots: int) -> dict[str
     torch.set_num_threads(1)
     run_folder = Path(run["folder"]) / run["algo"] / f"{run['env_id']}_1"
     scored = run_folder / "result.json"
+    buffer_file = run_folder / "replay_buffer.pkl"
     if scored.is_file():
         scores = json.loads(scored.read_text())
         if scores.get("eval_slots", eval_slots) == eval_slots:  # (older files: as asked)
             return scores
-        model = D3QL.load(run_folder / f"{run['env_id']}.zip", device="cpu")
-        result = envs.evaluate(
-            model, config, n_slots=eval_slots, seed=EVAL_SEED_OFFSET + run["seed"]
-        )
-        scores.update(
-            average_reward=result.average_reward,
-            voluntary_returns=result.voluntary_returns,
-            forced_returns=result.forced_returns,
-            eval_slots=eval_slots,
-        )
-        atomic_write_text(scored, json.dumps(scores))
-        return scores
-    shutil.rmtree(run_folder, ignore_errors=True)
-    with open(os.devnull, "w") as quiet, contextlib.redirect_stdout(quiet):
-        model = D3QL.load(train_model(**run), device="cpu")
-    result = envs.evaluate(model, config, n_slots=eval_slots, seed=EVAL_SEED_OFFSET + run["seed"])
-    # The slots of every stored decision.
-    from stable_baselines3.common.save_util import load_from_pkl
+        model = D3QL.load(run_folder / f"{run['env_id']}.zip", device="cpu")  # scored again
+    else:
+        shutil.rmtree(run_folder, ignore_errors=True)
+        with open(os.devnull, "w") as quiet, contextlib.redirect_stdout(quiet):
+            model = D3QL.load(train_model(**run), device="cpu")
+        # The slots of every stored decision.
+        from stable_baselines3.common.save_util import load_from_pkl
 
-    buffer_file = run_folder / "replay_buffer.pkl"
-    buffer = load_from_pkl(buffer_file)
-    slots = int(buffer.slots[: buffer.buffer_size if buffer.full else buffer.pos].sum())
-    scores = {
-        "average_reward": result.average_reward,
-        "training_slots": slots,
-        "decisions": int(model.num_timesteps),
-        "average_reward_used": float(getattr(model, "average_reward", 0.0)),
-        "voluntary_returns": result.voluntary_returns,
-        "forced_returns": result.forced_returns,
-        "eval_slots": eval_slots,
-    }
+        buffer = load_from_pkl(buffer_file)
+        scores = {
+            "training_slots": int(
+                buffer.slots[: buffer.buffer_size if buffer.full else buffer.pos].sum()
+            ),
+            "decisions": int(model.num_timesteps),
+            "average_reward_used": float(getattr(model, "average_reward", 0.0)),
+        }
+    result = envs.evaluate(model, config, n_slots=eval_slots, seed=EVAL_SEED_OFFSET + run["seed"])
+    scores.update(
+        average_reward=result.average_reward,
+        voluntary_returns=result.voluntary_returns,
+        forced_returns=result.forced_returns,
+        eval_slots=eval_slots,
+    )
     atomic_write_text(scored, json.dumps(scores))
-    buffer_file.unlink()  # only its slots were needed
+    buffer_file.unlink(missing_ok=True)  # only its slots were needed
     return scores
 
 

@@ -49,7 +49,7 @@ from optuna.trial import TrialState
 from sb3_d3ql.common.files import FILE_MODE as FILE_MODE
 from sb3_d3ql.common.files import atomic_write_text
 from sb3_d3ql.experiments.runners import RunContext, RunSpec, execute
-from sb3_d3ql.zoo.tuning import DEFAULT_MAX_RETRY, make_storage
+from sb3_d3ql.zoo.tuning import DEFAULT_MAX_RETRY, journal_storage, make_storage
 
 #: Heartbeat of RDB storages (seconds) and the silence after which a trial is stale.
 HEARTBEAT_INTERVAL = 5
@@ -76,10 +76,8 @@ def open_storage(storage: str) -> optuna.storages.BaseStorage:
             storage, heartbeat_interval=HEARTBEAT_INTERVAL, grace_period=GRACE_PERIOD,
             max_retry=MAX_RETRY,
         )  # fmt: skip
-    from optuna.storages.journal import JournalFileBackend, JournalStorage
-
     Path(storage).parent.mkdir(parents=True, exist_ok=True)
-    return JournalStorage(JournalFileBackend(str(storage)))
+    return journal_storage(storage)
 
 
 def study_name(experiment: str, specs: Sequence[RunSpec]) -> str:

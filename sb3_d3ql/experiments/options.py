@@ -12,13 +12,13 @@ from typing import Any
 #: ``0 <= seed < 2**32``.
 SEED_RANGE = (0, 2**32 - 1)
 
-#: Spellings of the worker-count flag that other tools use; each is refused with its name.
 #: The exit codes of the grid commands (``reproduce``, ``transfer``), for their ``--help``.
 EXIT_CODES = (
     "Exit code 0 when every run of the command has a result; 1 when runs are pending (a run "
     "failed, or with a shared --storage another process still runs it; rerun the command to "
     "resume); 2 for bad arguments."
 )
+#: Spellings of the worker-count flag that other tools use; each is refused with its name.
 OTHER_N_JOBS_SPELLINGS = ("--workers", "--jobs", "-j")
 
 

@@ -441,14 +441,12 @@ def check_trial_id(storage: str | None, study_name: str | None, trial_id: int) -
     if storage is None or study_name is None:
         raise ValueError("--trial-id needs --storage and --study-name (the study to read it from)")
     tuning.check_storage_url(storage)
-    where = tuning.describe(storage) if tuning.is_rdb_url(storage) else storage
+    where = tuning.describe(storage)
     database = tuning.sqlite_file(storage)
     if storage.endswith(".log"):  # a journal file, as rl-zoo3's load_trial reads it
         if not Path(storage).is_file():
             raise ValueError(f"--storage {storage}: no such journal file")
-        from optuna.storages.journal import JournalFileBackend, JournalStorage
-
-        source: Any = JournalStorage(JournalFileBackend(storage))
+        source: Any = tuning.journal_storage(storage)
     elif database is not None and not database.is_file():  # load_study would create it
         raise ValueError(f"--storage {where}: no such database file {database}")
     else:

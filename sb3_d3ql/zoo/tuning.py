@@ -353,9 +353,21 @@ def sqlite_file(url: str) -> Path | None:
     return Path(rest[1:])
 
 
+def journal_storage(path: str | Path) -> optuna.storages.JournalStorage:
+    """The Optuna storage of a journal file (a ``--storage`` path such as ``study.log``, as
+    rl-zoo3 reads one)."""
+    from optuna.storages.journal import JournalFileBackend
+
+    return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
+
+
 def describe(url: str) -> str:
-    """``url`` without its password."""
+    """``url`` without its password (a storage that is no URL, e.g. a journal file path, as it
+    is)."""
     import sqlalchemy.engine
+
+    if not is_rdb_url(url):
+        return url
 
     try:
         return sqlalchemy.engine.make_url(url).render_as_string(hide_password=True)
