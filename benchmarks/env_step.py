@@ -16,9 +16,9 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-import envs  # noqa: F401  (registers the ids)
+import envs  # (importing it registers the ids)
 
-ENV_ID = "UAVDataCollection-v0"
+ENV_ID = envs.SOURCE_ENV_ID
 
 
 def step_times(env: gym.Env, n: int, rng: np.random.Generator) -> list[float]:

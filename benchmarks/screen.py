@@ -39,7 +39,6 @@ from sb3_d3ql.experiments.options import add_n_jobs
 from sb3_d3ql.experiments.presets import setting_config
 from sb3_d3ql.zoo.train import SLOT_BUDGET
 
-ENTRY_ENV_ID = "UAVDataCollection-v0"
 METRICS = "sb3_d3ql.common.callbacks.UAVMetricsCallback"
 #: Evaluation seed of a run: this plus its training seed (every row of the screen's CSVs was
 #: scored so; the reproduce grid's runs use ``runners.EVAL_SEED_OFFSET``).
@@ -217,14 +216,15 @@ def execute(run: dict[str, Any], config: UAVConfig, eval_slots: int) -> dict[str
     from sb3_d3ql.zoo.train import train_model
 
     torch.set_num_threads(1)
-    run_folder = Path(run["folder"]) / run["algo"] / f"{run['env_id']}_1"
+    run_folder = zoo.run_folder(run["folder"], run["algo"], run["env_id"])
     scored = run_folder / "result.json"
     buffer_file = run_folder / "replay_buffer.pkl"
     if scored.is_file():
         scores = json.loads(scored.read_text())
         if scores.get("eval_slots", eval_slots) == eval_slots:  # (older files: as asked)
             return scores
-        model = D3QL.load(run_folder / f"{run['env_id']}.zip", device="cpu")  # scored again
+        # scored again
+        model = D3QL.load(zoo.model_file(run["folder"], run["algo"], run["env_id"]), device="cpu")
     else:
         shutil.rmtree(run_folder, ignore_errors=True)
         with open(os.devnull, "w") as quiet, contextlib.redirect_stdout(quiet):

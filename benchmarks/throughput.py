@@ -21,10 +21,10 @@ import time
 import torch as th
 from stable_baselines3 import DQN
 
-import envs  # noqa: F401  (registers the env ids)
+import envs  # (importing it registers the env ids)
 from sb3_d3ql import D3QL
 
-ENV_ID = "UAVDataCollection-v0"
+ENV_ID = envs.SOURCE_ENV_ID
 
 
 def hyperparameters(train_freq: int) -> dict:

@@ -62,7 +62,7 @@ from sb3_d3ql.experiments.presets import PAPER_BUDGET, setting_config
 from sb3_d3ql.experiments.runners import RunContext, RunSpec
 from sb3_d3ql.zoo import tuning
 
-ENV_ID = "UAVDataCollection-v0"
+ENV_ID = envs.SOURCE_ENV_ID
 #: The search space of :func:`sample`, around the shipped entry (each range holds its value), in
 #: the zoo's terms: ``gradient_steps_per_slot`` (gradient steps per training slot, the
 #: ``per_slot`` of its ``GradientStepsPerSlot``) and ``reward_rate_horizon`` (slots, the

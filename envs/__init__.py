@@ -30,8 +30,11 @@ DECISION_ENV_ID = "UAVDataCollectionDecisions-v0"
 #: Time limit (slots) of the registered ids: about six battery cycles at the lowest speed.
 MAX_EPISODE_STEPS = 1000
 
+#: The id of the source scenario ``M_S``: the id the zoo entries are written for.
+SOURCE_ENV_ID = "UAVDataCollection-v0"
+
 ENV_IDS = {
-    "UAVDataCollection-v0": "M_S",
+    SOURCE_ENV_ID: "M_S",
     "UAVDataCollectionTrajectory-v0": "M_T1",
     "UAVDataCollectionArrival-v0": "M_T2",
 }

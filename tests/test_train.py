@@ -97,6 +97,14 @@ def test_a_budget_above_the_entrys_raises_n_timesteps_in_proportion(tmp_path):
     assert manager.read_hyperparameters()[0]["n_timesteps"] == 10
 
 
+def test_the_zoo_saves_a_run_where_zoo_run_folder_says(tmp_path):
+    hyperparams = {"learning_starts": 20, "buffer_size": 500}
+    path = train_model("d3ql", ENV_ID, 0, tmp_path, hyperparams=hyperparams, max_slots=300,
+                       save_replay_buffer=True, progress=False)  # fmt: skip
+    assert path == zoo.model_file(tmp_path, "d3ql", ENV_ID) and path.is_file()
+    assert (zoo.run_folder(tmp_path, "d3ql", ENV_ID) / "replay_buffer.pkl").is_file()
+
+
 def test_a_budget_that_n_timesteps_cuts_is_an_error_not_a_finished_run(tmp_path, capsys):
     with pytest.raises(BudgetNotMetError, match="short of the slot budget of 5000"):
         train_model("d3ql", ENV_ID, 0, tmp_path, hyperparams={"n_timesteps": 5,

@@ -362,3 +362,12 @@ def test_every_uav_entry_trains_for_the_papers_budget():
     assert zoo.slot_budget(zoo.entry("d3ql", env_id)) == PAPER_BUDGET  # slots
     for algo in ("dqn", "qrdqn", "qlearning"):  # per-slot entries: one step, one slot
         assert zoo.entry(algo, env_id)["n_timesteps"] == PAPER_BUDGET, algo
+
+
+@pytest.mark.parametrize("env_id", UAV_IDS)
+def test_the_qrdqn_entry_is_the_tuned_dqn_entry_with_quantiles(env_id):
+    """``qrdqn.yml`` is not tuned: it repeats ``dqn.yml`` (YAML anchors do not cross files)."""
+    dqn, qrdqn = zoo.entry("dqn", env_id), zoo.entry("qrdqn", env_id)
+    dqn_net, qrdqn_net = dqn.pop("policy_kwargs"), qrdqn.pop("policy_kwargs")
+    assert qrdqn == dqn
+    assert qrdqn_net == dqn_net.replace(")", ", n_quantiles=25)")

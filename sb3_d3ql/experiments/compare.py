@@ -22,6 +22,7 @@ from envs import ENV_IDS, UAVConfig, evaluate, fixed_speed_policies
 from sb3_d3ql import zoo
 from sb3_d3ql.experiments import runners
 from sb3_d3ql.experiments.options import int_in_range, seed_type
+from sb3_d3ql.experiments.presets import PAPER_GAMMA
 from sb3_d3ql.experiments.runners import EVAL_SEED_OFFSET, ZOO_ENV_ID, RunContext, RunSpec
 
 #: Scenario name -> registered Gymnasium id.
@@ -36,7 +37,7 @@ HEADER = (
 #: The rows of the table: (phase, algorithm of the runner, label).
 ROWS = (
     ("exact solutions", "optimum", "exact optimum (average reward)"),
-    ("exact solutions", "optimum_discounted", "exact optimum, discounted gamma=0.9"),
+    ("exact solutions", "optimum_discounted", f"exact optimum, discounted gamma={PAPER_GAMMA}"),
     ("exact solutions", "optimum_nora", "exact optimum without return (NoRA)"),
     ("fixed speeds", "lowest", "always lowest speed"),
     ("fixed speeds", "middle", "always middle speed"),

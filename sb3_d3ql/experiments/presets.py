@@ -18,6 +18,8 @@ from envs import SCENARIOS, UAVConfig
 
 #: The paper's training budget (slots) of every learner (Section V).
 PAPER_BUDGET = 150_000
+#: The paper's discount factor (per slot) of its learners (Section V).
+PAPER_GAMMA = 0.9
 
 #: Sweeps of Figs. 7-10: name -> (figure, axis label with unit).
 SWEEP_AXES: dict[str, tuple[str, str]] = {

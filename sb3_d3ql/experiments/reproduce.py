@@ -42,7 +42,13 @@ from envs import UAVConfig
 from sb3_d3ql.experiments import plots, transfer
 from sb3_d3ql.experiments.grid import collect, default_storage, other_entry_records, run_grid
 from sb3_d3ql.experiments.options import EXIT_CODES, add_n_jobs, check_output
-from sb3_d3ql.experiments.presets import PRESETS, SWEEP_AXES, Preset, get_preset
+from sb3_d3ql.experiments.presets import (
+    PAPER_GAMMA,
+    PRESETS,
+    SWEEP_AXES,
+    Preset,
+    get_preset,
+)
 from sb3_d3ql.experiments.runners import (
     ABLATIONS,
     FIXED_SPEEDS,
@@ -69,8 +75,8 @@ from sb3_d3ql.experiments.tables import (
 )
 from sb3_d3ql.zoo.tuning import StorageError
 
-#: Discount factors of the ``discount`` experiment (the paper uses 0.9).
-DISCOUNTS = (0.9, 0.95, 0.99, 0.995, 0.999)
+#: Discount factors of the ``discount`` experiment, the paper's first.
+DISCOUNTS = (PAPER_GAMMA, 0.95, 0.99, 0.995, 0.999)
 #: Learners of the sweeps (Figs. 7-10), as in the paper's figures.
 SWEEP_LEARNERS = ("d3ql", "d3ql_tl")
 #: Exact references of the convergence plot and the sweeps.

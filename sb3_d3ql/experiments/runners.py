@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from envs import (
+    SOURCE_ENV_ID,
     NearStationSelector,
     UAVConfig,
     UAVDataCollectionEnv,
@@ -43,7 +44,7 @@ from sb3_d3ql.common.callbacks import SlotCounter
 from sb3_d3ql.common.files import atomic_write_text
 from sb3_d3ql.common.reward_rate import DEFAULT_HORIZON
 from sb3_d3ql.experiments.learning_curve import LearningCurveCallback
-from sb3_d3ql.experiments.presets import sweep_config
+from sb3_d3ql.experiments.presets import PAPER_GAMMA, sweep_config
 from sb3_d3ql.transfer import TransferCallback
 
 #: What an algorithm's run returns: the policy, the config it is scored on, extra record
@@ -54,7 +55,7 @@ Result = tuple[Any, UAVConfig, dict[str, Any], list[list[float]]]
 EVAL_SEED_OFFSET = 10_000
 #: The zoo id every learner trains on; a run's setting reaches the env as config overrides in
 #: ``env_kwargs`` (``UAVDataCollectionEnv(**overrides)``).
-ZOO_ENV_ID = "UAVDataCollection-v0"
+ZOO_ENV_ID = SOURCE_ENV_ID
 #: Radius (metres) around the station of the experiences D3QL-TL transfers.
 TL_RADIUS = 20.0
 #: Zoo overrides of every transfer learner: it trains from its first step (Algorithm 2 of the
@@ -212,7 +213,8 @@ def _optimum(criterion: str, allow_return: bool = True) -> Callable[[RunSpec, Ru
         config = spec.config().replace(allow_return=allow_return)
         gamma = None
         if criterion == "discounted":
-            gamma = 0.9 if spec.value is None or spec.sweep is not None else float(spec.value)
+            own = spec.value is not None and spec.sweep is None  # a discount run's gamma
+            gamma = float(spec.value) if own else PAPER_GAMMA
         result = solve(config, criterion=criterion, gamma=gamma)
         # Exact average reward per slot of the policy from (0, E) (eq. 5, whatever criterion).
         gain = result.gain if criterion == "average" else result.policy_gain()
@@ -251,12 +253,12 @@ class Training:
 
     @property
     def run_folder(self) -> Path:
-        """The zoo's folder of this training (``<folder>/<algo>/<env id>_1``)."""
-        return Path(self.folder) / self.algo / f"{ZOO_ENV_ID}_1"
+        """The zoo's folder of this training (:func:`sb3_d3ql.zoo.run_folder`)."""
+        return zoo.run_folder(self.folder, self.algo, ZOO_ENV_ID)
 
     @property
     def model_path(self) -> Path:
-        return self.run_folder / f"{ZOO_ENV_ID}.zip"
+        return zoo.model_file(self.folder, self.algo, ZOO_ENV_ID)
 
     @property
     def replay_buffer_path(self) -> Path:
@@ -504,7 +506,7 @@ def _paper_settings(spec: RunSpec) -> dict[str, Any]:
         "semi_mdp": False,
         "reward_centering": False,
         "gradient_steps": 1,
-        "gamma": 0.9,
+        "gamma": PAPER_GAMMA,
         "learning_rate": 1e-4,
         "target_update_interval": 10_000,
         "prioritized_replay": False,

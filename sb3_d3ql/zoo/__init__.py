@@ -101,6 +101,18 @@ def _digest(path: str, mtime_ns: int, env_id: str) -> str:
     return hashlib.sha1(text.encode()).hexdigest()[:8]
 
 
+def run_folder(folder: str | Path, algo: str, env_id: str) -> Path:
+    """The folder rl-zoo3 saves the first run of ``algo`` on ``env_id`` in under ``folder``,
+    ``<folder>/<algo>/<env_id>_1``: the model is :func:`model_file`, the replay buffer (when
+    saved) ``replay_buffer.pkl`` beside it."""
+    return Path(folder) / algo / f"{env_id}_1"
+
+
+def model_file(folder: str | Path, algo: str, env_id: str) -> Path:
+    """The model rl-zoo3 saves in :func:`run_folder`: ``<env_id>.zip``."""
+    return run_folder(folder, algo, env_id) / f"{env_id}.zip"
+
+
 def entry_callbacks(entry: dict[str, Any]) -> list[Any]:
     """A zoo entry's ``callback`` value as a list (rl-zoo3 takes one item or a list)."""
     callbacks = entry.get("callback") or []

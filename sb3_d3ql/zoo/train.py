@@ -316,7 +316,7 @@ def train_model(
     from stable_baselines3.common.utils import set_random_seed
 
     check_algo_env(algo, env_id)
-    run_folder = Path(folder) / algo / f"{env_id}_1"
+    run_folder = zoo.run_folder(folder, algo, env_id)
     if run_folder.exists():
         raise FileExistsError(f"{run_folder} exists: train_model starts a new run folder")
     config = zoo.default_config(algo, env_id)
