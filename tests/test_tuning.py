@@ -210,6 +210,25 @@ def test_a_uav_trial_samples_the_per_slot_rate_and_its_callbacks_get_it(tmp_path
     assert {"sb3_d3ql.common.callbacks.GradientStepsPerSlot": {"per_slot": 0.27}} in entry_spec
 
 
+def test_a_trial_with_a_slot_budget_is_evaluated_on_the_budgets_schedule(tmp_path):
+    """The entry's slot budget ends training long before n_timesteps / n_evaluations model
+    steps, where the zoo would evaluate: the evaluations come every max_slots / K slots."""
+    zoo.register()
+    manager = ExperimentManager(
+        None, "d3ql", UAV, str(tmp_path), config=str(zoo.default_config("d3ql", UAV)),
+        optimize_hyperparameters=True, n_timesteps=100_000, n_evaluations=3, n_eval_episodes=1,
+        eval_env_kwargs={"max_episode_steps": 50}, max_slots=600, progress=False, verbose=0,
+    )  # fmt: skip
+    assert manager.setup_experiment() is None
+    study = optuna.create_study(direction="maximize")
+    study.enqueue_trial({**SMALL_TRIAL, **UAV_CALLBACK_PARAMS})
+    study.optimize(manager.objective, n_trials=1)
+    (trial,) = study.trials
+    assert trial.state == TrialState.COMPLETE
+    assert sorted(trial.intermediate_values) == [1, 2, 3]
+    assert -10.0 <= trial.value <= 2.0  # a reward per slot, not the zoo's initial -inf
+
+
 def test_a_cartpole_trial_still_samples_gradient_steps(tmp_path, built_callbacks):
     manager = _optimizing(tmp_path, "CartPole-v1")
     trial = optuna.trial.FixedTrial({**SMALL_TRIAL, "gradient_steps": 3})

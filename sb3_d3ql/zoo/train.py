@@ -36,7 +36,11 @@ Where this project's manager differs from rl-zoo3's (:class:`ExperimentManager`)
   ``gradient_steps`` it overwrites) and ``reward_rate_horizon`` (the ``horizon`` of a
   ``GreedyRewardRate``) on an entry with those callbacks (:meth:`ExperimentManager.objective`),
   and, as overrides (``-params gradient_steps_per_slot:0.4``, ``--trial-id``), they are written
-  into those callbacks' arguments (:meth:`ExperimentManager.read_hyperparameters`).
+  into those callbacks' arguments (:meth:`ExperimentManager.read_hyperparameters`);
+- with ``-optimize``, a training with a slot budget is evaluated every ``max_slots /
+  --n-evaluations`` slots, the last time when the budget is met
+  (:class:`sb3_d3ql.zoo.trial_eval.SlotTrialEvalCallback`); the zoo evaluates every
+  ``n_timesteps / --n-evaluations`` model steps, which a slot budget may never reach.
 
 Own flags (removed before the zoo parses the rest): ``--max-slots N``, the training budget in
 slots; ``--no-progress``: no progress bar (by default training shows one,
@@ -60,7 +64,7 @@ import optuna
 import rl_zoo3.exp_manager
 
 from sb3_d3ql import zoo
-from sb3_d3ql.zoo import tuning
+from sb3_d3ql.zoo import trial_eval, tuning
 
 #: Slots of the one evaluation episode of a UAV env (the objective's "long evaluation").
 UAV_EVAL_SLOTS = 10_000
@@ -128,7 +132,10 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
         ``gradient_steps``; ``reward_rate_horizon``) and its callbacks are built from a copy of
         the entry's spec with those values (:func:`~sb3_d3ql.zoo.tuning.set_callback_params`).
         They are ``trial.params`` like the rest: the zoo's report shows them, and ``--trial-id``
-        (or ``-params`` with the printed values) applies them (:meth:`read_hyperparameters`)."""
+        (or ``-params`` with the printed values) applies them (:meth:`read_hyperparameters`).
+        A training with a slot budget is evaluated on a schedule of slots
+        (:class:`~sb3_d3ql.zoo.trial_eval.SlotTrialEvalCallback`)."""
+        trial_eval.install()  # evaluations on the slot budget's schedule
         callbacks = zoo.entry_callbacks({"callback": self._specified_callbacks})
         sampled = tuning.sample_callback_params(trial, callbacks)
         if not sampled:
