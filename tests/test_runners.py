@@ -175,6 +175,34 @@ def test_a_model_saved_without_its_replay_buffer_is_trained_again(tmp_path):
     assert run.model_path.stat().st_mtime_ns == stamp
 
 
+@pytest.mark.parametrize("algorithm", ["q_learning", "d3ql"])
+def test_a_training_that_ctrl_c_stopped_leaves_no_model_and_is_trained_again(
+    tmp_path, monkeypatch, algorithm
+):
+    """rl-zoo3 ends training quietly on Ctrl-C and saves the partial model: the run must not
+    take it for the finished one."""
+    from sb3_d3ql.common.callbacks import UAVMetricsCallback
+    from sb3_d3ql.zoo.train import TrainingInterrupted
+
+    spec = RunSpec("convergence", algorithm, 0, budget=400, eval_slots=100,
+                   hyperparameters=TINY_HP if algorithm == "d3ql" else ())  # fmt: skip
+    run = runners.model_path(spec, RunContext(tmp_path))
+    real_step = UAVMetricsCallback._on_step
+
+    def ctrl_c(self):
+        if self.n_calls == 3:
+            raise KeyboardInterrupt
+        return real_step(self)
+
+    monkeypatch.setattr(UAVMetricsCallback, "_on_step", ctrl_c)
+    with pytest.raises(TrainingInterrupted, match="interrupted after 3 model steps"):
+        execute(spec, RunContext(tmp_path))
+    assert not run.parent.exists()  # no partial model, no train_seconds.txt
+    monkeypatch.setattr(UAVMetricsCallback, "_on_step", real_step)
+    record = execute(spec, RunContext(tmp_path))
+    assert run.is_file() and record["training_slots"] >= 400
+
+
 def test_a_curve_left_by_a_training_that_never_saved_its_model_is_not_reused(tmp_path):
     context = RunContext(tmp_path)
     curved = RunSpec("convergence", "d3ql", 0, budget=400, eval_slots=100, curve_points=3,

@@ -105,6 +105,21 @@ def test_the_zoo_saves_a_run_where_zoo_run_folder_says(tmp_path):
     assert (zoo.run_folder(tmp_path, "d3ql", ENV_ID) / "replay_buffer.pkl").is_file()
 
 
+def test_ctrl_c_keeps_the_zoos_partial_model_and_says_so(tmp_path, monkeypatch, capsys):
+    from sb3_d3ql.common.callbacks import UAVMetricsCallback
+
+    def ctrl_c(self):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(UAVMetricsCallback, "_on_step", ctrl_c)
+    argv = ["train", "--algo", "d3ql", "--env", ENV_ID, "-f", str(tmp_path), "--max-slots",
+            "5000", "--no-progress", *TINY]  # fmt: skip
+    assert cli_main(argv) == 130
+    err = capsys.readouterr().err
+    assert "interrupted after 1 model steps" in err and "short of the slot budget" not in err
+    assert zoo.model_file(tmp_path, "d3ql", ENV_ID).is_file()  # rl-zoo3's partial save
+
+
 def test_a_budget_that_n_timesteps_cuts_is_an_error_not_a_finished_run(tmp_path, capsys):
     with pytest.raises(BudgetNotMetError, match="short of the slot budget of 5000"):
         train_model("d3ql", ENV_ID, 0, tmp_path, hyperparams={"n_timesteps": 5,

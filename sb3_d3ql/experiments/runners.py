@@ -318,10 +318,10 @@ def train(training: Training) -> tuple[Path, float]:
     (seconds) of the training that saved it (``nan`` if not recorded).
 
     A folder left by an interrupted training (no model, or no replay buffer where one is
-    saved) is started afresh; a training whose
-    ``n_timesteps`` ended before its slot budget leaves no model (the error is raised).
+    saved) is started afresh; a training whose ``n_timesteps`` ended before its slot budget, or
+    that Ctrl-C stopped, leaves no model (the error is raised).
     """
-    from sb3_d3ql.zoo.train import BudgetNotMetError, train_model
+    from sb3_d3ql.zoo.train import BudgetNotMetError, TrainingInterrupted, train_model
 
     seconds_path = training.run_folder / "train_seconds.txt"
     # rl-zoo3 saves the model, then the replay buffer: a crash between them leaves no buffer.
@@ -347,7 +347,7 @@ def train(training: Training) -> tuple[Path, float]:
                 save_replay_buffer=training.save_replay_buffer,
                 progress=training.progress,
             )
-        except BudgetNotMetError:
+        except (BudgetNotMetError, TrainingInterrupted):
             shutil.rmtree(training.run_folder, ignore_errors=True)
             raise
         seconds = time.perf_counter() - started

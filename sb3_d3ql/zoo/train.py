@@ -78,6 +78,11 @@ class BudgetNotMetError(RuntimeError):
     """A training's ``n_timesteps`` (model steps) ended before its slot budget."""
 
 
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C (``KeyboardInterrupt``) stopped a training: rl-zoo3 saved the partial model, which
+    is not the run asked for."""
+
+
 class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
     """rl-zoo3's ``ExperimentManager`` with this project's env kwargs, evaluation envs, slot
     budgets and callback parameters (see the module docstring).
@@ -244,14 +249,39 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
         finally:
             self.env_wrapper = train_wrapper
 
+    def learn(self, model: Any) -> None:
+        """rl-zoo3's ``learn``, which ends quietly on Ctrl-C so that the partial model is saved;
+        here the interruption is noted (``interrupted``) for :meth:`save_trained_model`."""
+        self.interrupted = False
+        zoo_learn = model.learn
+
+        def learn(*args: Any, **kwargs: Any) -> Any:
+            try:
+                return zoo_learn(*args, **kwargs)
+            except KeyboardInterrupt:
+                self.interrupted = True
+                raise
+
+        model.learn = learn
+        try:
+            super().learn(model)
+        finally:
+            del model.learn  # (not saved with the model)
+
     def save_trained_model(self, model: Any) -> None:
-        """Save as rl-zoo3 does, then raise :class:`BudgetNotMetError` if ``n_timesteps`` ended
-        the training before its slot budget (the model is kept, for a look; it is not the run
-        that was asked for)."""
+        """Save as rl-zoo3 does, then raise :class:`TrainingInterrupted` if Ctrl-C stopped the
+        training, or :class:`BudgetNotMetError` if ``n_timesteps`` ended it before its slot
+        budget (the model is kept, for a look; it is not the run that was asked for)."""
         from sb3_d3ql.common.callbacks import StopTrainingOnSlotBudget
 
         super().save_trained_model(model)
         budgets = [c for c in self.callbacks if isinstance(c, StopTrainingOnSlotBudget)]
+        if getattr(self, "interrupted", False):
+            slots = f" ({budgets[0].slots} of {budgets[0].max_slots} slots)" if budgets else ""
+            raise TrainingInterrupted(
+                f"training interrupted after {model.num_timesteps} model steps{slots}; the "
+                f"partial model is saved in {self.save_path}"
+            )
         if budgets and budgets[0].slots < budgets[0].max_slots:
             raise BudgetNotMetError(
                 f"training ended at n_timesteps={self.n_timesteps} model steps after "
@@ -497,7 +527,8 @@ def check_argv(argv: list[str]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Run rl-zoo3's ``train()`` on ``argv`` (default ``sys.argv[1:]``); returns the exit code
-    (2 with a one-line message for a bad flag or value, 1 for a budget that was not met)."""
+    (2 with a one-line message for a bad flag or value, 1 for a budget that was not met, 130
+    when Ctrl-C interrupted the training)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     own, rest = _own_parser().parse_known_args(argv)
     if any(arg in ("-h", "--help") for arg in argv):
@@ -539,6 +570,9 @@ def main(argv: list[str] | None = None) -> int:
     except BudgetNotMetError as error:
         print(f"sb3-d3ql train: error: {error}", file=sys.stderr)
         return 1
+    except TrainingInterrupted as error:
+        print(f"sb3-d3ql train: {error}", file=sys.stderr)
+        return 130
     except (ValueError, tuning.StorageError) as error:
         message = str(error).strip().splitlines()
         print(f"sb3-d3ql train: error: {message[-1] if message else error!r}", file=sys.stderr)
