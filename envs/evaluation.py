@@ -59,6 +59,23 @@ class EvaluationResult:
         }
 
 
+def check_policy(policy: Any, config: UAVConfig) -> None:
+    """Refuse (``ValueError``) a policy that was not built for ``config``: its own
+    ``check_config(config)`` if it has one (fixed speeds, the exact optimum), and an
+    ``observation_space`` or ``action_space`` (an SB3 model has both) other than the env's."""
+    check = getattr(policy, "check_config", None)
+    if callable(check):
+        check(config)
+    env = UAVDataCollectionEnv(config)
+    for name in ("observation_space", "action_space"):
+        space, env_space = getattr(policy, name, None), getattr(env, name)
+        if isinstance(space, gym.Space) and space != env_space:
+            raise ValueError(
+                f"the policy was built for another env: its {name} is {space}, this env's "
+                f"{env_space} (allow_return={config.allow_return})"
+            )
+
+
 def evaluate(
     policy: Policy,
     config_or_env: UAVConfig | str | gym.Env | None = None,
@@ -75,8 +92,9 @@ def evaluate(
     numbers of a single-copy evaluation with seed ``seed + i``.
 
     :param policy: an object with SB3's ``predict(obs, state, episode_start, deterministic)``;
-        it receives observations of shape ``(n_envs, 3)``. A ``check_config(config)`` method, if
-        it has one, may refuse a scenario it was not built for (``ValueError``).
+        it receives observations of shape ``(n_envs, 3)``. A policy not built for the scenario
+        is refused (:func:`check_policy`; e.g. a model without the return action on an env
+        with it).
     :param config_or_env: a :class:`UAVConfig`, a scenario name, a UAV env, or ``None``
         (``M_S``).
     :param n_slots: slots per copy (>= 1).
@@ -88,9 +106,7 @@ def evaluate(
     if not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
         raise ValueError(f"n_envs must be an integer >= 1, got {n_envs!r}")
     config = _config_of(config_or_env)
-    check = getattr(policy, "check_config", None)
-    if callable(check):  # a policy built for one scenario (fixed speeds, the exact optimum)
-        check(config)
+    check_policy(policy, config)
     envs = [UAVDataCollectionEnv(config) for _ in range(n_envs)]
     seeds = [None if seed is None else seed + i for i in range(n_envs)]
     obs = np.stack([env.reset(seed=s)[0] for env, s in zip(envs, seeds, strict=True)])

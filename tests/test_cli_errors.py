@@ -132,3 +132,33 @@ def test_python_dash_m_runs_the_cli():
     )
     assert done.returncode == 0, done.stderr
     assert done.stdout.startswith("usage: sb3-d3ql COMMAND")
+
+
+def test_a_d3ql_model_of_another_action_layout_is_a_parser_error(tmp_path, capsys, monkeypatch):
+    import gymnasium as gym
+
+    import envs
+
+    monkeypatch.setattr(runners, "execute", _reached)
+    monkeypatch.setattr(compare, "evaluate", _reached)
+    nora = D3QL("MlpPolicy", envs.UAVDataCollectionEnv("M_S", allow_return=False))
+    nora.save(tmp_path / "nora.zip")
+    err = refused(["evaluate", "--d3ql-model", str(tmp_path / "nora.zip")], capsys)
+    assert "its action_space is Discrete(3), this env's Discrete(4)" in err
+    D3QL("MlpPolicy", gym.make("CartPole-v1")).save(tmp_path / "cartpole.zip")
+    err = refused(["evaluate", "--d3ql-model", str(tmp_path / "cartpole.zip")], capsys)
+    assert "its observation_space is Box" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(("extra", "n_slots"), [((), 5_000), (("--n-slots", "20000"), 20_000)])
+def test_quick_caps_only_the_evaluation_slots_not_given(monkeypatch, extra, n_slots):
+    asked = []
+
+    def execute(spec, context):
+        asked.append(spec.eval_slots)
+        raise Reached
+
+    monkeypatch.setattr(runners, "execute", execute)
+    with pytest.raises(Reached):
+        main(["evaluate", "--quick", *extra])
+    assert asked == [n_slots]

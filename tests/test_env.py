@@ -369,3 +369,12 @@ def test_rgb_array_frames_show_the_uav_moving():
     assert (first != second).any(axis=-1).sum() > 50  # the dot moved, the energy bar shrank
     with pytest.warns(UserWarning, match="render_mode=None"):
         assert UAVDataCollectionEnv().render() is None
+
+
+def test_evaluate_refuses_a_model_of_another_action_layout():
+    from sb3_d3ql import D3QL
+
+    nora = D3QL("MlpPolicy", UAVDataCollectionEnv("M_S", allow_return=False))
+    with pytest.raises(ValueError, match="its action_space is Discrete\\(3\\), this env's"):
+        envs.evaluate(nora, "M_S", n_slots=10)
+    assert envs.evaluate(nora, UAVConfig.scenario("M_S").replace(allow_return=False), n_slots=10)

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from envs import ENV_IDS, UAVConfig, evaluate, fixed_speed_policies
+from envs.evaluation import check_policy
 from sb3_d3ql import zoo
 from sb3_d3ql.experiments import runners
 from sb3_d3ql.experiments.options import int_in_range, seed_type
@@ -76,7 +77,12 @@ def evaluate_main(argv: list[str]) -> int:
         default=None,
         help="training slots of each learner (default: each zoo entry's budget, 1.5e5 slots)",
     )
-    parser.add_argument("--n-slots", type=int_in_range(1), default=50_000, help="evaluation slots")
+    parser.add_argument(
+        "--n-slots",
+        type=int_in_range(1),
+        default=None,
+        help="evaluation slots (default 50 000; 5 000 with --quick)",
+    )
     parser.add_argument("--seed", type=seed_type, default=0)
     parser.add_argument(
         "--log-folder",
@@ -93,12 +99,16 @@ def evaluate_main(argv: list[str]) -> int:
         "training one",
     )
     parser.add_argument(
-        "--quick", action="store_true", help="smoke run: 3000 training slots, 5000 evaluation slots"
+        "--quick",
+        action="store_true",
+        help="smoke run: 3000 training slots, 5000 evaluation slots "
+        "(unless --budget, --n-slots say otherwise)",
     )
     parser.add_argument("--no-progress", dest="progress", action="store_false")
     args = parser.parse_args(argv)
-    if args.quick:
-        args.budget, args.n_slots = args.budget or 3_000, min(args.n_slots, 5_000)
+    if args.quick:  # (only the values not given)
+        args.budget, args.n_slots = args.budget or 3_000, args.n_slots or 5_000
+    args.n_slots = args.n_slots or 50_000
     model = None
     if args.d3ql_model is not None:  # load it now: a bad path fails before the exact solves
         from sb3_d3ql.d3ql import D3QL
@@ -113,6 +123,11 @@ def evaluate_main(argv: list[str]) -> int:
         except (ValueError, KeyError, zipfile.BadZipFile) as error:
             parser.error(f"--d3ql-model {path}: not a model saved by D3QL ({error})")
     config = UAVConfig.scenario(args.scenario)
+    if model is not None:
+        try:
+            check_policy(model, config)
+        except ValueError as error:
+            parser.error(f"--d3ql-model {args.d3ql_model} on {args.scenario}: {error}")
     context = RunContext(args.log_folder, progress=args.progress)
     started = time.perf_counter()
     records: list[tuple[str, dict[str, Any]]] = []
