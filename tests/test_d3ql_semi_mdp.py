@@ -203,3 +203,30 @@ def test_semi_mdp_n_steps_reach_the_buffer_and_survive_save_load(tmp_path, recwa
     loaded = D3QL.load(tmp_path / "m", env=env)
     assert loaded.n_steps == 3 and loaded.replay_buffer.n_steps == 3
     assert not [w for w in recwarn if "n_steps" in str(w.message)]  # SB3's "ignored" warning
+
+
+def test_load_replay_buffer_refuses_a_buffer_of_another_kind_and_keeps_its_own(tmp_path):
+    from envs.wrappers import make_decision_env
+    from sb3_d3ql.common.prioritized import PrioritizedReplayBuffer
+
+    kwargs = dict(learning_starts=10, buffer_size=500, batch_size=8)
+    decisions = D3QL("MlpPolicy", make_decision_env("M_S"), prioritized_replay=True, **kwargs)
+    decisions.learn(30)
+    decisions.save_replay_buffer(tmp_path / "decisions.pkl")
+    per_slot = D3QL("MlpPolicy", UAVDataCollectionEnv("M_S"), **kwargs).learn(30)
+    per_slot.save_replay_buffer(tmp_path / "per_slot.pkl")
+    segment_10 = D3QL("MlpPolicy", make_decision_env("M_S", segment=10),
+                      prioritized_replay=True, **kwargs).learn(30)  # fmt: skip
+    segment_10.save_replay_buffer(tmp_path / "segment_10.pkl")
+
+    own = decisions.replay_buffer
+    with pytest.raises(ValueError, match="the buffer is a ReplayBuffer, this model's a Prior"):
+        decisions.load_replay_buffer(tmp_path / "per_slot.pkl")
+    with pytest.raises(ValueError, match=r"of decision format .*'segment': 10"):
+        decisions.load_replay_buffer(tmp_path / "segment_10.pkl")
+    with pytest.raises(ValueError, match="the buffer is a PrioritizedReplayBuffer"):
+        per_slot.load_replay_buffer(tmp_path / "decisions.pkl")
+    assert decisions.replay_buffer is own
+    decisions.load_replay_buffer(tmp_path / "decisions.pkl")  # its own kind is taken
+    assert isinstance(decisions.replay_buffer, PrioritizedReplayBuffer)
+    assert decisions.replay_buffer is not own and decisions.replay_buffer.size() == own.size()

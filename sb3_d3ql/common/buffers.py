@@ -16,6 +16,23 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
+#: The parts of a decision format (``D3QL.decision_format``, a buffer's ``decision_format``)
+#: that change what a stored transition means: its top-level keys, then those of its
+#: ``replay_kwargs``. The scenario's own parameters may differ (transfer between scenarios).
+FORMAT_KEYS = ("gamma", "reward_offset")
+REPLAY_KEYS = ("hold", "segment")
+
+
+def decision_format_items(decision_format: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The :data:`FORMAT_KEYS` and :data:`REPLAY_KEYS` of a decision format (``None``: per step)."""
+    if decision_format is None:
+        return None
+    replay = decision_format.get("replay_kwargs", {})
+    return {
+        **{k: decision_format.get(k) for k in FORMAT_KEYS},
+        **{k: replay.get(k) for k in REPLAY_KEYS},
+    }
+
 
 class SemiMDPReplayBuffer(ReplayBuffer):
     """:class:`~stable_baselines3.common.buffers.ReplayBuffer` with per-transition durations.

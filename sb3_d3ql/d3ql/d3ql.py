@@ -27,7 +27,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.dqn.policies import DQNPolicy
 from torch.nn import functional as F
 
-from sb3_d3ql.common.buffers import SemiMDPReplayBuffer
+from sb3_d3ql.common.buffers import SemiMDPReplayBuffer, decision_format_items
 from sb3_d3ql.common.checks import check_number, check_train_freq, is_number
 from sb3_d3ql.common.exploration import WeightedDiscrete
 from sb3_d3ql.common.files import save_atomically
@@ -601,6 +601,30 @@ class D3QL(SavedFilesMixin, DQN):
         """SB3's ``save_replay_buffer``, written atomically as :meth:`save` (``.pkl`` added to
         a path without suffix)."""
         save_atomically(path, ".pkl", lambda target: super(D3QL, self).save_replay_buffer(target))
+
+    def load_replay_buffer(
+        self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True
+    ) -> None:
+        """SB3's ``load_replay_buffer``, refusing (``ValueError``; the model keeps its buffer) a
+        buffer this model would learn from wrongly: one of another class than its own (its
+        ``prioritized_replay`` and ``semi_mdp`` choose it), or transitions of another decision
+        format (per slot against decisions, another gamma, reward offset, segment or hold)."""
+        previous = self.replay_buffer
+        super().load_replay_buffer(path, truncate_last_traj)
+        loaded, problem = self.replay_buffer, None
+        if previous is not None and type(loaded) is not type(previous):
+            problem = (
+                f"a {type(loaded).__name__}, this model's a {type(previous).__name__} "
+                f"(prioritized_replay={self.prioritized_replay}, semi_mdp={self.semi_mdp})"
+            )
+        else:
+            theirs = decision_format_items(getattr(loaded, "decision_format", None))
+            ours = decision_format_items(self.decision_format)
+            if theirs != ours:
+                problem = f"of decision format {theirs}, this model's {ours} (None: per slot)"
+        if problem is not None:
+            self.replay_buffer = previous
+            raise ValueError(f"load_replay_buffer({str(path)!r}): the buffer is {problem}")
 
     def learn(
         self: SelfD3QL,

@@ -31,6 +31,7 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import DictReplayBuffer, NStepReplayBuffer, ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_d3ql.common.buffers import decision_format_items
 from sb3_d3ql.transfer.experiences import Experiences, ExperienceSource, load_experiences
 from sb3_d3ql.transfer.policy import check_spaces, policy_transfer_state
 from sb3_d3ql.transfer.selection import ExperienceSelector, Predicate, select_experiences
@@ -77,30 +78,13 @@ def check_experiences(experiences: Experiences, model: Any) -> None:
             )
 
 
-#: The parts of a decision format that change what a stored transition means (the scenario's
-#: own parameters may differ: transfer between scenarios is the point).
-FORMAT_KEYS = ("gamma", "reward_offset")
-REPLAY_KEYS = ("hold", "segment")
-
-
-def _format_items(decision_format: dict[str, Any] | None) -> dict[str, Any] | None:
-    """The :data:`FORMAT_KEYS` and :data:`REPLAY_KEYS` of a decision format (``None``: per step)."""
-    if decision_format is None:
-        return None
-    replay = decision_format.get("replay_kwargs", {})
-    return {
-        **{k: decision_format.get(k) for k in FORMAT_KEYS},
-        **{k: replay.get(k) for k in REPLAY_KEYS},
-    }
-
-
 def check_decision_format(experiences: Experiences, model: Any) -> None:
     """Refuse experiences of another decision format than ``model``'s: per-step experiences
     (raw rewards) in a decision-level learner, decisions in a per-step learner (their durations
     would be dropped and they would bootstrap with ``gamma`` instead of ``gamma ** slots``), or
     decisions of another gamma, reward offset, segment or hold."""
-    target = _format_items(getattr(model, "decision_format", None))
-    source = _format_items(experiences.decision_format)
+    target = decision_format_items(getattr(model, "decision_format", None))
+    source = decision_format_items(experiences.decision_format)
     if source is None and experiences.slots is not None and np.any(experiences.slots != 1):
         raise ValueError(
             "experience transfer: the source's transitions last several slots (semi-MDP "
