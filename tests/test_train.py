@@ -120,6 +120,22 @@ def test_ctrl_c_keeps_the_zoos_partial_model_and_says_so(tmp_path, monkeypatch, 
     assert zoo.model_file(tmp_path, "d3ql", ENV_ID).is_file()  # rl-zoo3's partial save
 
 
+@pytest.mark.parametrize(
+    "bad",
+    [["-params", "gamma:1.5"], ["-params", "learning_rate:-1"],
+     ["--eval-env-kwargs", "max_episode_steps:0"]],
+)  # fmt: skip
+def test_a_value_the_model_refuses_leaves_no_run_folder_for_enjoy(tmp_path, capsys, bad):
+    argv = ["train", "--algo", "d3ql", "--env", ENV_ID, "-f", str(tmp_path), "--max-slots",
+            "300", "--no-progress", *bad]  # fmt: skip
+    assert cli_main(argv) == 2
+    assert "Traceback" not in capsys.readouterr().err
+    assert not list(tmp_path.glob(f"d3ql/{ENV_ID}_*"))
+    with pytest.raises(ValueError, match="gamma"):
+        train_model("d3ql", ENV_ID, 0, tmp_path, hyperparams={"gamma": 1.5}, progress=False)
+    assert not list(tmp_path.glob(f"d3ql/{ENV_ID}_*"))
+
+
 def test_a_budget_that_n_timesteps_cuts_is_an_error_not_a_finished_run(tmp_path, capsys):
     with pytest.raises(BudgetNotMetError, match="short of the slot budget of 5000"):
         train_model("d3ql", ENV_ID, 0, tmp_path, hyperparams={"n_timesteps": 5,

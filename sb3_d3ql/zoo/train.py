@@ -384,10 +384,25 @@ def train_model(
         max_slots=max_slots,
         progress=progress,
     )
-    model, _ = manager.setup_experiment()  # type: ignore[misc]
+    try:
+        model, _ = manager.setup_experiment()  # type: ignore[misc]
+    except Exception:
+        remove_unused_run_folder(manager)
+        raise
     manager.learn(model)
     manager.save_trained_model(model)
     return Path(manager.save_path) / f"{env_id}.zip"
+
+
+def remove_unused_run_folder(manager: ExperimentManager) -> None:
+    """Remove the run folder rl-zoo3 made for ``manager`` before a bad value stopped the run
+    (the model's constructor refused it): a folder without a model, which ``enjoy`` would take
+    for the latest run. A folder with a saved model (``<env_id>.zip``) is left alone."""
+    import shutil
+
+    save_path = getattr(manager, "save_path", None)
+    if save_path and Path(save_path).is_dir() and not any(Path(save_path).glob("*.zip")):
+        shutil.rmtree(save_path, ignore_errors=True)
 
 
 # ---------------------------------------------------------------------- the command line
@@ -556,10 +571,15 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
 
+    made: list[ExperimentManager] = []
+
     def manager(*args: Any, **kwargs: Any) -> ExperimentManager:
-        return ExperimentManager(
-            *args, max_slots=own.max_slots, progress=not own.no_progress, **kwargs
+        made.append(
+            ExperimentManager(
+                *args, max_slots=own.max_slots, progress=not own.no_progress, **kwargs
+            )
         )
+        return made[-1]
 
     saved_argv, saved_manager = sys.argv, rl_zoo3.train.ExperimentManager
     sys.argv = ["sb3-d3ql train", *zoo_argv(rest)]
@@ -574,6 +594,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sb3-d3ql train: {error}", file=sys.stderr)
         return 130
     except (ValueError, tuning.StorageError) as error:
+        for refused in made:
+            remove_unused_run_folder(refused)
         message = str(error).strip().splitlines()
         print(f"sb3-d3ql train: error: {message[-1] if message else error!r}", file=sys.stderr)
         return 2
