@@ -173,6 +173,9 @@ def test_a_callback_parameter_is_an_override_of_its_callback(tmp_path, capsys):
         (["-params", "learning_rat:0.1"], "no hyperparameter 'learning_rat'; did you mean"),
         (["-optimize", "--n-trials", "0"], "--n-trials must be an integer >= 1"),
         (["-optimize", "--storage", "mysql://u:p@127.0.0.1/db"], "pip install"),
+        (["-optimize", "--storage", "sqllite:///x.db"], "not a database URL SQLAlchemy can open"),
+        (["-optimize", "--storage", "study.db"], "give the URL sqlite:///study.db"),
+        (["-optimize", "--storage", "study"], "nor a journal file ending in .log"),
         (["--env-kwargs", "t_b:-1"], "UAVConfig.t_b must be an integer >= 0"),
         (["-params", "env_kwargs:dict(v_r=0)"], "UAVConfig.v_r must be"),
     ],
@@ -249,6 +252,14 @@ def test_an_output_folder_that_cannot_be_written_is_one_line(tmp_path, capsys, c
         cli_main([command, *name, "--out", str(tmp_path / "out"), "--storage",
                   f"sqlite:///{tmp_path}/missing/grid.db", "--no-progress"])  # fmt: skip
     assert "the folder" in capsys.readouterr().err and not (tmp_path / "out" / "runs").exists()
+    for storage, message in (
+        ("sqllite:///g.db", "SQLAlchemy can open"),
+        ("g.db", "sqlite:///g.db"),
+    ):
+        with pytest.raises(SystemExit) as exit_:
+            cli_main([command, *name, "--out", str(tmp_path / "out"), "--storage", storage,
+                      "--no-progress"])  # fmt: skip
+        assert exit_.value.code == 2 and message in capsys.readouterr().err
 
 
 def test_enjoy_answers_in_one_line(tmp_path, capsys):

@@ -492,7 +492,7 @@ def check_trial_id(storage: str | None, study_name: str | None, trial_id: int) -
 
     if storage is None or study_name is None:
         raise ValueError("--trial-id needs --storage and --study-name (the study to read it from)")
-    tuning.check_storage_url(storage)
+    tuning.check_storage_url(storage, journal_suffix=".log")
     where = tuning.describe(storage)
     database = tuning.sqlite_file(storage)
     if storage.endswith(".log"):  # a journal file, as rl-zoo3's load_trial reads it
@@ -537,7 +537,7 @@ def check_argv(argv: list[str]) -> None:
         if args.n_trials < 1:
             raise ValueError(f"--n-trials must be an integer >= 1, got {args.n_trials}")
         if args.storage is not None:
-            tuning.check_storage_url(args.storage)
+            tuning.check_storage_url(args.storage, journal_suffix=".log")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -324,12 +324,41 @@ def normalize_url(url: str) -> str:
     return url
 
 
-def check_storage_url(url: str) -> None:
-    """Refuse an RDB URL whose driver is not installed (``ValueError`` naming ``--storage``
-    and the package to install); other storages pass."""
+#: File suffixes of SQLite databases: given as a plain path, they are refused (a path is read
+#: as a journal file), with the ``sqlite:///`` URL to give instead.
+SQLITE_SUFFIXES = (".db", ".sqlite", ".sqlite3")
+
+
+def check_storage_url(url: str, journal_suffix: str | None = None) -> None:
+    """Refuse (``ValueError`` naming ``--storage``) a storage that cannot be opened: an RDB URL
+    whose SQLAlchemy dialect is unknown (``sqllite://``) or whose driver is not installed (with
+    the package to install), a SQLite file in a missing folder, and a path (a journal file)
+    that names a SQLite database or, with ``journal_suffix``, does not end in it (rl-zoo3 reads
+    only ``*.log`` paths as journal files)."""
+    if "://" not in url:
+        if Path(url).suffix in SQLITE_SUFFIXES:
+            raise ValueError(
+                f"--storage {url}: a path is read as a journal file; for a SQLite database "
+                f"give the URL sqlite:///{url}"
+            )
+        if journal_suffix is not None and not url.endswith(journal_suffix):
+            raise ValueError(
+                f"--storage {url}: neither a database URL (sqlite:///FILE, postgresql://...) "
+                f"nor a journal file ending in {journal_suffix}"
+            )
+        return
     if not is_rdb_url(url):
         return
     scheme = normalize_url(url).partition("://")[0]
+    try:
+        import sqlalchemy.engine
+
+        sqlalchemy.engine.make_url(normalize_url(url)).get_dialect()
+    except Exception as error:  # NoSuchModuleError, ArgumentError: no such database URL
+        raise ValueError(
+            f"--storage {describe(url)}: not a database URL SQLAlchemy can open "
+            f"({type(error).__name__}: {str(error).splitlines()[0]})"
+        ) from None
     database = sqlite_file(url)
     if database is not None and not database.parent.is_dir():
         raise ValueError(f"--storage {url}: the folder {database.parent} does not exist")
