@@ -552,3 +552,26 @@ def test_algorithms_that_an_experiment_does_not_run_are_a_parser_error(tmp_path,
     err = capsys.readouterr().err
     assert "--algorithms lowest: ablation runs none of them; its algorithms: d3ql " in err
     assert not (tmp_path / "ablation.md").exists()
+
+
+def test_seeds_and_budgets_reach_every_part_of_the_preset(tmp_path, monkeypatch, capsys):
+    presets = []
+
+    def run(name, preset, *args, **kwargs):
+        presets.append(preset)
+        return {"pending": [], "files": []}
+
+    monkeypatch.setattr(reproduce, "run_experiment", run)
+    argv = ["reproduce", "t_b", "--preset", "paper", "--out", str(tmp_path)]
+    assert cli_main([*argv, "--seeds", "3", "--train-steps", "3000"]) == 0
+    (given,) = presets
+    assert given.sweep_seed_list == (3,) and given.sweep_steps == given.sweep_tl_steps == 3000
+    assert given.transfer_train_steps == 3000
+    assert cli_main([*argv, "--train-steps", "3000", "--transfer-train-steps", "500"]) == 0
+    assert presets[-1].transfer_train_steps == 500 and presets[-1].train_steps == 3000
+    assert cli_main(argv) == 0  # nothing given: the preset's own
+    assert presets[-1] == PRESETS["paper"]
+    with pytest.raises(SystemExit) as exit_:
+        cli_main(["reproduce", "transfer", "--algorithms", "tl_policy", "--out", str(tmp_path)])
+    assert exit_.value.code == 2
+    assert "--algorithms does not apply to transfer" in capsys.readouterr().err

@@ -346,9 +346,23 @@ def main(argv: list[str]) -> int:
     parser.add_argument("name", choices=[*EXPERIMENTS, "all"], help="experiment (figure)")
     parser.add_argument("--preset", default="quick", choices=sorted(PRESETS),
                         help="budgets and seeds (default: quick, small budgets)")  # fmt: skip
-    parser.add_argument("--seeds", type=int, nargs="+", help="seeds of the learner runs")
-    parser.add_argument("--train-steps", type=int, help="override the preset's training steps")
-    parser.add_argument("--sweep-train-steps", type=int, help="training steps of sweep learners")
+    parser.add_argument(
+        "--seeds", type=int, nargs="+", help="seeds of the learner runs (the sweeps' too)"
+    )
+    parser.add_argument(
+        "--train-steps",
+        type=int,
+        help="training slots of every learner, D3QL-TL of the sweeps and the transfer targets "
+        "included (unless the next two flags say otherwise)",
+    )
+    parser.add_argument(
+        "--sweep-train-steps",
+        type=int,
+        help="training slots of the sweeps' learners (D3QL-TL included)",
+    )
+    parser.add_argument(
+        "--transfer-train-steps", type=int, help="training slots of each transfer-target learner"
+    )
     parser.add_argument("--eval-slots", type=int, help="override the evaluation slots")
     parser.add_argument("--curve-eval-slots", type=int, help="slots per learning-curve point")
     parser.add_argument("--algorithms", nargs="+", choices=algorithm_names(),
@@ -365,8 +379,13 @@ def main(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     overrides: dict[str, Any] = {}
     if args.seeds:
-        overrides["seeds"] = tuple(args.seeds)
-    for name in ("train_steps", "sweep_train_steps", "eval_slots", "curve_eval_slots"):
+        overrides["seeds"], overrides["sweep_seeds"] = tuple(args.seeds), None
+    if args.train_steps is not None or args.sweep_train_steps is not None:
+        overrides["sweep_tl_train_steps"] = None  # D3QL-TL of the sweeps: the sweeps' budget
+    if args.train_steps is not None:
+        overrides["transfer_train_steps"] = args.train_steps
+    for name in ("train_steps", "sweep_train_steps", "transfer_train_steps", "eval_slots",
+                 "curve_eval_slots"):  # fmt: skip
         if getattr(args, name) is not None:
             overrides[name] = getattr(args, name)
     try:
@@ -375,6 +394,9 @@ def main(argv: list[str]) -> int:
         parser.error(str(error))
     check_output(parser, args.out, args.storage)
     names = EXPERIMENTS if args.name == "all" else (args.name,)
+    if args.algorithms and args.name in ("model", "transfer"):
+        parser.error(f"--algorithms does not apply to {args.name}, which runs all of its "
+                     "learners")  # fmt: skip
     if args.algorithms:
         candidates = {n for n in names if n not in ("model", "transfer")}
         empty = {n for n in candidates if not build_grid(n, preset, args.algorithms)}
