@@ -525,6 +525,18 @@ def test_runs_recorded_under_another_zoo_entry_are_found_by_their_key(tmp_path):
     assert grid.other_entry_records(tmp_path, wanted) == {wanted[0]: stored}
 
 
+def test_report_only_leaves_outputs_made_from_another_entrys_records_alone(tmp_path, capsys):
+    """A report with the shipped entries into a folder of records made with other entries would
+    drop those runs from the summaries: the summaries are kept, and the command says why."""
+    argv = ["reproduce", "E", "--out", str(tmp_path), "--algorithms", "d3ql", "--no-progress"]
+    spec = build_grid("E", get_preset("quick"), ["d3ql"])[0]
+    grid.write_record(tmp_path, {"key": spec.key.replace("zoo", "zooold"), "average_reward": 1})
+    (tmp_path / "E.md").write_text("made from the old entry's records\n")
+    assert cli_main([*argv, "--report-only"]) == 1
+    assert (tmp_path / "E.md").read_text() == "made from the old entry's records\n"
+    assert "the outputs were not written" in capsys.readouterr().err
+
+
 def test_report_only_with_pending_runs_exits_1_and_names_the_zoo_entries(
     tmp_path, monkeypatch, capsys
 ):

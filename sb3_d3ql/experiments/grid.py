@@ -35,6 +35,7 @@ import contextlib
 import hashlib
 import json
 import multiprocessing
+import sys
 import time
 import warnings
 from collections.abc import Sequence
@@ -126,6 +127,33 @@ def other_entry_records(out: Path, keys: Sequence[str]) -> dict[str, str]:
             if key is not None and stored != key:
                 found.setdefault(key, stored)
     return found
+
+
+def withheld_outputs(out: Path, pending: Sequence[str], report_only: bool) -> dict[str, str]:
+    """The pending runs (:func:`other_entry_records`) that make a ``report_only`` call leave
+    the outputs in ``out`` as they are: those were written from records a report of this entry
+    would drop. Empty (write the outputs) when not ``report_only`` or no run is so recorded."""
+    return other_entry_records(out, pending) if report_only and pending else {}
+
+
+def print_pending(label: str, out: Path, result: dict[str, Any]) -> None:
+    """Say on stderr how many runs of ``result`` are pending and, of those, how many ``OUT/runs``
+    holds under another zoo entry (``result["withheld"]``: the outputs were not written)."""
+    print(f"[{label}] {len(result['pending'])} run(s) pending", file=sys.stderr)
+    other = result.get("withheld") or other_entry_records(out, result["pending"])
+    if other:
+        effect = (
+            "the outputs were not written (the files in OUT were made from those records)"
+            if result.get("withheld")
+            else "so the outputs leave them out"
+        )
+        print(
+            f"[{label}] {len(other)} of them have records in {Path(out) / 'runs'} made with "
+            f"another zoo entry (the zoo<digest> of their keys differs): {effect}; to report "
+            "those runs, point SB3_D3QL_ZOO_CONFIGS at the entries they ran with (a grid keeps "
+            "them in OUT/zoo_configs)",
+            file=sys.stderr,
+        )
 
 
 def _storage_records(study: optuna.Study) -> dict[str, dict[str, Any]]:

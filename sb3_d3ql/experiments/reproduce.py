@@ -40,7 +40,13 @@ import pandas as pd
 
 from envs import UAVConfig
 from sb3_d3ql.experiments import plots, transfer
-from sb3_d3ql.experiments.grid import collect, default_storage, other_entry_records, run_grid
+from sb3_d3ql.experiments.grid import (
+    collect,
+    default_storage,
+    print_pending,
+    run_grid,
+    withheld_outputs,
+)
 from sb3_d3ql.experiments.options import EXIT_CODES, add_n_jobs, check_output
 from sb3_d3ql.experiments.presets import (
     PAPER_GAMMA,
@@ -302,6 +308,9 @@ def run_experiment(
         records = run_grid(specs, out, experiment, storage, n_jobs, progress)
     ordered = [records[s.key] for s in specs if s.key in records]
     pending = [s.key for s in specs if s.key not in records]
+    withheld = withheld_outputs(out, pending, report_only)
+    if withheld:
+        return {"records": records, "pending": pending, "files": [], "withheld": withheld}
     if experiment in SWEEP_AXES:
         notes = [f"preset `{preset.name}`: D3QL {preset.sweep_steps} training slots, D3QL-TL "
                  f"{preset.sweep_tl_steps} (its source: the D3QL run of the same setting and "
@@ -333,6 +342,7 @@ def _transfer(
         "records": {k: v for r in results for k, v in r["records"].items()},
         "pending": [k for r in results for k in r["pending"]],
         "files": [f for r in results for f in r["files"]],
+        "withheld": {k: v for r in results for k, v in r.get("withheld", {}).items()},
     }
 
 
@@ -417,17 +427,8 @@ def main(argv: list[str]) -> int:
         for path in result["files"]:
             print(f"[{name}] wrote {path}")
         if result["pending"]:
-            print(f"[{name}] {len(result['pending'])} run(s) pending", file=sys.stderr)
+            print_pending(name, args.out, result)
             incomplete = True
-            other = other_entry_records(args.out, result["pending"])
-            if other:
-                print(
-                    f"[{name}] {len(other)} of them have records in {args.out / 'runs'} made with "
-                    "another zoo entry (the zoo<digest> of their keys differs), so the outputs "
-                    "leave them out; to report those runs, point SB3_D3QL_ZOO_CONFIGS at the "
-                    "entries they ran with (a grid keeps them in OUT/zoo_configs)",
-                    file=sys.stderr,
-                )
     return 1 if incomplete else 0
 
 

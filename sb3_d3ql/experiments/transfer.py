@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -33,7 +32,13 @@ import pandas as pd
 
 from envs import UAVConfig, solve
 from sb3_d3ql.experiments import plots
-from sb3_d3ql.experiments.grid import collect, default_storage, run_grid
+from sb3_d3ql.experiments.grid import (
+    collect,
+    default_storage,
+    print_pending,
+    run_grid,
+    withheld_outputs,
+)
 from sb3_d3ql.experiments.options import EXIT_CODES, add_n_jobs, check_output
 from sb3_d3ql.experiments.presets import PRESETS, Preset, get_preset
 from sb3_d3ql.experiments.runners import RunSpec
@@ -278,6 +283,9 @@ def run_scenario(
         records = run_grid(specs, out, experiment, storage, n_jobs, progress)
     ordered = [{**records[s.key], "scheme": names[s.key]} for s in specs if s.key in records]
     pending = [s.key for s in specs if s.key not in records]
+    withheld = withheld_outputs(out, pending, report_only)
+    if withheld:
+        return {"records": records, "pending": pending, "files": [], "withheld": withheld}
     optimum = solve(UAVConfig.scenario(SCENARIOS[scenario])).gain
     files = [out / f"{experiment}.csv", out / f"{experiment}_curves.csv"]
     write_text(files[0], runs_table(ordered).to_csv(index=False))
@@ -353,7 +361,7 @@ def main(argv: list[str]) -> int:
         except StorageError as error:
             parser.error(str(error))
         if result["pending"]:
-            print(f"[transfer{scenario}] {len(result['pending'])} run(s) pending", file=sys.stderr)
+            print_pending(f"transfer{scenario}", args.out, result)
             incomplete = True
         for path in result["files"]:
             print(f"[transfer{scenario}] wrote {path}")
