@@ -191,6 +191,13 @@ class UAVConfig:
             value = getattr(self, name)
             if not (_is_real(value) and math.isfinite(value) and value > 0):
                 raise ValueError(f"UAVConfig.{name} must be a finite number > 0, got {value!r}")
+        reach = max(abs(c) for point in self.waypoints for c in point)
+        if reach > self.area_size:
+            raise ValueError(
+                f"UAVConfig.area_size must be >= every |x| and |y| of the waypoints ({reach:g} m), "
+                f"so that the observation (x / area_size, y / area_size) stays in [-1, 1]; got "
+                f"{self.area_size!r}"
+            )
         for name in ("omega", "w1", "w2", "c", "w3", "w4", "w5", "w6"):
             value = getattr(self, name)
             if not (_is_real(value) and math.isfinite(value)):

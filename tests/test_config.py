@@ -73,6 +73,10 @@ def test_lists_are_stored_as_tuples_and_configs_hash():
         ({"E": 10.5}, r"E must be an integer, got 10.5"),
         ({"t_b": -1}, r"t_b must be an integer >= 0"),
         ({"v_r": 0}, r"v_r must be a finite number > 0, got 0"),
+        (
+            {"area_size": 10.0},
+            r"area_size must be >= every \|x\| and \|y\| of the waypoints \(60 m\)",
+        ),
         ({"v_r": float("nan")}, r"v_r must be a finite number > 0"),
         ({"area_size": -1.0}, r"area_size must be a finite number > 0"),
         ({"w2": float("inf")}, r"w2 must be a finite number"),
