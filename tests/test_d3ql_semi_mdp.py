@@ -50,8 +50,14 @@ def test_a_decision_model_refuses_to_learn_on_a_per_slot_env_but_predicts_there(
         ({"semi_mdp": True, "n_steps": 0}, "n_steps must be an integer >= 1"),
         ({"exploration_weights": (1, 1)}, "exploration weights must be 4 finite non-negative"),
         ({"exploration_weights": (0, 0, 0, 0)}, "not all 0"),
+        ({"prioritized_replay": True, "optimize_memory_usage": True,
+          "replay_buffer_kwargs": {"handle_timeout_termination": False}},
+         "optimize_memory_usage=True does not go with prioritized_replay=True"),
+        ({"semi_mdp": True, "optimize_memory_usage": True,
+          "replay_buffer_kwargs": {"handle_timeout_termination": False}},
+         "optimize_memory_usage=True does not go with semi_mdp=True"),
     ],
-)
+)  # fmt: skip
 def test_bad_options_are_refused(kwargs, message):
     with pytest.raises(ValueError, match=message):
         D3QL("MlpPolicy", UAVDataCollectionEnv(), **kwargs)

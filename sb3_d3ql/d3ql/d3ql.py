@@ -319,9 +319,14 @@ class D3QL(SavedFilesMixin, DQN):
             self.semi_mdp = self.decision_format is not None
         needed = PrioritizedReplayBuffer if self.prioritized_replay else SemiMDPReplayBuffer
         if self.prioritized_replay or self.semi_mdp:
+            option = "prioritized_replay" if self.prioritized_replay else "semi_mdp"
+            if self.optimize_memory_usage:
+                raise ValueError(
+                    f"optimize_memory_usage=True does not go with {option}=True (its "
+                    f"{needed.__name__} keeps the next observations): set one of them to False"
+                )
             cls = self.replay_buffer_class
             if cls is not None and not (isinstance(cls, type) and issubclass(cls, needed)):
-                option = "prioritized_replay" if self.prioritized_replay else "semi_mdp"
                 raise ValueError(
                     f"{option}=True uses {needed.__name__} (or a subclass); got "
                     f"replay_buffer_class={getattr(cls, '__name__', cls)}"
