@@ -365,3 +365,24 @@ def test_the_help_lists_the_projects_own_train_options(capsys):
                  "--max-retry"):  # fmt: skip
         assert f"  {flag}" in own, flag
     assert "--algo" in out.split("usage: sb3-d3ql train [-h]", 1)[1]  # then the zoo's own
+
+
+@pytest.mark.parametrize("interrupt", [True, False])
+def test_an_interruption_is_told_apart_from_the_end_with_no_other_callback(
+    tmp_path, monkeypatch, interrupt
+):
+    """rl-zoo3's ``learn`` calls its first callback's ``on_training_end`` once more, in a
+    finally: with no callback of the entry's, that must not pass for the training's end."""
+    from stable_baselines3 import DQN
+
+    model = DQN("MlpPolicy", "CartPole-v1", learning_starts=0, train_freq=1)
+    if interrupt:
+
+        def ctrl_c(*args, **kwargs):
+            raise KeyboardInterrupt
+
+        monkeypatch.setattr(model, "train", ctrl_c)
+    manager = _manager(tmp_path)
+    manager.callbacks, manager.n_timesteps, manager.log_interval = [], 20, -1
+    manager.learn(model)
+    assert manager.interrupted is interrupt and manager.callbacks == []

@@ -128,6 +128,22 @@ class SlotCounter(BaseCallback):
             atomic_write_text(self.log_path, f"{self.slots}\n")
 
 
+class TrainingEndMarker(BaseCallback):
+    """Note in ``reached`` whether ``learn`` got to its end: SB3 calls ``on_training_end``
+    there, after the last step or after a callback stopped the training, and not when an
+    exception (Ctrl-C's ``KeyboardInterrupt``) left it."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.reached = False
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_training_end(self) -> None:
+        self.reached = True
+
+
 class StopTrainingOnSlotBudget(BaseCallback):
     """Stop training once the envs have run ``max_slots`` time slots in total.
 

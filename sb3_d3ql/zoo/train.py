@@ -251,22 +251,22 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
 
     def learn(self, model: Any) -> None:
         """rl-zoo3's ``learn``, which ends quietly on Ctrl-C so that the partial model is saved;
-        here the interruption is noted (``interrupted``) for :meth:`save_trained_model`."""
-        self.interrupted = False
-        zoo_learn = model.learn
+        here whether the training reached its end is noted (``interrupted``) for
+        :meth:`save_trained_model`."""
+        from stable_baselines3.common.callbacks import CallbackList
 
-        def learn(*args: Any, **kwargs: Any) -> Any:
-            try:
-                return zoo_learn(*args, **kwargs)
-            except KeyboardInterrupt:
-                self.interrupted = True
-                raise
+        from sb3_d3ql.common.callbacks import TrainingEndMarker
 
-        model.learn = learn
+        # rl-zoo3 calls its first callback's on_training_end once more, in a finally: the
+        # marker goes after another callback (a no-op one if there is none).
+        marker = TrainingEndMarker()
+        added = [marker] if self.callbacks else [CallbackList([]), marker]
+        self.callbacks.extend(added)
         try:
             super().learn(model)
         finally:
-            del model.learn  # (not saved with the model)
+            del self.callbacks[-len(added) :]
+        self.interrupted = not marker.reached
 
     def save_trained_model(self, model: Any) -> None:
         """Save as rl-zoo3 does, then raise :class:`TrainingInterrupted` if Ctrl-C stopped the
