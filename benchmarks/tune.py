@@ -22,8 +22,12 @@ The storage has Optuna's heartbeat (:func:`open_storage`): a trial whose process
 heartbeat for ``2 * HEARTBEAT_INTERVAL`` seconds) is failed and re-run with its parameters by the
 next trial to start; the live trials of other processes are left alone. A study runs until it
 has ``--trials`` complete trials or this process ran ``--max-trials`` trials (pruned and failed
-too; default ``4 * --trials``). The best trial's overrides are printed in the zoo's terms
-(``-params`` items of ``sb3-d3ql train``).
+too; default ``4 * --trials``). A trial costs no more than the shipped entry: its gradient
+samples per training slot (:func:`gradient_samples_per_slot`, ``gradient_steps_per_slot *
+batch_size``, most of a run's time) are at most ``--max-gradient-samples-per-slot`` (default
+the entry's), Optuna's constraint ``COST_CONSTRAINT`` of the trial; a trial above it is pruned
+before any run, and TPE samples away from it. The best trial's overrides are printed in the
+zoo's terms (``-params`` items of ``sb3-d3ql train``).
 
 Run: ``python benchmarks/tune.py --trials 50 --n-jobs 2 --seeds 0 1 --max-slots 150000
 --out runs/tune``; over settings, the worst of them: add ``--settings M_S M_T2 t_b=40 p3=0.1
@@ -83,6 +87,10 @@ SPACE: dict[str, BaseDistribution] = {
     "prioritized_replay": CategoricalDistribution((False, True)),
     "learning_starts": CategoricalDistribution((0, 250, 1000)),
 }
+#: The name of a trial's cost constraint (``Trial.set_constraint``): its
+#: :func:`gradient_samples_per_slot` over ``--max-gradient-samples-per-slot``, less 1 (a trial is
+#: feasible at <= 0).
+COST_CONSTRAINT = "gradient_samples_per_slot"
 #: ``--objective``: how a trial's value combines the settings' mean ratios.
 OBJECTIVES = ("mean", "worst")
 #: Seconds between two heartbeats of a running trial (:func:`open_storage`); a trial without
@@ -116,6 +124,18 @@ def inside(distribution: BaseDistribution, value: Any) -> bool:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return False
     return distribution.low <= value <= distribution.high  # type: ignore[attr-defined]
+
+
+def gradient_samples_per_slot(params: dict[str, Any]) -> float:
+    """The replay samples that D3QL's gradient steps draw per training slot with ``params``
+    (:func:`sample`'s terms): ``gradient_steps_per_slot * batch_size``."""
+    return float(params["gradient_steps_per_slot"]) * int(params["batch_size"])
+
+
+def cost_excess(params: dict[str, Any], limit: float) -> float:
+    """The cost constraint of ``params`` (:data:`COST_CONSTRAINT`): their
+    :func:`gradient_samples_per_slot` over ``limit``, less 1; <= 0 is within the limit."""
+    return gradient_samples_per_slot(params) / limit - 1.0
 
 
 def entry_setting() -> dict[str, Any]:
@@ -210,6 +230,7 @@ def protocol(args: argparse.Namespace) -> dict[str, Any]:
         "max_slots": args.max_slots,
         "eval_slots": args.eval_slots,
         "parameters": sorted(SPACE),
+        "max_gradient_samples_per_slot": args.max_gradient_samples_per_slot,
     }
 
 
@@ -252,12 +273,19 @@ def read_param(name: str, distribution: BaseDistribution, text: str) -> Any:
     return value
 
 
-def import_csv(study: optuna.Study, path: Path, runs: list[tuple[str, int]], objective: str) -> int:
+def import_csv(
+    study: optuna.Study,
+    path: Path,
+    runs: list[tuple[str, int]],
+    objective: str,
+    cost_limit: float,
+) -> int:
     """Add the COMPLETE and PRUNED trials of an :func:`export_csv` file to ``study``.
 
     Each keeps its parameters, value and per-run user attributes; its reports to the pruner are
     those of its ratios in ``runs`` order (:func:`reports` with ``objective``), as this study's
-    trials report. Returns the number of trials added. Every row is read before any trial is
+    trials report, and its cost constraint is that of its parameters under ``cost_limit``
+    (:func:`cost_excess`). Returns the number of trials added. Every row is read before any trial is
     added, so a refused file adds none.
 
     :raises ValueError: the file has no column for a parameter of :data:`SPACE` (a study of
@@ -315,6 +343,7 @@ def import_csv(study: optuna.Study, path: Path, runs: list[tuple[str, int]], obj
                     distributions=SPACE,
                     user_attrs=attrs | {"imported_trial": int(row["trial"])},
                     intermediate_values=dict(enumerate(values)),
+                    constraints={COST_CONSTRAINT: cost_excess(params, cost_limit)},
                 )
             )
     study.add_trials(trials)
@@ -322,8 +351,10 @@ def import_csv(study: optuna.Study, path: Path, runs: list[tuple[str, int]], obj
 
 
 class Objective:
-    """A trial: :func:`sample`, then the runs of :func:`run_order`, each one's ratio stored as a
-    user attribute and the objective so far reported to the pruner (:func:`reports`).
+    """A trial: :func:`sample` and its cost constraint (:func:`cost_excess` under
+    ``args.max_gradient_samples_per_slot``; above the limit the trial is pruned with no run),
+    then the runs of :func:`run_order`, each one's ratio stored as a user attribute and the
+    objective so far reported to the pruner (:func:`reports`).
 
     :param optima: each setting's exact optimum, reward per slot.
     """
@@ -333,6 +364,11 @@ class Objective:
 
     def __call__(self, trial: optuna.Trial) -> float:
         overrides = sample(trial)
+        excess = cost_excess(overrides, self.args.max_gradient_samples_per_slot)
+        trial.set_constraint(COST_CONSTRAINT, excess)
+        trial.set_user_attr(COST_CONSTRAINT, gradient_samples_per_slot(overrides))
+        if excess > 0:
+            raise optuna.TrialPruned()
         context = RunContext(self.args.out / f"trial{trial.number}")
         runs = run_order(self.args.settings, self.args.seeds)
         done: list[tuple[str, float]] = []
@@ -428,6 +464,13 @@ def main(argv: list[str] | None = None) -> None:
         "--max-slots", type=int, default=PAPER_BUDGET, help="training slots of a run (>= 1)"
     )
     parser.add_argument("--eval-slots", type=int, default=20_000, help="slots of each score (>= 1)")
+    parser.add_argument(
+        "--max-gradient-samples-per-slot",
+        type=float,
+        default=None,
+        help="a trial's most gradient_steps_per_slot * batch_size (> 0; default the shipped "
+        "entry's): one above it is pruned before any run",
+    )
     parser.add_argument("--out", type=Path, default=Path("runs/tune"))
     parser.add_argument("--storage", default=None, help="default: sqlite:///<out>/study.db")
     parser.add_argument("--study-name", default="d3ql_uav_ratio")
@@ -455,6 +498,9 @@ def main(argv: list[str] | None = None) -> None:
         )
     if min(args.seeds) < 0:
         parser.error(f"--seeds must be integers >= 0, got {args.seeds}")
+    limit = args.max_gradient_samples_per_slot
+    if limit is not None and not (limit > 0 and math.isfinite(limit)):
+        parser.error(f"--max-gradient-samples-per-slot must be a number > 0, got {limit}")
     if not 0.0 <= args.prune_percentile <= 100.0:
         parser.error(f"--prune-percentile must be in [0, 100], got {args.prune_percentile}")
     try:
@@ -468,6 +514,8 @@ def main(argv: list[str] | None = None) -> None:
         args.objective = "worst" if len(args.settings) > 1 else "mean"
     try:
         first = entry_setting()
+        if args.max_gradient_samples_per_slot is None:
+            args.max_gradient_samples_per_slot = gradient_samples_per_slot(first)
         if args.storage is not None:
             tuning.check_storage_url(args.storage)
     except ValueError as error:
@@ -489,7 +537,9 @@ def main(argv: list[str] | None = None) -> None:
     runs = run_order(args.settings, args.seeds)
     if not study.trials and args.import_csv is not None:
         try:
-            print(f"imported {import_csv(study, args.import_csv, runs, args.objective)} trials")
+            limit = args.max_gradient_samples_per_slot
+            added = import_csv(study, args.import_csv, runs, args.objective, limit)
+            print(f"imported {added} trials")
         except ValueError as error:
             parser.error(str(error))
     elif not study.trials:

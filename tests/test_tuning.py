@@ -320,7 +320,8 @@ def tune():
 def _args(settings=("M_S",), seeds=(0, 1), objective="mean", **kwargs) -> argparse.Namespace:
     """tune.py's arguments of a study (300 training slots, 100-slot scores)."""
     values = {"settings": list(settings), "seeds": list(seeds), "objective": objective,
-              "max_slots": 300, "eval_slots": 100, "study_name": "t", **kwargs}  # fmt: skip
+              "max_slots": 300, "eval_slots": 100, "study_name": "t",
+              "max_gradient_samples_per_slot": 1e6, **kwargs}  # fmt: skip
     return argparse.Namespace(**values)
 
 
@@ -423,19 +424,49 @@ def test_tune_csv_imports_with_the_same_reports_and_refuses_another_study(
     tune.export_csv(study, path)
     runs = tune.run_order(args.settings, args.seeds)
     copy = optuna.create_study(direction="maximize")
-    assert tune.import_csv(copy, path, runs, "worst") == 3
+    assert tune.import_csv(copy, path, runs, "worst", 1e6) == 3
     for before, after in zip(study.trials, copy.trials, strict=True):
         assert after.params == before.params and after.value == pytest.approx(before.value)
         assert after.intermediate_values == pytest.approx(before.intermediate_values)
     # Another objective, other seeds, another search space: refused, naming the flags.
     with pytest.raises(ValueError, match="--objective"):
-        tune.import_csv(optuna.create_study(), path, runs, "mean")
+        tune.import_csv(optuna.create_study(), path, runs, "mean", 1e6)
     with pytest.raises(ValueError, match="no ratio_M_S_seed2: a study of other --settings or --"):
-        tune.import_csv(optuna.create_study(), path, tune.run_order(args.settings, [0, 2]), "worst")
+        runs_02 = tune.run_order(args.settings, [0, 2])
+        tune.import_csv(optuna.create_study(), path, runs_02, "worst", 1e6)
     old = tmp_path / "old.csv"
     old.write_text("trial,state,value,gamma,reward_offset\n0,COMPLETE,0.9,0.995,0.4\n")
     with pytest.raises(ValueError, match="another space"):
-        tune.import_csv(optuna.create_study(), old, runs, "worst")
+        tune.import_csv(optuna.create_study(), old, runs, "worst", 1e6)
+
+
+def test_tune_prunes_a_trial_above_the_cost_limit_before_any_run(tune, monkeypatch, tmp_path):
+    entry = tune.entry_setting()
+    limit = tune.gradient_samples_per_slot(entry)  # the shipped entry's, the default
+    assert limit == pytest.approx(entry["gradient_steps_per_slot"] * entry["batch_size"])
+    args = _args(out=tmp_path, max_gradient_samples_per_slot=limit)
+    _fake_runner(tune, monkeypatch)
+    study = optuna.create_study(direction="maximize")
+    cheaper = {**entry, "batch_size": 64}
+    dearer = {**entry, "gradient_steps_per_slot": entry["gradient_steps_per_slot"] * 1.5}
+    for params in (entry, dearer, cheaper):
+        study.enqueue_trial(params)
+    study.optimize(tune.Objective(args, {"M_S": 1.0}), n_trials=3)
+    same, above, below = study.trials
+    assert same.state == below.state == optuna.trial.TrialState.COMPLETE
+    assert above.state == optuna.trial.TrialState.PRUNED and not above.intermediate_values
+    assert above.user_attrs == {"gradient_samples_per_slot": pytest.approx(1.5 * limit)}
+    excess = [t.constraints[tune.COST_CONSTRAINT] for t in study.trials]
+    assert excess == pytest.approx([0.0, 0.5, 64 / entry["batch_size"] - 1])
+    # An imported study has the same constraints (TPE's infeasible trials), under its limit.
+    path = tmp_path / "trials.csv"
+    tune.export_csv(study, path)
+    copy = optuna.create_study(direction="maximize")
+    tune.import_csv(copy, path, tune.run_order(args.settings, args.seeds), "mean", limit / 2)
+    assert [t.constraints[tune.COST_CONSTRAINT] for t in copy.trials] == pytest.approx(
+        [2 * e + 1 for e in excess]
+    )
+    assert tune.protocol(args)["max_gradient_samples_per_slot"] == limit
 
 
 def test_tune_study_keeps_its_runs(tune):
@@ -522,6 +553,8 @@ def test_tune_refuses_bad_settings_before_writing(
         (["--eval-slots", "-5"], "--eval-slots must be an integer >= 1, got -5"),
         (["--seeds", "-1", "0"], "--seeds must be integers >= 0, got [-1, 0]"),
         (["--seeds", "1", "1"], "--seeds must not repeat a value"),
+        (["--max-gradient-samples-per-slot", "0"], "must be a number > 0, got 0.0"),
+        (["--max-gradient-samples-per-slot", "nan"], "must be a number > 0, got nan"),
     ],
 )
 def test_tune_refuses_bad_numbers_before_writing(
@@ -565,7 +598,7 @@ def test_tune_csv_refuses_a_cell_outside_the_space_and_adds_no_trial(
     path.write_text("\n".join([*lines[:2], ",".join(row), *lines[3:]]) + "\n")
     copy = optuna.create_study(direction="maximize")
     with pytest.raises(ValueError, match="trial 1: " + message.replace("[", r"\[")) as error:
-        tune.import_csv(copy, path, tune.run_order(args.settings, args.seeds), "mean")
+        tune.import_csv(copy, path, tune.run_order(args.settings, args.seeds), "mean", 1e6)
     assert str(cell) in str(error.value)
     assert copy.trials == []
     # On the command line: exit code 2, one line naming the column
@@ -586,7 +619,9 @@ def _tune_study(tune, tmp_path, trials: int) -> tuple[str, list[str]]:
     """Run tune.main (in process) to ``trials`` complete trials on a SQLite storage; return
     the storage URL and tune's flags."""
     url = f"sqlite:///{tmp_path / 'shared.db'}"
-    flags = [*SMALL, "--storage", url, "--out", str(tmp_path / "out")]
+    # No cost limit in the space (<= 0.8 * 256): every sampled trial runs.
+    flags = [*SMALL, "--storage", url, "--out", str(tmp_path / "out"),
+             "--max-gradient-samples-per-slot", "1000"]  # fmt: skip
     tune.main(["--trials", str(trials), "--max-trials", str(trials), *flags])
     return url, flags
 
