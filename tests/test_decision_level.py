@@ -343,6 +343,25 @@ def test_set_env_gives_a_wrapper_without_gamma_the_learners():
     assert slots.min() >= 3  # decisions of the new env
 
 
+def test_set_env_refuses_another_decision_format_while_the_buffer_holds_decisions():
+    def segments(segment):
+        return DecisionWrapper(UAVDataCollectionEnv(), segment=segment, gamma=0.99)
+
+    model = D3QL("MlpPolicy", segments(15), learning_starts=10)
+    model.learn(20)
+    held = model.replay_buffer.size()
+    with pytest.raises(ValueError, match=r"set_env: .*'segment': 5.* holds \d+ transitions"):
+        model.set_env(segments(5))
+    assert model.decision_format["replay_kwargs"]["segment"] == 15
+    assert model.replay_buffer.size() == held
+    assert model.get_env().get_attr("decision_format")[0]["replay_kwargs"]["segment"] == 15
+    model.set_env(segments(15))  # the same format: taken
+    model.replay_buffer.reset()
+    model.set_env(segments(5))  # an empty buffer: the new format, buffer's too
+    assert model.decision_format["replay_kwargs"]["segment"] == 5
+    assert model.replay_buffer.decision_format["replay_kwargs"]["segment"] == 5
+
+
 def test_set_env_refuses_a_decision_env_for_a_per_slot_learner():
     model = D3QL("MlpPolicy", UAVDataCollectionEnv())
     with pytest.raises(ValueError, match="semi_mdp=False with a decision-level env"):

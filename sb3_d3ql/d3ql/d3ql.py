@@ -571,13 +571,29 @@ class D3QL(SavedFilesMixin, DQN):
         """Set the env to learn on: SB3's checks (spaces, number of envs) and those of
         construction for a decision-level env (the learner's ``gamma`` to a
         ``DecisionWrapper(gamma=None)``; ``semi_mdp=False`` and another decision gamma refused,
-        ``ValueError``), whose format then becomes :attr:`decision_format`."""
+        ``ValueError``), whose format then becomes :attr:`decision_format`; another format than
+        the model's is refused while its replay buffer holds transitions (``ValueError``: they
+        would be learned as decisions of the new format; ``replay_buffer.reset()`` empties it).
+        """
         env = self._wrap_env(env, self.verbose)
         env_format = self._check_decision_env(env)
+        buffer = self.replay_buffer
+        if env_format is not None and buffer is not None and buffer.size() > 0:
+            ours = decision_format_items(self.decision_format)
+            theirs = decision_format_items(env_format)
+            if theirs != ours:
+                raise ValueError(
+                    f"set_env: the env's decision format {theirs} is not this model's {ours} "
+                    f"(None: per slot), and its replay buffer holds {buffer.size()} transitions "
+                    "of the model's: learning would mix them. Give an env of the model's "
+                    "format, or empty the buffer first (model.replay_buffer.reset())"
+                )
         super().set_env(env, force_reset)
         if env_format is not None:
             self.decision_format = env_format
             self._replay = None
+            if buffer is not None:
+                buffer.decision_format = env_format  # type: ignore[attr-defined]
         self._mark_decision_env()
 
     def _sample_action(self, *args: Any, **kwargs: Any) -> tuple[np.ndarray, np.ndarray]:
