@@ -55,6 +55,7 @@ def test_evaluate_prints_every_policy_against_the_exact_optimum(tmp_path, capsys
     )
     out = capsys.readouterr().out
     assert "[exact solutions: " in out and "[Q-learning training: " in out  # phase times
+    assert "[D3QL model scored: " in out and "D3QL training" not in out  # loaded, not trained
     lines = [line for line in out.splitlines() if line.startswith("| ")]
     rows = {line.split("|")[1].strip(): line.split("|")[2:-1] for line in lines[1:]}
     assert len(rows) == 8 and any(name.startswith("D3QL (") for name in rows)
@@ -64,3 +65,17 @@ def test_evaluate_prints_every_policy_against_the_exact_optimum(tmp_path, capsys
     for name, cells in rows.items():  # nothing beats the optimum beyond sampling noise
         assert float(cells[1]) < 1.03, name
     assert float(rows["always lowest speed"][0]) > float(rows["always highest speed"][0])
+
+
+def test_evaluate_labels_a_learner_with_the_slots_it_trained(tmp_path, capsys):
+    import re
+
+    from sb3_d3ql.experiments.compare import evaluate_main
+
+    argv = ["--budget", "1", "--n-slots", "500", "--no-progress", "--log-folder", str(tmp_path)]
+    assert evaluate_main(argv) == 0
+    out = capsys.readouterr().out
+    # One decision of 15 m lasts >= 3 slots: more than the 1-slot budget.
+    (slots,) = re.findall(r"\| D3QL \((\d+) slots, 1 decisions\) \|", out)
+    assert int(slots) >= 3 and "[D3QL training: " in out
+    assert "| Q-learning (1 slots) |" in out

@@ -233,6 +233,17 @@ def test_load_replay_buffer_refuses_a_buffer_of_another_kind_and_keeps_its_own(t
     with pytest.raises(ValueError, match="the buffer is a PrioritizedReplayBuffer"):
         per_slot.load_replay_buffer(tmp_path / "decisions.pkl")
     assert decisions.replay_buffer is own
+    # Another action layout (no return: action 0 is the slowest speed) or observation space.
+    nora = D3QL("MlpPolicy", UAVDataCollectionEnv("M_S", allow_return=False), **kwargs)
+    nora.learn(30).save_replay_buffer(tmp_path / "nora.pkl")
+    cartpole = D3QL("MlpPolicy", "CartPole-v1", **kwargs).learn(30)
+    cartpole.save_replay_buffer(tmp_path / "cartpole.pkl")
+    per_slot_own = per_slot.replay_buffer
+    with pytest.raises(ValueError, match=r"of action_space Discrete\(3\), this model's Discr"):
+        per_slot.load_replay_buffer(tmp_path / "nora.pkl")
+    with pytest.raises(ValueError, match=r"of observation_space Box\(.*\(4,\)"):
+        per_slot.load_replay_buffer(tmp_path / "cartpole.pkl")
+    assert per_slot.replay_buffer is per_slot_own
     decisions.load_replay_buffer(tmp_path / "decisions.pkl")  # its own kind is taken
     assert isinstance(decisions.replay_buffer, PrioritizedReplayBuffer)
     assert decisions.replay_buffer is not own and decisions.replay_buffer.size() == own.size()

@@ -364,8 +364,9 @@ def test_set_env_refuses_another_decision_format_while_the_buffer_holds_decision
 
 def test_set_env_refuses_a_decision_env_for_a_per_slot_learner():
     model = D3QL("MlpPolicy", UAVDataCollectionEnv())
-    with pytest.raises(ValueError, match="semi_mdp=False with a decision-level env"):
+    with pytest.raises(ValueError, match="semi_mdp=False with a decision-level env") as error:
         model.set_env(decision_env())
+    assert "a model built on a per-slot env (semi_mdp=None became False)" in str(error.value)
 
 
 def test_the_models_decision_env_stays_the_object_passed_and_saves(tmp_path):

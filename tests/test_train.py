@@ -129,7 +129,10 @@ def test_a_value_the_model_refuses_leaves_no_run_folder_for_enjoy(tmp_path, caps
     argv = ["train", "--algo", "d3ql", "--env", ENV_ID, "-f", str(tmp_path), "--max-slots",
             "300", "--no-progress", *bad]  # fmt: skip
     assert cli_main(argv) == 2
-    assert "Traceback" not in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    last = err.strip().splitlines()[-1]  # the message as it is, not its repr
+    assert last.startswith("sb3-d3ql train: error: ") and last[23] not in "'\"", last
     assert not list(tmp_path.glob(f"d3ql/{ENV_ID}_*"))
     with pytest.raises(ValueError, match="gamma"):
         train_model("d3ql", ENV_ID, 0, tmp_path, hyperparams={"gamma": 1.5}, progress=False)

@@ -298,8 +298,10 @@ class D3QL(SavedFilesMixin, DQN):
         if self.semi_mdp is False:
             raise ValueError(
                 "semi_mdp=False with a decision-level env (it has a decision_format): each "
-                "decision would bootstrap with gamma instead of gamma ** slots; use "
-                "semi_mdp=True (or None)"
+                "decision would bootstrap with gamma instead of gamma ** slots. A new D3QL "
+                "takes semi_mdp=True (or None, resolved from the env it is built on); a model "
+                "built on a per-slot env (semi_mdp=None became False) cannot learn on decisions: "
+                "build a new D3QL on the decision-level env"
             )
         env_gamma = float(env_format["gamma"])
         if abs(env_gamma - self.gamma) > 1e-12:
@@ -628,12 +630,22 @@ class D3QL(SavedFilesMixin, DQN):
     ) -> None:
         """SB3's ``load_replay_buffer``, refusing (``ValueError``; the model keeps its buffer) a
         buffer this model would learn from wrongly: one of another class than its own (its
-        ``prioritized_replay`` and ``semi_mdp`` choose it), or transitions of another decision
-        format (per slot against decisions, another gamma, reward offset, segment or hold)."""
+        ``prioritized_replay`` and ``semi_mdp`` choose it), of another observation or action
+        space (a no-return env's action 0 is the slowest speed, this one's may be the return),
+        or of transitions of another decision format (per slot against decisions, another
+        gamma, reward offset, segment or hold)."""
         previous = self.replay_buffer
         super().load_replay_buffer(path, truncate_last_traj)
         loaded, problem = self.replay_buffer, None
-        if previous is not None and type(loaded) is not type(previous):
+        spaces = [
+            (name, getattr(loaded, name, None), getattr(self, name))
+            for name in ("observation_space", "action_space")
+        ]
+        wrong = [(name, theirs, ours) for name, theirs, ours in spaces if theirs != ours]
+        if wrong:
+            name, theirs, ours = wrong[0]
+            problem = f"of {name} {theirs}, this model's {ours}"
+        elif previous is not None and type(loaded) is not type(previous):
             problem = (
                 f"a {type(loaded).__name__}, this model's a {type(previous).__name__} "
                 f"(prioritized_replay={self.prioritized_replay}, semi_mdp={self.semi_mdp})"

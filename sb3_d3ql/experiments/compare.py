@@ -136,6 +136,7 @@ def evaluate_main(argv: list[str]) -> int:
     for index, (phase, algorithm, label) in enumerate(ROWS):
         since = time.perf_counter()
         if algorithm == "d3ql" and model is not None:
+            phase = "D3QL model scored"  # (not trained)
             result = evaluate(
                 model, config, n_slots=args.n_slots, seed=args.seed + EVAL_SEED_OFFSET
             )
@@ -151,7 +152,8 @@ def evaluate_main(argv: list[str]) -> int:
             if learner:
                 steps = record["model_steps"]
                 decisions = f", {steps} decisions" if steps != record["training_slots"] else ""
-                label = f"{label} ({budget} slots{decisions})"
+                # The slots trained: the last decision may run past the budget.
+                label = f"{label} ({record['training_slots']} slots{decisions})"
             records.append((label, record))
         phases[phase] = phases.get(phase, 0.0) + time.perf_counter() - since
         if index + 1 == len(ROWS) or ROWS[index + 1][0] != phase:

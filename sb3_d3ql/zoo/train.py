@@ -597,7 +597,8 @@ def main(argv: list[str] | None = None) -> int:
         for refused in made:
             remove_unused_run_folder(refused)
         message = str(error).strip().splitlines()
-        print(f"sb3-d3ql train: error: {message[-1] if message else error!r}", file=sys.stderr)
+        line = message[-1] if message else repr(error)
+        print(f"sb3-d3ql train: error: {line}", file=sys.stderr)
         return 2
     finally:
         sys.argv, rl_zoo3.train.ExperimentManager = saved_argv, saved_manager
