@@ -9,6 +9,7 @@ import yaml
 import envs
 from sb3_d3ql import D3QL, zoo
 from sb3_d3ql.cli import main as cli_main
+from sb3_d3ql.zoo import tuning
 from sb3_d3ql.zoo.train import (
     UAV_EVAL_SLOTS,
     BudgetNotMetError,
@@ -389,3 +390,52 @@ def test_an_interruption_is_told_apart_from_the_end_with_no_other_callback(
     manager.callbacks, manager.n_timesteps, manager.log_interval = [], 20, -1
     manager.learn(model)
     assert manager.interrupted is interrupt and manager.callbacks == []
+
+
+def test_a_missing_transfer_source_is_one_line_and_leaves_no_run_folder(tmp_path, capsys):
+    entries = yaml.safe_load((zoo.config_dir() / "d3ql.yml").read_text())
+    target = dict(entries[ENV_ID])
+    missing = tmp_path / "missing.zip"
+    target["callback"] = [{"sb3_d3ql.TransferCallback": {"source": str(missing), "mode": "policy"}}]
+    conf = tmp_path / "tl.yml"
+    conf.write_text(yaml.safe_dump({ENV_ID: target}))
+    argv = ["train", "--algo", "d3ql", "--env", ENV_ID, "-f", str(tmp_path / "logs"),
+            "--conf-file", str(conf), "--max-slots", "300", "--no-progress"]  # fmt: skip
+    assert cli_main(argv) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and str(missing) in err.strip().splitlines()[-1]
+    assert not list((tmp_path / "logs").glob(f"d3ql/{ENV_ID}_*"))
+
+
+def test_flags_rl_zoo3_would_answer_with_a_traceback_are_one_line_errors(
+    tmp_path, capsys, monkeypatch
+):
+    from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
+
+    base = ["train", "--algo", "d3ql", "--env", ENV_ID, "-f", str(tmp_path / "logs")]
+    assert cli_main([*base, "-i", str(tmp_path / "none.zip")]) == 2
+    assert "-i/--trained-agent " in capsys.readouterr().err
+    notes = tmp_path / "notes.log"
+    notes.write_text("my notes\n")
+    assert cli_main([*base, "-optimize", "--storage", str(notes), "--n-trials", "1"]) == 2
+    assert "not an Optuna journal (line 1" in capsys.readouterr().err
+    assert notes.read_text() == "my notes\n"  # left as it was
+    zoo.register()
+    monkeypatch.setattr(zoo, "register", lambda: None)  # (it would register the sampler again)
+    monkeypatch.delitem(HYPERPARAMS_SAMPLER, "d3ql")
+    assert cli_main([*base, "-optimize", "--n-trials", "1"]) == 2
+    assert "--algo d3ql has no hyperparameter sampler" in capsys.readouterr().err
+    assert not (tmp_path / "logs").exists()
+
+
+def test_a_trial_whose_n_timesteps_ends_before_its_slot_budget_is_pruned(tmp_path):
+    import optuna
+
+    journal = tmp_path / "study.log"
+    argv = ["train", "--algo", "d3ql", "--env", ENV_ID, "-f", str(tmp_path / "logs"),
+            "-optimize", "--storage", str(journal), "--study-name", "s", "--n-trials", "1",
+            "-n", "30", "--max-slots", "3000", "--n-evaluations", "1", "--no-optim-plots",
+            "--no-progress", "--seed", "0"]  # fmt: skip
+    cli_main(argv)
+    (trial,) = optuna.load_study(study_name="s", storage=tuning.journal_storage(journal)).trials
+    assert trial.state == optuna.trial.TrialState.PRUNED  # not COMPLETE with value -inf

@@ -195,7 +195,7 @@ def built_callbacks(monkeypatch) -> list[list]:
 
 
 def test_a_uav_trial_samples_the_per_slot_rate_and_its_callbacks_get_it(tmp_path, built_callbacks):
-    manager = _optimizing(tmp_path, UAV)
+    manager = _optimizing(tmp_path, UAV, max_slots=20)  # (10 decisions are >= 30 slots)
     entry_spec = manager.specified_callbacks
     # A FixedTrial refuses a parameter it was not given: sampling gradient_steps would fail.
     trial = optuna.trial.FixedTrial({**SMALL_TRIAL, **UAV_CALLBACK_PARAMS})

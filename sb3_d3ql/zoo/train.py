@@ -444,6 +444,7 @@ def _peek_parser() -> argparse.ArgumentParser:
     parser.add_argument("--n-trials", type=int, default=500)
     parser.add_argument("-n", "--n-timesteps", type=int, default=-1)
     parser.add_argument("--trial-id", type=int, default=None)
+    parser.add_argument("-i", "--trained-agent", default="")
     return parser
 
 
@@ -531,9 +532,24 @@ def check_argv(argv: list[str]) -> None:
         raise ValueError(f"--max-slots must be an integer >= 1, got {own.max_slots}")
     if args.n_timesteps == 0 or args.n_timesteps < -1:
         raise ValueError(f"-n/--n-timesteps must be an integer >= 1, got {args.n_timesteps}")
+    if args.trained_agent and not (
+        args.trained_agent.endswith(".zip") and os.path.isfile(args.trained_agent)
+    ):
+        raise ValueError(
+            f"-i/--trained-agent {args.trained_agent}: no such model file (a .zip that sb3-d3ql "
+            "train or a model's save wrote)"
+        )
     if args.trial_id is not None:
         check_trial_id(args.storage, args.study_name, args.trial_id)
     if args.optimize_hyperparameters:
+        from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
+
+        if args.algo not in HYPERPARAMS_SAMPLER:
+            raise ValueError(
+                f"-optimize: --algo {args.algo} has no hyperparameter sampler (rl-zoo3's "
+                "HYPERPARAMS_SAMPLER; register one with its zoo algorithm, see "
+                "docs/adding-an-algorithm.md)"
+            )
         if args.n_trials < 1:
             raise ValueError(f"--n-trials must be an integer >= 1, got {args.n_trials}")
         if args.storage is not None:
@@ -593,7 +609,8 @@ def main(argv: list[str] | None = None) -> int:
     except TrainingInterrupted as error:
         print(f"sb3-d3ql train: {error}", file=sys.stderr)
         return 130
-    except (ValueError, tuning.StorageError) as error:
+    except (ValueError, tuning.StorageError, FileNotFoundError) as error:
+        # (FileNotFoundError: a file an entry names, such as a TransferCallback's source.)
         for refused in made:
             remove_unused_run_folder(refused)
         message = str(error).strip().splitlines()

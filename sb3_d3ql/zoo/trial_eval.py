@@ -7,7 +7,9 @@ UAV entry of ``d3ql.yml``: its ``n_timesteps`` is an upper bound of the decision
 evaluated too rarely or never, and the trial would score ``-inf``. :class:`SlotTrialEvalCallback`
 takes the zoo's place (:func:`install`): with a slot budget among the training's callbacks it
 evaluates every ``max_slots / n_evaluations`` training slots, the last evaluation at the step
-that meets the budget; without one it is the zoo's callback unchanged.
+that meets the budget; without one it is the zoo's callback unchanged. A trial whose
+``n_timesteps`` ends before its slot budget is pruned, with a message (its value would be the
+``-inf`` of no evaluation).
 """
 
 from __future__ import annotations
@@ -69,6 +71,17 @@ class SlotTrialEvalCallback(TrialEvalCallback):
             return super()._on_step()
         finally:
             self.eval_freq = eval_freq
+
+    def _on_training_end(self) -> None:
+        budget = self._budget
+        if budget is not None and not self.is_pruned and budget.slots < budget.max_slots:
+            # rl-zoo3's objective prunes a trial whose learn() raises a ValueError, printing
+            # it: the trial was not trained (nor evaluated) on its budget.
+            raise ValueError(
+                f"the trial's n_timesteps={self.model._total_timesteps} model steps ended "
+                f"after {budget.slots} slots, short of the slot budget of {budget.max_slots}: "
+                "raise -n, or lower --max-slots"
+            )
 
 
 def install() -> None:

@@ -21,6 +21,7 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import socket
 import time
@@ -334,7 +335,7 @@ def check_storage_url(url: str, journal_suffix: str | None = None) -> None:
     whose SQLAlchemy dialect is unknown (``sqllite://``) or whose driver is not installed (with
     the package to install), a SQLite file in a missing folder, and a path (a journal file)
     that names a SQLite database or, with ``journal_suffix``, does not end in it (rl-zoo3 reads
-    only ``*.log`` paths as journal files)."""
+    only ``*.log`` paths as journal files), or a file that is not an Optuna journal."""
     if "://" not in url:
         if Path(url).suffix in SQLITE_SUFFIXES:
             raise ValueError(
@@ -346,6 +347,8 @@ def check_storage_url(url: str, journal_suffix: str | None = None) -> None:
                 f"--storage {url}: neither a database URL (sqlite:///FILE, postgresql://...) "
                 f"nor a journal file ending in {journal_suffix}"
             )
+        if Path(url).is_file():
+            check_journal_file(Path(url))
         return
     if not is_rdb_url(url):
         return
@@ -380,6 +383,25 @@ def sqlite_file(url: str) -> Path | None:
     if scheme != "sqlite" or not rest.startswith("/") or rest == "/:memory:":
         return None
     return Path(rest[1:])
+
+
+def check_journal_file(path: Path) -> None:
+    """Refuse (``ValueError`` naming ``--storage``) a file that is not an Optuna journal: each
+    of its complete lines must be a JSON record with an ``op_code`` (Optuna would append its
+    records to any other file, and read it back with a bare ``JSONDecodeError``)."""
+    with path.open("rb") as file:
+        for number, line in enumerate(file, start=1):
+            if not line.endswith(b"\n"):
+                break  # the last record, which another process may be writing
+            try:
+                record = json.loads(line)
+            except ValueError:
+                record = None
+            if not (isinstance(record, dict) and "op_code" in record):
+                raise ValueError(
+                    f"--storage {path}: not an Optuna journal (line {number} is not a journal "
+                    "record); give a new file, or the journal of the study"
+                )
 
 
 def journal_storage(path: str | Path) -> optuna.storages.JournalStorage:
