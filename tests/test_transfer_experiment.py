@@ -13,6 +13,7 @@ from sb3_d3ql.cli import main
 from sb3_d3ql.experiments import runners, transfer
 from sb3_d3ql.experiments.presets import PRESETS
 from sb3_d3ql.experiments.reproduce import run_experiment
+from sb3_d3ql.experiments.runners import RunContext
 
 QUICK = PRESETS["quick"]
 
@@ -38,8 +39,9 @@ def test_quick_scenario_2_reuses_the_fig_6a_source_and_writes_its_files(tmp_path
     curves = pd.read_csv(tmp_path / "transfer2_curves.csv")
     start = curves[curves["point"] == 0].set_index("algorithm")["average_reward"]
     # PT and hybrid start from the source's Q-network: the source's greedy policy on M_T2.
-    source = runners.load_model("d3ql", next(tmp_path.glob("models/*/d3ql/*/*.zip")))
     spec = transfer.build_grid(2, QUICK)["PT"][0]
+    source_path = runners.model_path(runners.transfer_source(spec), RunContext(tmp_path / "models"))
+    source = runners.load_model("d3ql", source_path)
     target = envs.UAVConfig.scenario("M_T2")
     seed = spec.seed + runners.EVAL_SEED_OFFSET
     expected = envs.evaluate(source, target, QUICK.curve_eval_slots, seed=seed).average_reward
@@ -47,6 +49,10 @@ def test_quick_scenario_2_reuses_the_fig_6a_source_and_writes_its_files(tmp_path
     assert (tmp_path / "fig11_transfer2.png").read_bytes()[:4] == b"\x89PNG"
     table = (tmp_path / "transfer2.md").read_text()
     assert all(f"| {name} | 1 |" in table for name, _, _ in transfer.SCHEMES)
+    counts = ", ".join(f"{name} {n}" for name, _, n in transfer.schemes(QUICK) if n)
+    assert f"experience counts scaled by {QUICK.experience_scale} (" in table and counts in table
+    # The quick source learned: its network was trained (PT copies a trained network).
+    assert source._n_updates > 0
     # A rerun recomputes nothing.
     trained.clear()
     assert main(["transfer", "--scenario", "2", "--out", str(tmp_path), "--no-progress"]) == 0

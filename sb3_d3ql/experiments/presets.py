@@ -179,7 +179,8 @@ PRESETS: dict[str, Preset] = {
         curve_eval_slots=1_000,
         sweeps={"t_b": (5, 50), "v_r": (1, 10), "p3": (0.1, 1.0), "E": (100, 1000)},
         hyperparameters={
-            "d3ql": {"learning_starts": 500, "target_update_interval": 500, "buffer_size": 10_000},
+            # In decisions: 3000 slots are about 100-250 of them.
+            "d3ql": {"learning_starts": 50, "target_update_interval": 50, "buffer_size": 10_000},
         },
         transfer_train_steps=600,
         transfer_curve_points=3,

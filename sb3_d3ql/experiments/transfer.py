@@ -310,6 +310,12 @@ def run_scenario(
         f"{preset.transfer_train_steps} slots, {preset.transfer_curve_points} curve points of "
         f"{preset.curve_eval_slots} slots, seeds {list(preset.seeds)}"
     ]
+    if preset.experience_scale != 1:
+        counts = ", ".join(f"{name} {n}" for name, _, n in schemes(preset) if n)
+        notes.append(
+            f"experience counts scaled by {preset.experience_scale} (the schemes keep the "
+            f"paper's names): {counts}"
+        )
     if pending:
         notes.append(f"{len(pending)} run(s) without a result yet")
     metrics = scheme_metrics(ordered, optimum)
