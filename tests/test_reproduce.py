@@ -537,6 +537,21 @@ def test_report_only_leaves_outputs_made_from_another_entrys_records_alone(tmp_p
     assert "the outputs were not written" in capsys.readouterr().err
 
 
+def test_report_only_with_another_preset_leaves_the_outputs_of_the_runs_made(tmp_path, capsys):
+    """``--report-only`` without the ``--preset`` the runs were made with (the default is
+    ``quick``) finds none of its runs: it leaves the outputs of those runs as they are."""
+    paper = build_grid("E", get_preset("paper"), ["lowest"])
+    for spec in paper:
+        grid.write_record(tmp_path, {"key": spec.key, "average_reward": 0.3})
+    (tmp_path / "E.md").write_text("made from the paper preset's runs\n")
+    argv = ["reproduce", "E", "--out", str(tmp_path), "--algorithms", "lowest", "--no-progress"]
+    assert cli_main([*argv, "--report-only"]) == 1
+    assert (tmp_path / "E.md").read_text() == "made from the paper preset's runs\n"
+    assert "made with other flags (another --preset" in capsys.readouterr().err
+    # One of two runs asked for recorded (one pending): a partial report is written.
+    assert grid.withheld_outputs(tmp_path, ["x"], True, "E", 2) == {}
+
+
 def test_report_only_with_pending_runs_exits_1_and_names_the_zoo_entries(
     tmp_path, monkeypatch, capsys
 ):

@@ -129,18 +129,55 @@ def other_entry_records(out: Path, keys: Sequence[str]) -> dict[str, str]:
     return found
 
 
-def withheld_outputs(out: Path, pending: Sequence[str], report_only: bool) -> dict[str, str]:
-    """The pending runs (:func:`other_entry_records`) that make a ``report_only`` call leave
-    the outputs in ``out`` as they are: those were written from records a report of this entry
-    would drop. Empty (write the outputs) when not ``report_only`` or no run is so recorded."""
-    return other_entry_records(out, pending) if report_only and pending else {}
+def other_runs_recorded(out: Path, experiment: str, keys: Sequence[str]) -> list[str]:
+    """The keys of the records in ``OUT/runs`` of ``experiment`` that are none of ``keys``:
+    runs made with other flags (another ``--preset``, ``--seeds``, budget or algorithm)."""
+    wanted, found = set(keys), []
+    for path in sorted((Path(out) / "runs").glob("*.json")):
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            stored = str(json.loads(path.read_text()).get("key"))
+            if stored.split("|", 1)[0] == experiment and stored not in wanted:
+                found.append(stored)
+    return found
+
+
+def withheld_outputs(
+    out: Path,
+    pending: Sequence[str],
+    report_only: bool,
+    experiment: str | None = None,
+    n_runs: int | None = None,
+) -> dict[str, str]:
+    """The pending runs that make a ``report_only`` call leave the outputs in ``out`` as they
+    are, each mapped to why: the key of its record under another zoo entry
+    (:func:`other_entry_records`), or ``""`` when none of the ``n_runs`` runs asked for is
+    recorded while ``OUT/runs`` holds runs of ``experiment`` made with other flags
+    (:func:`other_runs_recorded`; the outputs were written from those). Empty (write the
+    outputs) when not ``report_only`` or neither is the case."""
+    if not (report_only and pending):
+        return {}
+    withheld = other_entry_records(out, pending)
+    unrecorded = not withheld and experiment is not None and len(pending) == n_runs
+    if unrecorded and other_runs_recorded(out, experiment, pending):
+        withheld = {key: "" for key in pending}
+    return withheld
 
 
 def print_pending(label: str, out: Path, result: dict[str, Any]) -> None:
     """Say on stderr how many runs of ``result`` are pending and, of those, how many ``OUT/runs``
     holds under another zoo entry (``result["withheld"]``: the outputs were not written)."""
     print(f"[{label}] {len(result['pending'])} run(s) pending", file=sys.stderr)
-    other = result.get("withheld") or other_entry_records(out, result["pending"])
+    withheld = result.get("withheld") or {}
+    if withheld and not any(withheld.values()):
+        print(
+            f"[{label}] none of them is recorded, but {Path(out) / 'runs'} holds runs of "
+            f"{label} made with other flags (another --preset, --seeds, budget or "
+            "--algorithms): the outputs were not written (they were made from those runs); "
+            "pass the flags those runs were made with",
+            file=sys.stderr,
+        )
+        return
+    other = withheld or other_entry_records(out, result["pending"])
     if other:
         effect = (
             "the outputs were not written (the files in OUT were made from those records)"

@@ -283,7 +283,7 @@ def run_scenario(
         records = run_grid(specs, out, experiment, storage, n_jobs, progress)
     ordered = [{**records[s.key], "scheme": names[s.key]} for s in specs if s.key in records]
     pending = [s.key for s in specs if s.key not in records]
-    withheld = withheld_outputs(out, pending, report_only)
+    withheld = withheld_outputs(out, pending, report_only, experiment, len(specs))
     if withheld:
         return {"records": records, "pending": pending, "files": [], "withheld": withheld}
     optimum = solve(UAVConfig.scenario(SCENARIOS[scenario])).gain
