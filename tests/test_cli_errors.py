@@ -55,6 +55,13 @@ def refused(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
         (["baselines", "--n-slots", "0"], "--n-slots: must be an integer >= 1, got 0"),
         (["baselines", "--seed", "-1"], "--seed: must be an integer in [0, 4294967295], got -1"),
         (["solve", "--evaluate-slots", "-3"], "--evaluate-slots: must be an integer >= 0, got -3"),
+        (["reproduce", "E", "--train-steps", "0"], "--train-steps: must be an integer >= 1, got 0"),
+        (["reproduce", "E", "--sweep-train-steps", "0"], "--sweep-train-steps: must be an int"),
+        (["reproduce", "E", "--transfer-train-steps", "0"], "--transfer-train-steps: must be"),
+        (["reproduce", "E", "--eval-slots", "0"], "--eval-slots: must be an integer >= 1, got 0"),
+        (["reproduce", "E", "--curve-eval-slots", "0"], "--curve-eval-slots: must be an integ"),
+        (["reproduce", "E", "--seeds", "-1"], "--seeds: must be an integer in [0, 4294967295]"),
+        (["transfer", "--seeds", "-1"], "--seeds: must be an integer in [0, 4294967295], got -1"),
     ],
 )
 @pytest.mark.usefixtures("no_work")

@@ -47,7 +47,13 @@ from sb3_d3ql.experiments.grid import (
     run_grid,
     withheld_outputs,
 )
-from sb3_d3ql.experiments.options import EXIT_CODES, add_n_jobs, check_output
+from sb3_d3ql.experiments.options import (
+    EXIT_CODES,
+    add_n_jobs,
+    check_output,
+    int_in_range,
+    seed_type,
+)
 from sb3_d3ql.experiments.presets import (
     PAPER_GAMMA,
     PRESETS,
@@ -357,24 +363,28 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--preset", default="quick", choices=sorted(PRESETS),
                         help="budgets and seeds (default: quick, small budgets)")  # fmt: skip
     parser.add_argument(
-        "--seeds", type=int, nargs="+", help="seeds of the learner runs (the sweeps' too)"
+        "--seeds", type=seed_type, nargs="+", help="seeds of the learner runs (the sweeps' too)"
     )
     parser.add_argument(
         "--train-steps",
-        type=int,
+        type=int_in_range(1),
         help="training slots of every learner, D3QL-TL of the sweeps and the transfer targets "
         "included (unless the next two flags say otherwise)",
     )
     parser.add_argument(
         "--sweep-train-steps",
-        type=int,
+        type=int_in_range(1),
         help="training slots of the sweeps' learners (D3QL-TL included)",
     )
     parser.add_argument(
-        "--transfer-train-steps", type=int, help="training slots of each transfer-target learner"
+        "--transfer-train-steps",
+        type=int_in_range(1),
+        help="training slots of each transfer-target learner",
     )
-    parser.add_argument("--eval-slots", type=int, help="override the evaluation slots")
-    parser.add_argument("--curve-eval-slots", type=int, help="slots per learning-curve point")
+    parser.add_argument("--eval-slots", type=int_in_range(1), help="override the evaluation slots")
+    parser.add_argument(
+        "--curve-eval-slots", type=int_in_range(1), help="slots per learning-curve point"
+    )
     parser.add_argument("--algorithms", nargs="+", choices=algorithm_names(),
                         help="run only these algorithms")  # fmt: skip
     parser.add_argument("--out", type=Path, default=Path("results"),

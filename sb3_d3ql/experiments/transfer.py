@@ -39,7 +39,7 @@ from sb3_d3ql.experiments.grid import (
     run_grid,
     withheld_outputs,
 )
-from sb3_d3ql.experiments.options import EXIT_CODES, add_n_jobs, check_output
+from sb3_d3ql.experiments.options import EXIT_CODES, add_n_jobs, check_output, seed_type
 from sb3_d3ql.experiments.presets import PRESETS, Preset, get_preset
 from sb3_d3ql.experiments.runners import RunSpec
 from sb3_d3ql.experiments.tables import FAIL_RATIO, runs_table, setting_table, write_text
@@ -340,7 +340,7 @@ def main(argv: list[str]) -> int:
                         default=sorted(SCENARIOS))  # fmt: skip
     parser.add_argument("--preset", default="quick", choices=sorted(PRESETS),
                         help="budgets and seeds (default: quick, small budgets)")  # fmt: skip
-    parser.add_argument("--seeds", type=int, nargs="+", help="seeds (default: the preset's)")
+    parser.add_argument("--seeds", type=seed_type, nargs="+", help="seeds (default: the preset's)")
     parser.add_argument("--out", type=Path, default=Path("results"),
                         help="output directory (default: results)")  # fmt: skip
     parser.add_argument("--storage", help="Optuna storage shared by the workers")
