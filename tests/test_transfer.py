@@ -564,3 +564,13 @@ def test_policy_transfer_gives_a_centering_target_the_sources_reward_rate(tmp_pa
     transfer = TransferCallback(given, mode="policy")
     target.learn(5, callback=transfer)
     assert not transfer.rate_transferred and target.average_reward == 0.0
+
+
+def test_a_truncated_experience_file_is_refused_naming_it(source, tmp_path):
+    path = export_experiences(source, tmp_path / "exp.npz")
+    data = path.read_bytes()
+    for cut in (len(data) // 2, 10):
+        broken = tmp_path / f"cut{cut}.npz"
+        broken.write_bytes(data[:cut])
+        with pytest.raises(ValueError, match=rf"'{broken}' is not a readable .npz experience"):
+            load_experiences(broken)

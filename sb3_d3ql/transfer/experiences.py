@@ -44,6 +44,7 @@ import io
 import json
 import os
 import pathlib
+import zipfile
 from collections.abc import Sequence
 from typing import Any, Union
 
@@ -153,27 +154,13 @@ def _load_file(path: pathlib.Path) -> Experiences:
         tried = f" (nor {str(path) + '.pkl'!r})" if path.suffix != ".pkl" else ""
         raise FileNotFoundError(f"experiences: no such file {str(path)!r}{tried}")
     if path.suffix == ".npz":
-        with np.load(path, allow_pickle=False) as data:
-            missing = [name for name in FIELDS if name not in data]
-            if missing:
-                raise ValueError(
-                    f"experiences: {str(path)!r} is not an experience file (missing {missing}); "
-                    f"expected the arrays {list(FIELDS)}"
-                )
-            version = int(data["format_version"]) if "format_version" in data else 1
-            if version > FORMAT_VERSION:
-                raise ValueError(
-                    f"experiences: {str(path)!r} has format_version {version}; this version "
-                    f"reads format_version <= {FORMAT_VERSION}"
-                )
-            return Experiences(
-                *(data[name] for name in FIELDS),
-                **_spaces_from_npz(data),
-                slots=data.get("slots"),
-                decision_format=(
-                    json.loads(str(data["decision_format"])) if "decision_format" in data else None
-                ),
-            )
+        try:
+            return _read_npz(path)
+        except (zipfile.BadZipFile, EOFError, OSError) as error:  # a truncated or other file
+            raise ValueError(
+                f"experiences: {str(path)!r} is not a readable .npz experience file "
+                f"({type(error).__name__}: {error})"
+            ) from None
     if path.suffix == ".pkl":
         return experiences_from_buffer(load_from_pkl(path))
     raise ValueError(
@@ -251,3 +238,28 @@ def export_experiences(
     experiences = load_experiences(source)
     selected = select_experiences(experiences, n_experiences, selector, seed)
     return save_experiences(experiences.subset(selected), path)
+
+
+def _read_npz(path: pathlib.Path) -> Experiences:
+    """The experiences of an :func:`export_experiences` file (``.npz``)."""
+    with np.load(path, allow_pickle=False) as data:
+        missing = [name for name in FIELDS if name not in data]
+        if missing:
+            raise ValueError(
+                f"experiences: {str(path)!r} is not an experience file (missing {missing}); "
+                f"expected the arrays {list(FIELDS)}"
+            )
+        version = int(data["format_version"]) if "format_version" in data else 1
+        if version > FORMAT_VERSION:
+            raise ValueError(
+                f"experiences: {str(path)!r} has format_version {version}; this version "
+                f"reads format_version <= {FORMAT_VERSION}"
+            )
+        return Experiences(
+            *(data[name] for name in FIELDS),
+            **_spaces_from_npz(data),
+            slots=data.get("slots"),
+            decision_format=(
+                json.loads(str(data["decision_format"])) if "decision_format" in data else None
+            ),
+        )
