@@ -439,3 +439,16 @@ def test_a_trial_whose_n_timesteps_ends_before_its_slot_budget_is_pruned(tmp_pat
     cli_main(argv)
     (trial,) = optuna.load_study(study_name="s", storage=tuning.journal_storage(journal)).trials
     assert trial.state == optuna.trial.TrialState.PRUNED  # not COMPLETE with value -inf
+
+
+def test_a_trial_id_of_a_study_of_another_algorithm_says_so(tmp_path, capsys):
+    import optuna
+
+    url, _ = _study(tmp_path)  # D3QL trials
+    study = optuna.load_study(study_name="s", storage=url)
+    study.set_user_attr("command", f"python sb3-d3ql train --algo d3ql --env {ENV_ID} -optimize")
+    argv = ["train", "--algo", "qlearning", "--env", ENV_ID, "-f", str(tmp_path / "logs"),
+            "-n", "30", "--storage", url, "--study-name", "s", "--trial-id", "0"]  # fmt: skip
+    assert cli_main(argv) == 2
+    assert "study 's' was run with --algo d3ql (its trials hold d3ql's" in capsys.readouterr().err
+    assert not (tmp_path / "logs").exists()

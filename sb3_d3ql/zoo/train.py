@@ -486,9 +486,12 @@ def check_algo_env(algo: str, env_id: str, prefix: str = "") -> None:
         raise ValueError(f"{prefix}{name} {env_id!r} is not a registered Gymnasium id{hint}")
 
 
-def check_trial_id(storage: str | None, study_name: str | None, trial_id: int) -> None:
+def check_trial_id(
+    storage: str | None, study_name: str | None, trial_id: int, algo: str | None = None
+) -> None:
     """``ValueError`` naming the flag when ``--trial-id`` cannot be read: no ``--storage`` or
-    ``--study-name`` (rl-zoo3 would ignore it), no such study, or no trial of that number."""
+    ``--study-name`` (rl-zoo3 would ignore it), no such study, no trial of that number, or a
+    study that rl-zoo3 ran with another ``--algo`` than ``algo`` (its ``command``)."""
     import optuna
 
     if storage is None or study_name is None:
@@ -513,6 +516,14 @@ def check_trial_id(storage: str | None, study_name: str | None, trial_id: int) -
             f"--storage {where} cannot be read: {type(error).__name__}: "
             + (str(error).splitlines() or [""])[0]
         ) from None
+    command = str(study.user_attrs.get("command", "")).split()
+    if algo is not None and "--algo" in command:
+        ran, _ = _peek_parser().parse_known_args(command)
+        if ran.algo != algo:
+            raise ValueError(
+                f"--trial-id: study {study_name!r} was run with --algo {ran.algo} (its trials "
+                f"hold {ran.algo}'s parameters), not --algo {algo}"
+            )
     numbers = [t.number for t in study.trials]
     if trial_id not in numbers:
         last = f"0..{max(numbers)}" if numbers else "none"
@@ -540,7 +551,7 @@ def check_argv(argv: list[str]) -> None:
             "train or a model's save wrote)"
         )
     if args.trial_id is not None:
-        check_trial_id(args.storage, args.study_name, args.trial_id)
+        check_trial_id(args.storage, args.study_name, args.trial_id, args.algo)
     if args.optimize_hyperparameters:
         from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
 
