@@ -27,6 +27,13 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+#: What a rerun of a command that Ctrl-C stopped does, said after "interrupted (Ctrl-C)".
+RESUMES = {
+    name: "; the runs done are kept in OUT, and the same command resumes the rest"
+    for name in ("reproduce", "transfer")
+}
+
+
 def version() -> str:
     """The installed version of the distribution ``sb3-d3ql`` (its package metadata)."""
     try:
@@ -53,7 +60,12 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 2
     module, func = COMMANDS[name][0].split(":")
-    result = getattr(importlib.import_module(module), func)(rest)
+    try:
+        result = getattr(importlib.import_module(module), func)(rest)
+    except KeyboardInterrupt:
+        resume = RESUMES.get(name, "")
+        print(f"sb3-d3ql {name}: interrupted (Ctrl-C){resume}", file=sys.stderr)
+        return 130
     return int(result or 0)
 
 

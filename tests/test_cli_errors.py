@@ -169,3 +169,24 @@ def test_quick_caps_only_the_evaluation_slots_not_given(monkeypatch, extra, n_sl
     with pytest.raises(Reached):
         main(["evaluate", "--quick", *extra])
     assert asked == [n_slots]
+
+
+@pytest.mark.parametrize(("command", "resumes"), [("solve", False), ("reproduce", True)])
+def test_ctrl_c_ends_a_command_with_one_line_and_exit_code_130(
+    command, resumes, capsys, monkeypatch
+):
+    import importlib
+
+    from sb3_d3ql.cli import COMMANDS
+
+    def ctrl_c(argv):
+        raise KeyboardInterrupt
+
+    module, func = COMMANDS[command][0].split(":")
+    monkeypatch.setattr(importlib.import_module(module), func, ctrl_c)
+    assert main([command]) == 130
+    err = capsys.readouterr().err
+    assert (
+        err.startswith(f"sb3-d3ql {command}: interrupted (Ctrl-C)") and len(err.splitlines()) == 1
+    )
+    assert ("the same command resumes" in err) is resumes

@@ -299,7 +299,13 @@ def _worker(
     study = _load_or_create(name, storage, len(specs))
     heartbeat = is_heartbeat_enabled(study._storage)
     objective = _Objective(specs, out, heartbeat, progress)
-    study.optimize(objective, n_trials=None, gc_after_trial=True)
+    try:
+        study.optimize(objective, n_trials=None, gc_after_trial=True)
+    except KeyboardInterrupt:
+        # Ctrl-C reaches every worker: Optuna has failed the run in progress (a rerun takes
+        # it again); the command that started the worker processes says so, once.
+        if multiprocessing.parent_process() is None:
+            raise  # this worker is the command's own process
 
 
 def run_grid(
