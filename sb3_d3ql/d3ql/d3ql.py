@@ -331,7 +331,10 @@ class D3QL(SavedFilesMixin, DQN):
             if cls is not None and not (isinstance(cls, type) and issubclass(cls, needed)):
                 raise ValueError(
                     f"{option}=True uses {needed.__name__} (or a subclass); got "
-                    f"replay_buffer_class={getattr(cls, '__name__', cls)}"
+                    f"replay_buffer_class={getattr(cls, '__name__', cls)}. A saved model keeps "
+                    f"the buffer class it was built with: to load one built without {option} "
+                    f"(e.g. with sb3-d3ql train -i and an entry that sets it), pass "
+                    f"{option}=False (-params {option}:False)"
                 )
             self.replay_buffer_class = cls or needed
         cls = self.replay_buffer_class
