@@ -252,6 +252,6 @@ def test_load_replay_buffer_refuses_a_buffer_of_another_kind_and_keeps_its_own(t
 def test_loading_a_model_built_without_prioritized_replay_with_it_says_what_to_pass(tmp_path):
     env = DecisionWrapper(UAVDataCollectionEnv(), segment=15)
     D3QL("MlpPolicy", env, learning_starts=10, buffer_size=100).save(tmp_path / "m")
-    with pytest.raises(ValueError, match=r"built without prioritized_replay .* -params prio"):
+    with pytest.raises(ValueError, match=r"built without prioritized_replay .*\(-params prio"):
         D3QL.load(tmp_path / "m", env=env, prioritized_replay=True)
     assert not D3QL.load(tmp_path / "m", env=env, prioritized_replay=False).prioritized_replay
