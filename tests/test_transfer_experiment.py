@@ -10,7 +10,7 @@ import pytest
 
 import envs
 from sb3_d3ql.cli import main
-from sb3_d3ql.experiments import runners, transfer
+from sb3_d3ql.experiments import grid, runners, transfer
 from sb3_d3ql.experiments.presets import PRESETS
 from sb3_d3ql.experiments.reproduce import run_experiment
 from sb3_d3ql.experiments.runners import RunContext
@@ -154,7 +154,9 @@ def test_pending_runs_give_exit_code_1(tmp_path, monkeypatch, capsys):
     argv = ["transfer", "--out", str(tmp_path), "--no-progress"]
     assert main([*argv, "--scenario", "1"]) == 0
     assert main([*argv, "--scenario", "1", "2"]) == 1
-    assert "[transfer2] 2 run(s) pending" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "[transfer2] 2 run(s) pending: the same command resumes them" in err
+    assert f"no heartbeat for {grid.GRACE_PERIOD} s" in err
 
 
 def test_the_final_models_table_gives_each_schemes_scored_ratio():

@@ -166,7 +166,12 @@ def withheld_outputs(
 def print_pending(label: str, out: Path, result: dict[str, Any]) -> None:
     """Say on stderr how many runs of ``result`` are pending and, of those, how many ``OUT/runs``
     holds under another zoo entry (``result["withheld"]``: the outputs were not written)."""
-    print(f"[{label}] {len(result['pending'])} run(s) pending", file=sys.stderr)
+    print(
+        f"[{label}] {len(result['pending'])} run(s) pending: the same command resumes them (a "
+        "failed run runs again; one whose process died, once it has had no heartbeat for "
+        f"{GRACE_PERIOD} s; one another process runs is left to it)",
+        file=sys.stderr,
+    )
     withheld = result.get("withheld") or {}
     if withheld and not any(withheld.values()):
         print(
