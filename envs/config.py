@@ -17,8 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from envs.model import UAVModel
+from envs.model import UAVModel, points_along
 
+#: The longest battery replacement accepted (``t_b`` plus the return flights), slots.
+MAX_REPLACEMENT_SLOTS = 10**9
 #: Waypoints of the source loop ``M_S`` (metres): a 60 m square starting at the station.
 SQUARE_60 = ((0.0, 0.0), (60.0, 0.0), (60.0, 60.0), (0.0, 60.0))
 #: Waypoints of the target loop ``M_T1`` (metres): a 40 m square starting at the station.
@@ -100,11 +102,16 @@ class UAVConfig:
             raise ValueError(
                 f"UAVConfig.waypoints must be (x, y) pairs in metres, got {self.waypoints!r}"
             ) from None
+        if not all(math.isfinite(c) for point in waypoints for c in point):
+            raise ValueError(
+                f"UAVConfig.waypoints must be (x, y) pairs of finite numbers (metres), got "
+                f"{self.waypoints!r}"
+            )
         set_(self, "waypoints", waypoints)
         station = _as_tuple(self.station, "station")
-        if len(station) != 2 or not all(_is_real(v) for v in station):
+        if len(station) != 2 or not all(_is_real(v) and math.isfinite(v) for v in station):
             raise ValueError(
-                f"UAVConfig.station must be an (x, y) pair of numbers (metres), "
+                f"UAVConfig.station must be an (x, y) pair of finite numbers (metres), "
                 f"got {self.station!r}"
             )
         set_(self, "station", (float(station[0]), float(station[1])))
@@ -191,6 +198,22 @@ class UAVConfig:
             value = getattr(self, name)
             if not (_is_real(value) and math.isfinite(value) and value > 0):
                 raise ValueError(f"UAVConfig.{name} must be a finite number > 0, got {value!r}")
+        farthest = max(math.dist(point, self.station) for point in self.waypoints)
+        replacement = self.t_b + 2 * math.ceil(farthest / self.v_r)
+        if replacement > MAX_REPLACEMENT_SLOTS:
+            raise ValueError(
+                f"UAVConfig.t_b + 2 * (the farthest return flight, {farthest:g} m / v_r) must be "
+                f"at most {MAX_REPLACEMENT_SLOTS} slots, got t_b={self.t_b}, v_r={self.v_r!r} "
+                f"({replacement} slots)"
+            )
+        shared = _retraced_metres(self.waypoints, self.loop_length)
+        if shared:
+            raise ValueError(
+                f"UAVConfig.waypoints: the loop passes {shared} m of its path twice (e.g. it "
+                "goes out and back): positions there share an observation (x, y, e), so neither "
+                "a learner nor the exact policy can tell them apart; a loop may only cross "
+                "itself at single points"
+            )
         reach = max(abs(c) for point in self.waypoints for c in point)
         if reach > self.area_size:
             raise ValueError(
@@ -271,13 +294,26 @@ class UAVConfig:
         return cls(name="M_T2", p=(0.6, 0.15, 0.1, 0.25)).replace(**overrides)
 
     @classmethod
-    def scenario(cls, name: str, **overrides: Any) -> UAVConfig:
+    def scenario(cls, name: str, /, **overrides: Any) -> UAVConfig:
         """A named scenario: ``"M_S"``, ``"M_T1"`` or ``"M_T2"`` (case-insensitive)."""
         try:
             factory = SCENARIOS[name.upper()]
         except (KeyError, AttributeError):
             raise ValueError(f"unknown scenario {name!r}; accepted: {sorted(SCENARIOS)}") from None
         return factory(**overrides)
+
+
+def _retraced_metres(waypoints: tuple[tuple[float, float], ...], length: int) -> int:
+    """How many of the loop's 1-m steps ``s -> s + 1`` another step covers too (the same two
+    points, either way): 0 for a loop that meets itself at single points only."""
+
+    arc = np.arange(length, dtype=np.float64)
+    xy = np.round(points_along(np.asarray(waypoints, dtype=np.float64), arc), 6)
+    steps: dict[frozenset[tuple[float, float]], int] = {}
+    for s in range(length):
+        step = frozenset((tuple(xy[s]), tuple(xy[(s + 1) % length])))
+        steps[step] = steps.get(step, 0) + 1
+    return sum(count for count in steps.values() if count > 1)
 
 
 def _is_real(value: Any) -> bool:

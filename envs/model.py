@@ -78,7 +78,7 @@ class UAVModel:
         self.config = config
         self.L = config.loop_length
         s = np.arange(self.L, dtype=np.float64)
-        self.xy = _points_along(np.asarray(config.waypoints, dtype=np.float64), s)
+        self.xy = points_along(np.asarray(config.waypoints, dtype=np.float64), s)
         bounds = np.cumsum(config.zone_lengths)
         self.zone = np.searchsorted(bounds, np.arange(self.L), side="right").astype(np.int64)
         self.p = np.asarray(config.p, dtype=np.float64)[self.zone]
@@ -129,7 +129,7 @@ def return_reward(config: ModelParameters, energy: np.ndarray, distance: np.ndar
     return reward
 
 
-def _points_along(waypoints: np.ndarray, arc: np.ndarray) -> np.ndarray:
+def points_along(waypoints: np.ndarray, arc: np.ndarray) -> np.ndarray:
     """Points at arc lengths ``arc`` (metres) along the closed polyline through ``waypoints``."""
     ends = np.roll(waypoints, -1, axis=0)
     seg = np.hypot(*(ends - waypoints).T)

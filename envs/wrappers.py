@@ -166,7 +166,6 @@ class DecisionWrapper(gym.Wrapper):
         while True:
             if self._limits and (not slots or not uav.replenishing):
                 self._move_limits_out_of_a_replacement(uav, return_chosen)
-            s_before = uav.state[0]
             obs, reward, terminated, truncated, info = self.env.step(action)
             total += discount * (reward - self.reward_offset)
             raw += reward
@@ -174,7 +173,8 @@ class DecisionWrapper(gym.Wrapper):
                 energy_at_return = info["energy_at_return"]
             discount *= self.gamma
             slots += 1
-            metres += (info["position"] - s_before) % uav.model.L if info["energy_used"] else 0
+            if info["energy_used"]:  # flew the speed of the action (a whole lap at speed L)
+                metres += int(uav.model.speeds[operator.index(action) - uav.config.allow_return])
             for key in SUMMED_KEYS:
                 sums[key] += info[key]
             for key in ANY_KEYS:

@@ -94,7 +94,14 @@ def test_lists_are_stored_as_tuples_and_configs_hash():
         ({"v_r": True}, r"v_r must be a finite number > 0, got True"),
         ({"w1": "1"}, r"w1 must be a finite number, got '1'"),
         ({"p": (None, 0.2, 0.3, 0.4)}, r"p\[0\] must be a number in \[0, 1\], got None"),
-        ({"station": (1, "a")}, r"station must be an \(x, y\) pair of numbers \(metres\)"),
+        ({"station": (1, "a")}, r"station must be an \(x, y\) pair of finite numbers \(metres"),
+        ({"station": (float("nan"), 0)}, r"station must be an \(x, y\) pair of finite numbers"),
+        (
+            {"waypoints": ((0, 0), (float("inf"), 0), (0, 60))},
+            r"waypoints must be \(x, y\) pairs of f",
+        ),
+        ({"t_b": 2**62}, r"t_b \+ 2 \* \(the farthest return flight, .* at most 1000000000 slots"),
+        ({"v_r": 1e-17}, r"at most 1000000000 slots, got t_b=10, v_r=1e-17"),
     ],
 )
 def test_invalid_values_name_the_field_and_the_accepted_range(overrides, message):
@@ -102,10 +109,16 @@ def test_invalid_values_name_the_field_and_the_accepted_range(overrides, message
         UAVConfig(**overrides)
 
 
-def test_a_loop_of_two_waypoints_is_a_segment_flown_both_ways():
-    cfg = UAVConfig(waypoints=((0, 0), (5, 0)), zone_lengths=(5, 5), p=(0.5, 0.0))
-    assert cfg.loop_length == 10
-    assert cfg.model.xy[7].tolist() == [3.0, 0.0] and cfg.model.zone.tolist() == [0] * 5 + [1] * 5
+def test_a_loop_that_retraces_its_path_is_refused_one_that_crosses_itself_is_not():
+    # Out and back along a segment: each point of it is two positions with one observation.
+    with pytest.raises(ValueError, match=r"the loop passes 10 m of its path twice"):
+        UAVConfig(waypoints=((0, 0), (5, 0)), zone_lengths=(5, 5), p=(0.5, 0.0))
+    with pytest.raises(ValueError, match=r"passes 60 m of its path twice"):  # a spur of 30 m
+        UAVConfig(waypoints=((0, 0), (60, 0), (90, 0), (60, 0), (60, 60), (0, 60)),
+                  zone_lengths=(300,), p=(0.5,))  # fmt: skip
+    eight = UAVConfig(waypoints=((0, 0), (30, 40), (30, 0), (0, 40)), zone_lengths=(180,),
+                      p=(0.5,))  # fmt: skip
+    assert eight.loop_length == 180  # a figure eight meets itself at one point
 
 
 def test_the_speed_and_cost_bounds_are_inclusive_where_the_model_allows():
@@ -113,3 +126,10 @@ def test_the_speed_and_cost_bounds_are_inclusive_where_the_model_allows():
     cfg = UAVConfig(speeds=(1, 3, 240), costs=(2, 2, 4))
     assert cfg.speeds == (1, 3, 240) and cfg.costs == (2, 2, 4)
     assert cfg.model.speeds.tolist() == [1, 3, 240]
+
+
+def test_a_scenario_takes_a_name_override():
+    assert UAVConfig.scenario("m_t1", name="mine", E=50).name == "mine"
+    assert UAVConfig.scenario("M_T1", E=50).replace(name="mine") == UAVConfig.scenario(
+        "M_T1", name="other", E=50
+    )  # the name is not part of the dynamics

@@ -400,3 +400,15 @@ def test_hold_policy_asks_a_decision_level_model_for_decisions_without_a_warning
     assert int(np.asarray(action).reshape(-1)[0]) == int(
         model.predict_decision(obs[None], True)[0][0]
     )
+
+
+def test_a_decision_at_a_speed_of_one_lap_per_slot_lasts_one_slot():
+    """At a speed of L m/slot the position comes back each slot: the segment counts the
+    metres flown, not the change of position (which is 0)."""
+    from envs import UAVConfig
+
+    config = UAVConfig(speeds=(1, 240), costs=(1, 1), E=50)
+    env = DecisionWrapper(UAVDataCollectionEnv(config), segment=15, gamma=0.99)
+    env.reset(seed=0)
+    assert env.step(2)[4]["slots"] == 1  # one slot of 240 m >= 15 m
+    assert env.step(1)[4]["slots"] == 15  # 15 slots of 1 m
