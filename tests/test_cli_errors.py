@@ -190,3 +190,10 @@ def test_ctrl_c_ends_a_command_with_one_line_and_exit_code_130(
         err.startswith(f"sb3-d3ql {command}: interrupted (Ctrl-C)") and len(err.splitlines()) == 1
     )
     assert ("the same command resumes" in err) is resumes
+
+
+def test_a_scenario_name_is_case_insensitive_as_in_uavconfig(capsys):
+    from sb3_d3ql.cli import main as cli
+
+    assert cli(["baselines", "--scenario", "m_t1", "--n-slots", "200"]) == 0
+    assert "| lowest speed |" in capsys.readouterr().out

@@ -70,7 +70,7 @@ def learner_budget(algorithm: str) -> int:
 def evaluate_main(argv: list[str]) -> int:
     """Train, solve, evaluate and print the comparison table (see the module docstring)."""
     parser = argparse.ArgumentParser(prog="sb3-d3ql evaluate", description=__doc__)
-    parser.add_argument("--scenario", default="M_S", choices=sorted(SCENARIO_IDS))
+    parser.add_argument("--scenario", default="M_S", type=str.upper, choices=sorted(SCENARIO_IDS))
     parser.add_argument(
         "--budget",
         type=int_in_range(1),
@@ -179,7 +179,7 @@ def evaluate_main(argv: list[str]) -> int:
 def baselines_main(argv: list[str]) -> int:
     """Print the fixed-speed baselines' metrics on one scenario (no training, no solver)."""
     parser = argparse.ArgumentParser(prog="sb3-d3ql baselines")
-    parser.add_argument("--scenario", default="M_S", choices=sorted(SCENARIO_IDS))
+    parser.add_argument("--scenario", default="M_S", type=str.upper, choices=sorted(SCENARIO_IDS))
     parser.add_argument("--n-slots", type=int_in_range(1), default=100_000)
     parser.add_argument("--seed", type=seed_type, default=0)
     args = parser.parse_args(argv)
