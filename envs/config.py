@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from envs.model import UAVModel, points_along
+from envs.model import UAVModel, points_along, return_reward
 
 #: The longest battery replacement accepted (``t_b`` plus the return flights), slots.
 MAX_REPLACEMENT_SLOTS = 10**9
@@ -231,6 +231,15 @@ class UAVConfig:
             raise ValueError(
                 f"UAVConfig.r_b_floor must be a finite number or None, got {self.r_b_floor!r}"
             )
+        if self.r_b_floor is None:
+            farthest = max(math.dist(point, self.station) for point in self.waypoints)
+            corners = return_reward(self, np.array([0, self.E]), np.array([[0.0], [farthest]]))
+            if not np.all(np.isfinite(corners)):
+                raise ValueError(
+                    "UAVConfig.r_b_floor=None: the return reward (Eq. 4) overflows at e = "
+                    f"{self.E} or at the farthest position ({farthest:g} m) with w4={self.w4!r}, "
+                    f"w6={self.w6!r}; give a finite r_b_floor to clip it, or smaller w4, w6"
+                )
         if not isinstance(self.allow_return, bool):
             raise ValueError(
                 f"UAVConfig.allow_return must be True or False, got {self.allow_return!r}"

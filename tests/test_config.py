@@ -102,6 +102,7 @@ def test_lists_are_stored_as_tuples_and_configs_hash():
         ),
         ({"t_b": 2**62}, r"t_b \+ 2 \* \(the farthest return flight, .* at most 1000000000 slots"),
         ({"v_r": 1e-17}, r"at most 1000000000 slots, got t_b=10, v_r=1e-17"),
+        ({"w4": 3.0, "r_b_floor": None}, r"r_b_floor=None: the return reward \(Eq. 4\) overflow"),
     ],
 )
 def test_invalid_values_name_the_field_and_the_accepted_range(overrides, message):
