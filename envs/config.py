@@ -331,10 +331,8 @@ def _is_real(value: Any) -> bool:
 
 
 def _check_int(value: Any, name: str) -> int:
-    try:
-        whole = not isinstance(value, bool) and float(value).is_integer()
-    except (TypeError, ValueError):
-        whole = False
+    # A number only (numpy's too): not a bool (np.True_ included), not a string.
+    whole = _is_real(value) and math.isfinite(value) and float(value).is_integer()
     if not whole:
         raise ValueError(f"UAVConfig.{name} must be an integer, got {value!r}")
     return int(value)

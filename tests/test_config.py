@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 from envs import SCENARIOS, UAVConfig
@@ -102,6 +103,9 @@ def test_lists_are_stored_as_tuples_and_configs_hash():
         ),
         ({"t_b": 2**62}, r"t_b \+ 2 \* \(the farthest return flight, .* at most 1000000000 slots"),
         ({"v_r": 1e-17}, r"at most 1000000000 slots, got t_b=10, v_r=1e-17"),
+        ({"E": np.True_}, r"E must be an integer, got np.True_"),
+        ({"E": "300"}, r"E must be an integer, got '300'"),
+        ({"speeds": ("1", "3", "5")}, r"speeds\[0\] must be an integer, got '1'"),
         ({"w4": 3.0, "r_b_floor": None}, r"r_b_floor=None: the return reward \(Eq. 4\) overflow"),
     ],
 )
