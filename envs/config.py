@@ -232,7 +232,6 @@ class UAVConfig:
                 f"UAVConfig.r_b_floor must be a finite number or None, got {self.r_b_floor!r}"
             )
         if self.r_b_floor is None:
-            farthest = max(math.dist(point, self.station) for point in self.waypoints)
             corners = return_reward(self, np.array([0, self.E]), np.array([[0.0], [farthest]]))
             if not np.all(np.isfinite(corners)):
                 raise ValueError(

@@ -120,25 +120,27 @@ def other_entry_records(out: Path, keys: Sequence[str]) -> dict[str, str]:
     key, mapped to the key of the record found (the same run with another ``zoo<digest>``)."""
     wanted = {_without_entry(key): key for key in keys}
     found: dict[str, str] = {}
-    for path in sorted((Path(out) / "runs").glob("*.json")):
-        with contextlib.suppress(OSError, ValueError, AttributeError):
-            stored = str(json.loads(path.read_text()).get("key"))
-            key = wanted.get(_without_entry(stored))
-            if key is not None and stored != key:
-                found.setdefault(key, stored)
+    for stored in _stored_keys(out):
+        key = wanted.get(_without_entry(stored))
+        if key is not None and stored != key:
+            found.setdefault(key, stored)
     return found
 
 
 def other_runs_recorded(out: Path, experiment: str, keys: Sequence[str]) -> list[str]:
     """The keys of the records in ``OUT/runs`` of ``experiment`` that are none of ``keys``:
     runs made with other flags (another ``--preset``, ``--seeds``, budget or algorithm)."""
-    wanted, found = set(keys), []
+    wanted = set(keys)
+    return [k for k in _stored_keys(out) if k.split("|", 1)[0] == experiment and k not in wanted]
+
+
+def _stored_keys(out: Path) -> list[str]:
+    """The run key of every readable record in ``OUT/runs``, in file-name order."""
+    keys = []
     for path in sorted((Path(out) / "runs").glob("*.json")):
         with contextlib.suppress(OSError, ValueError, AttributeError):
-            stored = str(json.loads(path.read_text()).get("key"))
-            if stored.split("|", 1)[0] == experiment and stored not in wanted:
-                found.append(stored)
-    return found
+            keys.append(str(json.loads(path.read_text()).get("key")))
+    return keys
 
 
 def withheld_outputs(
