@@ -77,7 +77,8 @@ def test_default_sqlite_storage_persists_and_resumes(tmp_path):
     """No --storage: the study lives in logs/d3ql/optuna.db; a rerun continues the same study."""
     finish(train(*TINY_TRIAL, "--n-trials", "3", "--seed", "1", cwd=tmp_path))
     storage = f"sqlite:///{tmp_path / 'logs' / 'd3ql' / 'optuna.db'}"
-    name = tuning.default_study_name("d3ql", "UAVDataCollection-v0")
+    name = tuning.default_study_name("d3ql", "UAVDataCollection-v0", n_timesteps=200)
+    assert name == "d3ql_UAVDataCollection-v0_n200"  # TINY_TRIAL's -n 200
     first = load(storage, name).trials
     assert [t.number for t in first] == [0, 1, 2]
     assert all(t.state == TrialState.COMPLETE for t in first)

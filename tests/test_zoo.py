@@ -171,6 +171,21 @@ def test_train_argv_defaults_only_fill_absent_flags(tmp_path):
     assert extra[extra.index("--storage") + 1] == f"sqlite:///{tmp_path.resolve()}/dqn/optuna.db"
     assert extra[extra.index("--study-name") + 1] == "dqn_UAVDataCollectionArrival-v0"
 
+    # Another setting or budget gets a study of its own; the same command, the same study
+    def study_name(*flags):
+        extra = zoo_argv(["--algo", "d3ql", "--env", "UAVDataCollection-v0", "-optimize", *flags])
+        return extra[extra.index("--study-name") + 1]
+
+    assert study_name() == "d3ql_UAVDataCollection-v0"
+    assert study_name("--env-kwargs", "v_r:3", "t_b:30", "-n", "5000") == (
+        "d3ql_UAVDataCollection-v0_t_b:30,v_r:3_n5000"
+    )
+    assert study_name("-n", "5000", "--env-kwargs", "t_b:30", "v_r:3") == study_name(
+        "--env-kwargs", "v_r:3", "t_b:30", "-n", "5000"
+    )
+    assert study_name("--env-kwargs", "t_b:40") != study_name("--env-kwargs", "t_b:30")
+    assert study_name("--study-name", "mine", "--env-kwargs", "t_b:40") == "mine"
+
     # Non-UAV env with an algorithm rl-zoo3 ships: nothing is added
     assert zoo_argv(["--algo", "dqn", "--env", "CartPole-v1"]) == [
         "--algo",

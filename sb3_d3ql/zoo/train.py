@@ -10,7 +10,9 @@ defaults, each applied only when its flag is absent:
 - for a UAV env (``envs.ENV_IDS``): ``--eval-episodes 1``: evaluations (and the Optuna
   objective) run one long episode of :data:`UAV_EVAL_SLOTS` slots;
 - with ``-optimize``: ``--storage sqlite:///<log-folder>/<algo>/optuna.db`` and
-  ``--study-name <algo>_<env>``, so a study persists and resumes.
+  ``--study-name <algo>_<env>`` (then ``_`` and the ``--env-kwargs`` items, and ``_n<N>`` for
+  ``-n N``: :func:`sb3_d3ql.zoo.tuning.default_study_name`), so a study persists and resumes,
+  and one of another setting or budget is a study of its own.
 
 Where this project's manager differs from rl-zoo3's (:class:`ExperimentManager`):
 
@@ -435,6 +437,7 @@ def _peek_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
     parser.add_argument("--algo", default="ppo")
     parser.add_argument("--env", default="CartPole-v1")
+    parser.add_argument("--env-kwargs", nargs="+", default=())
     parser.add_argument("-conf", "--conf-file", default=None)
     parser.add_argument("-optimize", "--optimize-hyperparameters", action="store_true")
     parser.add_argument("--storage", default=None)
@@ -464,7 +467,10 @@ def zoo_argv(argv: list[str]) -> list[str]:
         if args.storage is None:
             extra += ["--storage", tuning.default_storage(args.log_folder, args.algo)]
         if args.study_name is None:
-            extra += ["--study-name", tuning.default_study_name(args.algo, args.env)]
+            extra += [
+                "--study-name",
+                tuning.default_study_name(args.algo, args.env, args.env_kwargs, args.n_timesteps),
+            ]
     return [*argv, *extra]
 
 

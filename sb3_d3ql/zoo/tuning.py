@@ -26,7 +26,7 @@ import os
 import socket
 import time
 import warnings
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -252,9 +252,20 @@ def convert_qlearning_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
     return hyperparams
 
 
-def default_study_name(algo: str, env_id: str) -> str:
-    """The study name used when ``--study-name`` is not given: ``<algo>_<env_id>``."""
-    return f"{algo}_{env_id}"
+def default_study_name(
+    algo: str, env_id: str, env_kwargs: Sequence[str] = (), n_timesteps: int = -1
+) -> str:
+    """The study name used when ``--study-name`` is not given: ``<algo>_<env_id>``, then the
+    ``--env-kwargs`` items (``"t_b:30"``, sorted, joined by ``,``) and ``n<N>`` for ``-n N``
+    (``N > 0``), each after a ``_``: trials of another setting or budget go to a study of
+    their own instead of being compared with these (``d3ql_UAVDataCollection-v0_t_b:30_n50000``).
+    """
+    parts = [algo, env_id]
+    if env_kwargs:
+        parts.append(",".join(sorted(env_kwargs)))
+    if n_timesteps > 0:
+        parts.append(f"n{n_timesteps}")
+    return "_".join(parts)
 
 
 def default_storage(log_folder: str | os.PathLike[str], algo: str) -> str:
