@@ -183,6 +183,15 @@ def option_sets() -> dict[str, dict[str, Any]]:
             ],
             "n_timesteps": 150_000,
         }
+    # Exploring starts on the states the 15-m decisions reach from (0, E) (the decision
+    # wrapper's aligned_starts): every start lies on the grid of positions the station is on.
+    sets["smart_gps_slotprog_g998_aligned"] = {
+        **g998,
+        "env_wrapper": [
+            {WRAPPER: {**item[WRAPPER], "aligned_starts": True}} if isinstance(item, dict) else item
+            for item in g998["env_wrapper"]
+        ],
+    }
     return sets
 
 

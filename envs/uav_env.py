@@ -30,6 +30,18 @@ def _is_whole(value: Any) -> bool:
     return math.isfinite(value) and float(value).is_integer()
 
 
+def _lattice_pair(value: Any) -> tuple[Any, Any]:
+    """``start_lattice`` as its two strides; ``ValueError`` if it is not a pair."""
+    error = ValueError(f"start_lattice must be a pair of integers (metres, units), got {value!r}")
+    if isinstance(value, (str, bytes, Mapping)):
+        raise error
+    try:
+        metres, units = value
+    except (TypeError, ValueError):
+        raise error from None
+    return metres, units
+
+
 class UAVDataCollectionEnv(gym.Env):
     """A UAV flies a fixed loop collecting IoT packets and decides its speed and when to return.
 
@@ -68,6 +80,12 @@ class UAVDataCollectionEnv(gym.Env):
     :param random_start: a training aid (exploring starts): ``reset()`` draws the working state
         uniformly (``s`` in ``[0, L)``, ``e`` in ``[1, E]``) from the seeded generator instead
         of ``(0, E)``. Evaluations (``envs.evaluate``) always start at ``(0, E)``.
+    :param start_lattice: ``(metres, units)``, integers >= 1: with ``random_start``, ``s`` is
+        drawn from the multiples of ``metres`` below ``L`` and ``e`` from ``E, E - units,
+        E - 2 units, ...`` down to 1, uniformly (:meth:`set_start_lattice`). ``(1, 1)``
+        (default): every working state with ``e >= 1``.
+        :class:`envs.wrappers.DecisionWrapper` with ``aligned_starts`` sets it to the states its
+        decisions reach from ``(0, E)``.
     :param overrides: fields of the config to change, e.g. ``t_b=20``.
 
     ## Version History
@@ -82,6 +100,7 @@ class UAVDataCollectionEnv(gym.Env):
         config: UAVConfig | str | None = None,
         render_mode: str | None = None,
         random_start: bool = False,
+        start_lattice: tuple[int, int] = (1, 1),
         **overrides: Any,
     ) -> None:
         self.config = as_config(config).replace(**overrides)
@@ -94,6 +113,8 @@ class UAVDataCollectionEnv(gym.Env):
         if not isinstance(random_start, (bool, np.bool_)):
             raise ValueError(f"random_start must be True or False, got {random_start!r}")
         self.random_start = bool(random_start)
+        self.start_lattice = (1, 1)
+        self.set_start_lattice(*_lattice_pair(start_lattice))
         model = self.config.model
         self.model = model
         self.observation_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
@@ -136,14 +157,27 @@ class UAVDataCollectionEnv(gym.Env):
         if start is not None:
             s, e = start
         elif self.random_start:
-            s, e = (
-                int(self.np_random.integers(self._L)),
-                int(self.np_random.integers(1, self.config.E + 1)),
-            )
+            metres, units = self.start_lattice
+            E = self.config.E
+            lowest = E - units * ((E - 1) // units)  # the lattice's lowest energy >= 1
+            s = metres * int(self.np_random.integers(-(-self._L // metres)))
+            e = lowest + units * int(self.np_random.integers((E - lowest) // units + 1))
         else:
             s, e = 0, self.config.E
         self._s, self._e, self._slots_left = s, e, 0
         return self._obs(), self._info(0, 0, False, False, -1)
+
+    def set_start_lattice(self, metres: int, units: int) -> None:
+        """The strides of ``random_start``'s draws (the ``start_lattice`` parameter): ``metres``
+        in ``[1, L]`` along the loop from ``s = 0``, ``units`` in ``[1, E]`` of energy down
+        from ``E``; ``ValueError`` naming the parameter and its range otherwise."""
+        bounds = {"metres": (metres, self.config.model.L), "units": (units, self.config.E)}
+        for name, (value, high) in bounds.items():
+            if not _is_whole(value) or not 1 <= value <= high:
+                raise ValueError(
+                    f"start_lattice {name} must be an integer in [1, {high}], got {value!r}"
+                )
+        self.start_lattice = (int(metres), int(units))
 
     def _start_option(self, options: dict[str, Any] | None) -> tuple[int, int] | None:
         """The validated ``options["state"]`` as ``(s, e)``, or ``None`` if not given."""

@@ -65,6 +65,22 @@ def _plain(data: dict[str, Any]) -> dict[str, Any]:
     return json.loads(json.dumps(data))
 
 
+def decision_lattice(
+    config: UAVConfig, hold: int = 1, segment: int | None = None
+) -> tuple[int, int]:
+    """The strides ``(metres, units)`` of the working states that decisions of ``hold`` slots
+    (or ``segment`` metres) reach from ``(0, E)`` while the battery lasts: positions on
+    multiples of ``metres`` (the gcd of ``L`` and the metres of a decision at each speed),
+    energies ``E - k units`` (the gcd of the energy of a decision at each speed, at most
+    ``E``). 15-m decisions at speeds 1, 3, 5 m/slot and costs 2, 3, 4 units/slot on a 240-m loop:
+    ``(15, 3)``. A battery that runs out inside a decision leaves the UAV between lattice
+    positions, where it resumes after the forced return."""
+    slots = [hold if segment is None else -(-segment // v) for v in config.speeds]
+    metres = math.gcd(config.model.L, *(v * n for v, n in zip(config.speeds, slots, strict=True)))
+    units = math.gcd(*(m * n for m, n in zip(config.costs, slots, strict=True)))
+    return metres, min(units, config.E)
+
+
 class DecisionWrapper(gym.Wrapper):
     """Hold speeds for ``hold`` slots (or ``segment`` metres); one decision per replenishment.
 
@@ -82,6 +98,11 @@ class DecisionWrapper(gym.Wrapper):
         included (reward centering). In the continuing task every policy loses the same
         ``offset / (1 - gamma)``, so the optimal policy is unchanged, while the Q-values the
         network must fit shrink from about ``0.6 / (1 - gamma)`` to their differences.
+    :param aligned_starts: with ``True``, the exploring starts of a ``random_start`` env are
+        drawn from the states these decisions reach from ``(0, E)``
+        (:func:`decision_lattice`, set as the env's ``start_lattice``) instead of from every
+        working state: a decision taken from another position stays off the positions it
+        would take from ``(0, E)``, the station among them. ``False`` (default): the env's own.
     """
 
     def __init__(
@@ -91,6 +112,7 @@ class DecisionWrapper(gym.Wrapper):
         segment: int | None = None,
         gamma: float | None = None,
         reward_offset: float = 0.0,
+        aligned_starts: bool = False,
     ) -> None:
         super().__init__(env)
         if not isinstance(env.unwrapped, UAVDataCollectionEnv):
@@ -98,6 +120,12 @@ class DecisionWrapper(gym.Wrapper):
                 f"DecisionWrapper needs a UAVDataCollectionEnv, got {type(env.unwrapped).__name__}"
             )
         self.hold, self.segment = _check_duration(hold, segment)
+        if not isinstance(aligned_starts, (bool, np.bool_)):
+            raise ValueError(f"aligned_starts must be True or False, got {aligned_starts!r}")
+        self.aligned_starts = bool(aligned_starts)
+        if self.aligned_starts:
+            uav = env.unwrapped
+            uav.set_start_lattice(*decision_lattice(uav.config, self.hold, self.segment))
         self.gamma: float | None = None
         if gamma is not None:
             self.set_decision_gamma(gamma)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from envs import RETURN, UAVConfig, UAVDataCollectionEnv, evaluate, fixed_speed_policies
-from envs.wrappers import DecisionWrapper, HoldPolicy
+from envs.wrappers import DecisionWrapper, HoldPolicy, decision_lattice
 from sb3_d3ql.common.buffers import SemiMDPReplayBuffer
 
 
@@ -345,6 +345,79 @@ def test_random_start_draws_reproducible_working_states():
     assert fixed == evaluate(fixed_speed_policies()["lowest"], "M_S", n_slots=500, seed=3)
     with pytest.raises(ValueError, match="random_start must be True or False"):
         UAVDataCollectionEnv(random_start="yes")
+
+
+def test_random_start_on_a_lattice_draws_every_lattice_state_and_no_other():
+    env = UAVDataCollectionEnv(random_start=True, start_lattice=(15, 7), E=100)
+    env.reset(seed=0)
+    starts = [(info["position"], info["energy"]) for info in (env.reset()[1] for _ in range(4000))]
+    assert {s for s, _ in starts} == set(range(0, 240, 15))
+    assert {e for _, e in starts} == set(range(2, 101, 7))  # 100, 93, ..., 2: down from E, >= 1
+    # the default lattice is every working state with e >= 1
+    env = UAVDataCollectionEnv(random_start=True, E=20)
+    env.reset(seed=0)
+    starts = [env.reset()[1] for _ in range(3000)]
+    assert {info["position"] for info in starts} == set(range(240))
+    assert {info["energy"] for info in starts} == set(range(1, 21))
+
+
+@pytest.mark.parametrize(
+    ("lattice", "message"),
+    [
+        ((0, 1), r"start_lattice metres must be an integer in \[1, 240\], got 0"),
+        ((241, 1), r"metres must be an integer in \[1, 240\], got 241"),
+        ((15, 301), r"start_lattice units must be an integer in \[1, 300\], got 301"),
+        ((1.5, 1), "metres must be an integer"),
+        ((True, 1), "metres must be an integer"),
+        ((15,), r"start_lattice must be a pair of integers \(metres, units\)"),
+        ("15,3", "start_lattice must be a pair"),
+    ],
+)
+def test_start_lattice_is_validated(lattice, message):
+    with pytest.raises(ValueError, match=message):
+        UAVDataCollectionEnv(start_lattice=lattice)
+
+
+@pytest.mark.parametrize(
+    ("config", "hold", "segment", "lattice"),
+    [
+        (UAVConfig(), 1, 15, (15, 3)),  # 15 m at 1, 3, 5 m/slot: 15, 5, 3 slots
+        (UAVConfig.trajectory(), 1, 15, (5, 3)),  # a 160-m loop: gcd(160, 15)
+        (UAVConfig(), 1, 10, (2, 4)),  # 10, 12, 10 m; 20, 12, 8 units
+        (UAVConfig(), 1, None, (1, 1)),  # one slot: 1, 3, 5 m; 2, 3, 4 units
+        (UAVConfig(), 4, None, (4, 4)),
+        (UAVConfig(E=2), 1, None, (1, 1)),
+    ],
+)
+def test_decisions_from_the_lattice_stay_on_it(config, hold, segment, lattice):
+    assert decision_lattice(config, hold, segment) == lattice
+    metres, units = lattice
+    env = DecisionWrapper(UAVDataCollectionEnv(config), hold=hold, segment=segment, gamma=1.0)
+    rng = np.random.default_rng(0)
+    most = 4 * (hold if segment is None else segment)  # units a decision may take
+    _, info = env.reset(seed=0)
+    reached = set()
+    for _ in range(300):  # random speeds, a return before the battery could run out
+        fly = info["energy"] >= most
+        _, _, _, _, info = env.step(int(rng.integers(1, 4)) if fly else RETURN)
+        s, e = info["position"], info["energy"]
+        assert s % metres == 0 and (config.E - e) % units == 0, (s, e)
+        reached.add(s)
+    if config.model.L // metres <= 32:  # and 300 decisions pass every position of the lattice
+        assert reached == set(range(0, config.model.L, metres))
+
+
+def test_aligned_starts_draw_the_states_the_decisions_reach():
+    made = UAVDataCollectionEnv(random_start=True)
+    env = DecisionWrapper(made, segment=15, gamma=1.0, aligned_starts=True)
+    assert made.start_lattice == (15, 3)
+    env.reset(seed=0)
+    starts = [env.reset()[1] for _ in range(500)]
+    assert {info["position"] for info in starts} == set(range(0, 240, 15))
+    assert all((300 - info["energy"]) % 3 == 0 for info in starts)
+    assert DecisionWrapper(UAVDataCollectionEnv(), segment=15).env.start_lattice == (1, 1)
+    with pytest.raises(ValueError, match="aligned_starts must be True or False"):
+        DecisionWrapper(UAVDataCollectionEnv(), segment=15, aligned_starts="yes")
 
 
 def test_reset_into_a_given_state_is_validated():
