@@ -192,6 +192,15 @@ def option_sets() -> dict[str, dict[str, Any]]:
             for item in g998["env_wrapper"]
         ],
     }
+    # A Gaussian RBF input encoding (sb3_d3ql.common.features.RBFFeaturesExtractor) of 41
+    # centres per observation dimension (5 m apart in x and y, E / 20 in energy).
+    sets["smart_gps_slotprog_g998_rbf41"] = {
+        **g998,
+        "policy_kwargs": "dict(net_arch=[128, 128], dueling_aggregation='mean', "
+        "features_extractor_class=__import__('sb3_d3ql.common.features', "
+        "fromlist=['RBFFeaturesExtractor']).RBFFeaturesExtractor, "
+        "features_extractor_kwargs=dict(n_centers=41))",
+    }
     return sets
 
 
@@ -275,7 +284,7 @@ def append_row(path: Path, row: dict[str, Any]) -> None:
         text.write(path.read_bytes().decode())
     else:
         csv.DictWriter(text, fieldnames=FIELDS).writeheader()
-    csv.DictWriter(text, fieldnames=FIELDS).writerow(row)
+    csv.DictWriter(text, fieldnames=FIELDS, extrasaction="ignore").writerow(row)
     atomic_write_text(path, text.getvalue())
 
 

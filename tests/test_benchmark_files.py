@@ -43,6 +43,9 @@ def test_screen_rows_are_added_whole_keeping_the_earlier_ones_byte_for_byte(tmp_
     rows = screen.read_rows(path)
     assert [r["seed"] for r in rows] == [first["seed"], "7"]
     assert not [p for p in tmp_path.iterdir() if p != path]  # no temporary left
+    # a run's scores carry more than the columns (execute's eval_slots): those are left out
+    screen.append_row(path, {**first, "seed": "8", "eval_slots": 50_000})
+    assert [r["seed"] for r in screen.read_rows(path)] == [first["seed"], "7", "8"]
 
 
 def test_a_scored_screen_run_is_read_back_not_trained_again(tmp_path, monkeypatch):
