@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 import yaml
+from torch import nn
 
 import envs
 from sb3_d3ql import D3QL, zoo
@@ -68,6 +69,21 @@ def test_evaluation_envs_get_the_setting_without_training_only_kwargs(tmp_path):
     manager = _manager(tmp_path, env_kwargs={"t_b": 30}, eval_env_kwargs={"max_episode_steps": 20})
     manager.read_hyperparameters()
     assert manager.eval_env_kwargs == {"t_b": 30, "max_episode_steps": 20}
+
+
+def test_a_policy_kwargs_string_may_name_the_packages_features_extractor(tmp_path):
+    from sb3_d3ql.common.features import RBFFeaturesExtractor
+
+    kwargs = ("dict(net_arch=[16], activation_fn=nn.Tanh, dueling_aggregation='mean', "
+              "features_extractor_class=RBFFeaturesExtractor, "
+              "features_extractor_kwargs=dict(n_centers=5))")  # fmt: skip
+    path = train_model("d3ql", ENV_ID, seed=0, folder=tmp_path, max_slots=300, progress=False,
+                       hyperparams={"policy_kwargs": kwargs, "learning_starts": 20})  # fmt: skip
+    q_net = D3QL.load(path).q_net
+    assert isinstance(q_net.features_extractor, RBFFeaturesExtractor)
+    assert q_net.features_extractor.features_dim == 3 + 3 * 5
+    assert q_net.activation_fn is nn.Tanh  # rl-zoo3's own names still resolve
+    assert _config(tmp_path)["policy_kwargs"] == kwargs  # config.yml keeps the entry's text
 
 
 def test_an_env_kwargs_override_is_merged_too(tmp_path):
