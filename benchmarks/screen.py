@@ -82,8 +82,9 @@ def setting(name: str) -> tuple[str, dict[str, Any], UAVConfig]:
 
 
 #: The parts of the original entry (commit 95da30f, ``reward_offset`` 0.4086, 4 gradient steps
-#: per decision, progress in decisions) that the option sets change: ``base`` restores them, so
-#: every option set means the same runs whatever the shipped entry is.
+#: per decision, progress in decisions, raw observations into the network) that the option sets
+#: change: ``base`` restores them, so every option set means the same runs whatever the shipped
+#: entry is.
 ORIGINAL = {
     "env_wrapper": [
         {WRAPPER: {"segment": 15, "reward_offset": 0.4086}},
@@ -93,6 +94,7 @@ ORIGINAL = {
     "centering_step_size": 0.05,
     "gradient_steps": 4,
     "callback": [METRICS, {SLOT_BUDGET: {"max_slots": 150_000}}],
+    "policy_kwargs": "dict(net_arch=[128, 128], dueling_aggregation='mean')",
 }
 
 
@@ -192,15 +194,16 @@ def option_sets() -> dict[str, dict[str, Any]]:
             for item in g998["env_wrapper"]
         ],
     }
-    # A Gaussian RBF input encoding (sb3_d3ql.common.features.RBFFeaturesExtractor) of 41
-    # centres per observation dimension (5 m apart in x and y, E / 20 in energy).
-    sets["smart_gps_slotprog_g998_rbf41"] = {
-        **g998,
-        "policy_kwargs": "dict(net_arch=[128, 128], dueling_aggregation='mean', "
-        "features_extractor_class=__import__('sb3_d3ql.common.features', "
-        "fromlist=['RBFFeaturesExtractor']).RBFFeaturesExtractor, "
-        "features_extractor_kwargs=dict(n_centers=41))",
-    }
+    # A Gaussian RBF input encoding (sb3_d3ql.common.features.RBFFeaturesExtractor) of 21 or 41
+    # centres per observation dimension over [-1, 1] (10 or 5 m apart in x and y, E / 10 or
+    # E / 20 in energy).
+    for centers in (21, 41):
+        sets[f"smart_gps_slotprog_g998_rbf{centers}"] = {
+            **g998,
+            "policy_kwargs": "dict(net_arch=[128, 128], dueling_aggregation='mean', "
+            "features_extractor_class=RBFFeaturesExtractor, "
+            f"features_extractor_kwargs=dict(n_centers={centers}))",
+        }
     return sets
 
 

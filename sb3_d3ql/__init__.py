@@ -9,6 +9,7 @@ from sb3_d3ql.common.callbacks import (  # noqa: F401
     StopTrainingOnSlotBudget,
     UAVMetricsCallback,
 )
+from sb3_d3ql.common.features import RBFFeaturesExtractor  # noqa: F401
 from sb3_d3ql.common.reward_rate import GreedyRewardRate  # noqa: F401
 from sb3_d3ql.d3ql import D3QL, DuelingDQNPolicy, DuelingQNetwork  # noqa: F401
 from sb3_d3ql.experiments.learning_curve import LearningCurveCallback  # noqa: F401

@@ -54,3 +54,25 @@ def test_a_bad_segment_is_refused():
     for bad in (0, 2.5, True):
         with pytest.raises(ValueError, match="segment"):
             build_decision_table(SMALL, bad)
+
+
+def test_the_representation_benchmarks_targets_are_the_discounted_decision_values():
+    """``benchmarks/representation.py`` fits the network to these: they satisfy the discounted
+    decision Bellman equation, and their greedy decisions are the decision view's optimum on a
+    small loop with deterministic packets."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "representation.py"
+    spec = importlib.util.spec_from_file_location("representation", path)
+    representation = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(representation)
+    q, table = representation.exact_q(SMALL)
+    n = table.slots.n_working
+    bootstrap = representation.GAMMA ** table.duration[:n] * q.max(axis=1)[table.next_state[:n]]
+    np.testing.assert_allclose(q, table.reward[:n] + bootstrap, atol=1e-6)
+    policy = np.full(table.slots.n_states, 1, dtype=np.int64)
+    policy[:n] = q.argmax(axis=1)
+    start = int(table.slots.working_index(0, SMALL.E))
+    gain = decision_policy_gain(table, policy, start)
+    assert gain == pytest.approx(solve_decisions(SMALL, segment=15).gain, rel=1e-3)

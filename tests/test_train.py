@@ -84,6 +84,13 @@ def test_a_policy_kwargs_string_may_name_the_packages_features_extractor(tmp_pat
     assert q_net.features_extractor.features_dim == 3 + 3 * 5
     assert q_net.activation_fn is nn.Tanh  # rl-zoo3's own names still resolve
     assert _config(tmp_path)["policy_kwargs"] == kwargs  # config.yml keeps the entry's text
+    # from the command line: a -params value quoted twice is such a string too
+    folder = tmp_path / "cli"
+    argv = ["train", "--algo", "d3ql", "--env", ENV_ID, "-f", str(folder), "--max-slots", "300",
+            "--no-progress", *TINY, f'policy_kwargs:"{kwargs}"']  # fmt: skip
+    assert cli_main(argv) == 0
+    model = D3QL.load(next(folder.glob(f"d3ql/{ENV_ID}_1/{ENV_ID}.zip")))
+    assert model.q_net.features_extractor.features_dim == 3 + 3 * 5
 
 
 def test_an_env_kwargs_override_is_merged_too(tmp_path):
