@@ -222,9 +222,11 @@ def reports(runs: list[tuple[str, float]], objective: str) -> list[float]:
 
 def protocol(args: argparse.Namespace) -> dict[str, Any]:
     """What a study's reports and values mean besides the sampled parameters: the runs in
-    order, the objective, the budgets (slots) and the parameter names; stored with the study
-    (its user attribute ``protocol``)."""
+    order, the objective, the budgets (slots), the parameter names and the entry the parameters
+    override (``zoo.entry_digest`` of the d3ql entry); stored with the study (its user attribute
+    ``protocol``)."""
     return {
+        "entry": zoo.entry_digest("d3ql", ENV_ID),
         "runs": [f"{name}/seed{seed}" for name, seed in run_order(args.settings, args.seeds)],
         "objective": args.objective,
         "max_slots": args.max_slots,

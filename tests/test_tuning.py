@@ -470,7 +470,7 @@ def test_tune_prunes_a_trial_above_the_cost_limit_before_any_run(tune, monkeypat
     assert tune.protocol(args)["max_gradient_samples_per_slot"] == limit
 
 
-def test_tune_study_keeps_its_runs(tune):
+def test_tune_study_keeps_its_runs(tune, monkeypatch):
     args = _args()
     study = optuna.create_study()
     assert tune.check_protocol(study, args) is None  # a new study takes the flags
@@ -479,6 +479,9 @@ def test_tune_study_keeps_its_runs(tune):
     assert "runs" in tune.check_protocol(study, _args(seeds=(0,)))
     assert "runs" in tune.check_protocol(study, _args(settings=("M_S", "M_T2")))
     assert "objective" in tune.check_protocol(study, _args(objective="worst"))
+    with monkeypatch.context() as patch:  # the entry the trials override changed
+        patch.setattr(tune.zoo, "entry_digest", lambda algo, env_id: "another entry")
+        assert "entry" in tune.check_protocol(study, args)
     earlier = optuna.create_study()
     earlier.add_trial(optuna.trial.create_trial(value=0.9))
     assert "earlier tune.py" in tune.check_protocol(earlier, args)
