@@ -70,6 +70,8 @@ KEYS = (
     "rate_horizon",
     "per_slot",
     "slot_progress",
+    "features_extractor_class",
+    "n_centers",
 )
 
 #: Prose phrases -> the key whose value they state (group 1: the number).
@@ -78,6 +80,7 @@ PROSE: tuple[tuple[str, str], ...] = (
     (r"\b(\d+)[-\s]m\s+(?:segment\s+)?decisions", "segment"),
     (r"\b(\d+)-slot\s+(?:training\s+)?episodes", "max_episode_steps"),
     (r"(\d+(?:\.\d+)?)\s+gradient\s+steps\s+per\s+(?:training\s+)?slot", "per_slot"),
+    (r"\b(\d+)\s+(?:Gaussian\s+)?radial\s+basis\s+functions", "n_centers"),
     (r"\bstops?\s+at\s+(\d[\d\s,_]*(?:\.\d+)?(?:e\d+)?)\s+(?:training\s+)?slots", "max_slots"),
 )
 
@@ -90,7 +93,12 @@ def _policy_kwargs(text: str) -> dict[str, Any]:
     """``"dict(net_arch=[128, 128], ...)"`` (the zoo's string form) as a dict."""
     call = ast.parse(text, mode="eval").body
     assert isinstance(call, ast.Call) and getattr(call.func, "id", None) == "dict", text
-    return {k.arg: ast.literal_eval(k.value) for k in call.keywords}
+    values = {}
+    for keyword in call.keywords:
+        ok, value = _literal(keyword.value)
+        assert ok, text
+        values[keyword.arg] = value
+    return values
 
 
 def _item(items: list[Any], suffix: str) -> dict[str, Any]:
@@ -112,6 +120,8 @@ def shipped() -> dict[str, Any]:
     policy_kwargs = _policy_kwargs(entry["policy_kwargs"])
     values["net_arch"] = policy_kwargs["net_arch"]
     values["dueling_aggregation"] = policy_kwargs.get("dueling_aggregation", "mean")
+    values["features_extractor_class"] = policy_kwargs.get("features_extractor_class")
+    values["n_centers"] = policy_kwargs.get("features_extractor_kwargs", {}).get("n_centers")
     wrapper = _item(entry["env_wrapper"], ".DecisionWrapper")
     values["segment"] = wrapper["segment"]
     values["reward_offset"] = wrapper.get("reward_offset", 0.0)  # the wrapper's default
@@ -168,7 +178,10 @@ def _name(func: ast.expr) -> str | None:
 
 
 def _literal(node: ast.expr) -> tuple[bool, Any]:
-    """``(True, value)`` of a literal (``dict(...)`` of literals too), else ``(False, None)``."""
+    """``(True, value)`` of a literal (``dict(...)`` of literals too; a bare name, such as a
+    features extractor class, as its name), else ``(False, None)``."""
+    if isinstance(node, ast.Name):
+        return True, node.id
     if isinstance(node, ast.Call) and _name(node.func) == "dict" and not node.args:
         items = [(k.arg, _literal(k.value)) for k in node.keywords]
         if all(ok for _, (ok, _) in items):
@@ -201,6 +214,9 @@ def _keywords(call: ast.Call, where: str) -> list[Copy]:
             continue
         if keyword.arg == "policy_kwargs" and isinstance(value, dict):
             found += [Copy(where, k, v) for k, v in value.items() if k in KEYS]
+            extractor = value.get("features_extractor_kwargs")
+            if isinstance(extractor, dict):
+                found += [Copy(where, k, v) for k, v in extractor.items() if k in KEYS]
         elif keyword.arg in KEYS:
             found.append(Copy(where, keyword.arg, value))
     return found
@@ -348,6 +364,8 @@ def test_the_known_copies_are_found():
         "rate_horizon",
         "per_slot",
         "slot_progress",
+        "features_extractor_class",
+        "n_centers",
     ):
         assert any(c.key == key for c in plain), key
     assert {c.key for c in transfer} >= {"gamma", "learning_starts", "reward_centering", "per_slot"}
