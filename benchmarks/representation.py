@@ -39,7 +39,6 @@ from envs.decision_solver import build_decision_table, decision_policy_gain, sol
 from envs.wrappers import decision_lattice, make_decision_env
 from sb3_d3ql import D3QL, zoo
 from sb3_d3ql.experiments.presets import setting_config
-from sb3_d3ql.zoo.train import POLICY_KWARGS_NAMES
 
 GAMMA = 0.998
 SEGMENT = 15
@@ -80,7 +79,7 @@ def fit(config, policy_kwargs: str, steps: int, seed: int = 0) -> dict[str, floa
     n = len(q)
     s, e = np.arange(n) // (E + 1), np.arange(n) % (E + 1)
     obs = th.as_tensor(np.c_[config.model.obs_xy[s], e / E], dtype=th.float32)
-    kwargs = eval(policy_kwargs, dict(POLICY_KWARGS_NAMES))  # the zoo's string form
+    kwargs = zoo.policy_kwargs(policy_kwargs)  # the zoo's string form
     model = D3QL("MlpPolicy", make_decision_env(config), policy_kwargs=kwargs, seed=seed)
     net = model.q_net
     learning_rate = float(zoo.entry("d3ql", SOURCE_ENV_ID)["learning_rate"])

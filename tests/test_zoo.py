@@ -265,7 +265,7 @@ def test_end_to_end_train_then_load_and_evaluate(tmp_path):
     run = tmp_path / "logs" / "d3ql" / "UAVDataCollection-v0_1"
     model = D3QL.load(run / "UAVDataCollection-v0.zip", device="cpu")
     entry = yaml.safe_load((zoo.config_dir() / "d3ql.yml").read_text())["UAVDataCollection-v0"]
-    policy_kwargs = eval(entry["policy_kwargs"])
+    policy_kwargs = zoo.policy_kwargs(entry["policy_kwargs"])
     # SB3 collects whole train_freq chunks: learn(2000) stops at the first multiple >= 2000
     assert 2000 <= model.num_timesteps < 2000 + entry["train_freq"]
     assert model.learning_starts == 100  # -params overrides the YAML

@@ -479,8 +479,7 @@ def _learner(
 # ---------------------------------------------------------------------- ablations of D3QL
 def _plain_q_network(spec: RunSpec) -> dict[str, Any]:
     """SB3's DQN policy (one Q-network head, no dueling streams) with the entry's layers."""
-    kwargs = zoo.entry("d3ql", ZOO_ENV_ID).get("policy_kwargs") or {}
-    kwargs = dict(eval(kwargs) if isinstance(kwargs, str) else kwargs)  # rl-zoo3's reading
+    kwargs = zoo.policy_kwargs(zoo.entry("d3ql", ZOO_ENV_ID).get("policy_kwargs"))
     kwargs.pop("dueling_aggregation", None)
     return {"policy": "stable_baselines3.dqn.policies.DQNPolicy", "policy_kwargs": kwargs}
 

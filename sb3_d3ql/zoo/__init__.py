@@ -197,6 +197,23 @@ ZOO_ALGOS: dict[str, ZooAlgorithm] = {
 }
 
 
+#: Names a zoo entry's ``policy_kwargs`` string may use besides rl-zoo3's own (rl-zoo3 evaluates
+#: the string in its module ``rl_zoo3.exp_manager``, to which :func:`register` adds these):
+#: name -> ``"module:attribute"``.
+POLICY_KWARGS_NAMES = {"RBFFeaturesExtractor": "sb3_d3ql.common.features:RBFFeaturesExtractor"}
+
+
+def policy_kwargs(value: str | dict[str, Any] | None) -> dict[str, Any]:
+    """A zoo entry's ``policy_kwargs`` as rl-zoo3 reads it: a string evaluated in rl-zoo3's
+    names and :data:`POLICY_KWARGS_NAMES`, a dict as it is (``None``: ``{}``)."""
+    if not isinstance(value, str):
+        return dict(value or {})
+    import rl_zoo3.exp_manager
+
+    register()
+    return dict(eval(value, dict(vars(rl_zoo3.exp_manager))))
+
+
 def register() -> None:
     """Add :data:`ZOO_ALGOS` and the UAV envs to rl-zoo3's tables (idempotent).
 
@@ -204,8 +221,10 @@ def register() -> None:
     sb3_d3ql.D3QL``), ``HYPERPARAMS_SAMPLER[name]`` and ``HYPERPARAMS_CONVERTER[name]`` (when
     it has them, e.g. :func:`~sb3_d3ql.zoo.tuning.sample_d3ql_params`); then ``import envs``
     (the UAV ids), so ``--gym-packages envs`` is optional. Existing entries of rl-zoo3
-    (``dqn``, ``qrdqn``, ...) are left untouched.
+    (``dqn``, ``qrdqn``, ...) are left untouched. The :data:`POLICY_KWARGS_NAMES` become names
+    of ``rl_zoo3.exp_manager``, where rl-zoo3 evaluates ``policy_kwargs`` strings.
     """
+    import rl_zoo3.exp_manager
     from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
     from rl_zoo3.utils import ALGOS
 
@@ -217,6 +236,8 @@ def register() -> None:
             HYPERPARAMS_SAMPLER[name] = import_object(parts.sampler)
         if parts.converter is not None:
             HYPERPARAMS_CONVERTER[name] = import_object(parts.converter)
+    for name, target in POLICY_KWARGS_NAMES.items():
+        setattr(rl_zoo3.exp_manager, name, import_object(target))
 
 
 def is_decision_wrapper(entry: Any) -> bool:

@@ -66,15 +66,12 @@ import optuna
 import rl_zoo3.exp_manager
 
 from sb3_d3ql import zoo
-from sb3_d3ql.common.features import RBFFeaturesExtractor
 from sb3_d3ql.zoo import trial_eval, tuning
 
 #: Slots of the one evaluation episode of a UAV env (the objective's "long evaluation").
 UAV_EVAL_SLOTS = 10_000
 #: ``env_kwargs`` of a UAV entry that shape training only; its evaluation envs leave them out.
 TRAINING_ONLY_ENV_KWARGS = ("random_start", "max_episode_steps")
-#: Names a ``policy_kwargs`` string of an entry may use besides rl-zoo3's own (its module's).
-POLICY_KWARGS_NAMES = {"RBFFeaturesExtractor": RBFFeaturesExtractor}
 #: The budget callback's name in a zoo entry's ``callback`` list.
 SLOT_BUDGET = "sb3_d3ql.common.callbacks.StopTrainingOnSlotBudget"
 
@@ -239,10 +236,6 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
         from sb3_d3ql.common.callbacks import SlotProgressBar
 
         self._eval_env_wrapper = get_wrapper_class(zoo.per_slot_hyperparams(entry))
-        if isinstance(entry.get("policy_kwargs"), str):
-            # rl-zoo3's own eval, in its module's names and this package's features extractors
-            names = {**vars(rl_zoo3.exp_manager), **POLICY_KWARGS_NAMES}
-            entry = {**entry, "policy_kwargs": eval(entry["policy_kwargs"], names)}
         processed, env_wrapper, callbacks, vec_env_wrapper = super()._preprocess_hyperparams(entry)
         _check_hyperparameter_names(self.algo, processed)
         if self.progress and not self.optimize_hyperparameters:
