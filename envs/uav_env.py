@@ -113,7 +113,6 @@ class UAVDataCollectionEnv(gym.Env):
         if not isinstance(random_start, (bool, np.bool_)):
             raise ValueError(f"random_start must be True or False, got {random_start!r}")
         self.random_start = bool(random_start)
-        self.start_lattice = (1, 1)
         self.set_start_lattice(*_lattice_pair(start_lattice))
         model = self.config.model
         self.model = model

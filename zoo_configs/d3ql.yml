@@ -9,10 +9,10 @@
 # - 0.27 gradient steps per training slot (GradientStepsPerSlot), whatever a decision lasts;
 # - exploration and prioritized replay's beta run over the slot budget (progress: true);
 # - gamma 0.998 per slot;
-# - each observation dimension encoded by 41 Gaussian radial basis functions over [-1, 1]
-#   (RBFFeaturesExtractor: 5 m apart in x and y, E / 20 in energy) before the network.
+# - each observation dimension encoded by 21 Gaussian radial basis functions over [-1, 1]
+#   (RBFFeaturesExtractor: 10 m apart in x and y, E / 10 in energy) before the network.
 # Chosen in the robust-learner screen (docs/results/screens/robust.md, option set
-# smart_gps_slotprog_g998_rbf41: M_S, M_T2, t_b=40, p3=0.1, v_r=4, E=800 on seeds 0, 1). The other
+# smart_gps_slotprog_g998_rbf21: M_S, M_T2, t_b=40, p3=0.1, v_r=4, E=800 on seeds 0, 1). The other
 # values are the best trial (#28, rounded to 4 digits) of the Optuna study of the `paper`-run
 # entry's values (docs/results/tune/, docs/RESULTS.md "Where the entry's values come from").
 # n_timesteps only caps the decisions (1.5e5 slots of 3-slot decisions at the highest speed).
@@ -51,7 +51,7 @@ UAVDataCollection-v0: &uav
   gradient_steps: 4
   double_q: true
   policy_kwargs: "dict(net_arch=[128, 128], dueling_aggregation='mean',
-    features_extractor_class=RBFFeaturesExtractor, features_extractor_kwargs=dict(n_centers=41))"
+    features_extractor_class=RBFFeaturesExtractor, features_extractor_kwargs=dict(n_centers=21))"
 
 UAVDataCollectionTrajectory-v0: *uav
 
