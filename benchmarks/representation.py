@@ -5,11 +5,11 @@ For each setting, the exact 0.998-discounted Q-values of 15-m decisions (value i
 ``envs.build_decision_table``; each decision's reward is its expected sum, discounted by
 ``gamma ** slots`` to the next decision) are the regression targets of the shipped entry's
 network (:class:`sb3_d3ql.d3ql.policies.DuelingQNetwork` from the entry's ``policy_kwargs``,
-built by ``D3QL``), less their mean. The network is fitted by Adam (the entry's learning rate)
-on the Huber loss, ``--steps`` minibatches of 256 working states drawn uniformly with
-``e >= 1`` (as exploring starts draw them), then scored on the states 15-m decisions visit from
-``(0, E)`` (positions on the multiples of 15 m, energies ``E - 3 k``,
-``envs.wrappers.decision_lattice``):
+built by ``D3QL``), less the mean of the states' values. The network is fitted by Adam (the
+entry's learning rate) on the Huber loss, ``--steps`` minibatches of 256 working states drawn
+uniformly with ``e >= 1`` (as exploring starts draw them), then scored on the lattice of the
+states 15-m decisions reach from ``(0, E)`` (positions on the multiples of 15 m, energies
+``E - 3 k`` >= 1, ``envs.wrappers.decision_lattice``):
 
 - ``q_rms``: root mean square of the fitted Q-values' error;
 - ``advantage_rms``: the same for ``Q(s, a) - max_a Q(s, a)``, which decides the policy;
@@ -20,8 +20,8 @@ on the Huber loss, ``--steps`` minibatches of 256 working states drawn uniformly
 One row per (setting, encoding) in ``--out``/representation.csv and a Markdown table in
 representation.md. This measures the network, not a learner: the targets are exact.
 
-Run: ``python benchmarks/representation.py --settings p3=0.1 M_S --steps 20000 --out
-docs/results`` (one torch thread, a few minutes per fit).
+Run: ``python benchmarks/representation.py --settings p3=0.1 M_S t_b=40 --steps 20000 --out
+docs/results`` (one torch thread, under a minute per fit).
 """
 
 from __future__ import annotations

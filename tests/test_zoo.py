@@ -184,6 +184,8 @@ def test_train_argv_defaults_only_fill_absent_flags(tmp_path):
         "--env-kwargs", "v_r:3", "t_b:30", "-n", "5000"
     )
     assert study_name("--env-kwargs", "t_b:40") != study_name("--env-kwargs", "t_b:30")
+    # rl-zoo3 keeps the last of a repeated key: so does the name
+    assert study_name("--env-kwargs", "t_b:30", "t_b:40") == study_name("--env-kwargs", "t_b:40")
     assert study_name("--study-name", "mine", "--env-kwargs", "t_b:40") == "mine"
 
     # Non-UAV env with an algorithm rl-zoo3 ships: nothing is added

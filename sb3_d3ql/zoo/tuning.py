@@ -256,13 +256,15 @@ def default_study_name(
     algo: str, env_id: str, env_kwargs: Sequence[str] = (), n_timesteps: int = -1
 ) -> str:
     """The study name used when ``--study-name`` is not given: ``<algo>_<env_id>``, then the
-    ``--env-kwargs`` items (``"t_b:30"``, sorted, joined by ``,``) and ``n<N>`` for ``-n N``
-    (``N > 0``), each after a ``_``: trials of another setting or budget go to a study of
-    their own instead of being compared with these (``d3ql_UAVDataCollection-v0_t_b:30_n50000``).
+    ``--env-kwargs`` items (``"t_b:30"``, by key, the last of a repeated key, joined by ``,``)
+    and ``n<N>`` for ``-n N`` (``N > 0``), each after a ``_``: trials of another setting or
+    budget go to a study of their own instead of being compared with these
+    (``d3ql_UAVDataCollection-v0_t_b:30_n50000``).
     """
     parts = [algo, env_id]
     if env_kwargs:
-        parts.append(",".join(sorted(env_kwargs)))
+        given = dict(item.partition(":")[::2] for item in env_kwargs)  # the last one wins
+        parts.append(",".join(f"{key}:{value}" for key, value in sorted(given.items())))
     if n_timesteps > 0:
         parts.append(f"n{n_timesteps}")
     return "_".join(parts)
