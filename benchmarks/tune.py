@@ -422,6 +422,11 @@ def check_protocol(study: optuna.Study, args: argparse.Namespace) -> str | None:
             f"study {args.study_name} has trials of an earlier tune.py (another search space); "
             "pass a new --study-name"
         )
+    if stored is not None and "entry" not in stored and study.trials:
+        return (
+            f"study {args.study_name} has trials of a tune.py that did not record the entry they "
+            "override (their entry may not be zoo_configs/d3ql.yml's): pass a new --study-name"
+        )
     if stored is not None and stored != wanted:
         other = {key: stored.get(key) for key in wanted if stored.get(key) != wanted[key]}
         return (

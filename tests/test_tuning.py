@@ -482,6 +482,12 @@ def test_tune_study_keeps_its_runs(tune, monkeypatch):
     with monkeypatch.context() as patch:  # the entry the trials override changed
         patch.setattr(tune.zoo, "entry_digest", lambda algo, env_id: "another entry")
         assert "entry" in tune.check_protocol(study, args)
+    unrecorded = optuna.create_study()  # a protocol without the entry: refused, saying so
+    unrecorded.add_trial(optuna.trial.create_trial(value=0.9))
+    unrecorded.set_user_attr(
+        "protocol", {k: v for k, v in tune.protocol(args).items() if k != "entry"}
+    )
+    assert "did not record the entry" in tune.check_protocol(unrecorded, args)
     earlier = optuna.create_study()
     earlier.add_trial(optuna.trial.create_trial(value=0.9))
     assert "earlier tune.py" in tune.check_protocol(earlier, args)
