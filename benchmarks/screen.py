@@ -98,12 +98,12 @@ ORIGINAL = {
 }
 
 
-def _wrappers(offset: float) -> list[Any]:
-    """The original ``env_wrapper`` list with the decision wrapper's ``reward_offset`` set."""
+def _wrappers(overrides: dict[str, Any], **kwargs: Any) -> list[Any]:
+    """The ``env_wrapper`` list of ``overrides`` with the decision wrapper's ``kwargs`` set."""
     out = []
-    for item in ORIGINAL["env_wrapper"]:
+    for item in overrides["env_wrapper"]:
         if isinstance(item, dict) and WRAPPER in item:
-            item = {WRAPPER: {**item[WRAPPER], "reward_offset": offset}}
+            item = {WRAPPER: {**item[WRAPPER], **kwargs}}
         out.append(item)
     return out
 
@@ -124,7 +124,7 @@ def _centered(rate: Any, progress: bool = False, less: int = 0, extra: tuple = (
     """Overrides that replace the wrapper's fixed offset by a callback's reward rate."""
     return {
         **ORIGINAL,
-        "env_wrapper": _wrappers(0.0),
+        "env_wrapper": _wrappers(ORIGINAL, reward_offset=0.0),
         "reward_centering": True,
         "centering_step_size": 0.0,
         "callback": _callbacks(rate, *extra, progress=progress, less=less),
@@ -179,20 +179,14 @@ def option_sets() -> dict[str, dict[str, Any]]:
     for segment in (5, 10):
         sets[f"smart_gps_slotprog_g998_seg{segment}"] = {
             **g998,
-            "env_wrapper": [
-                {WRAPPER: {**item[WRAPPER], "segment": segment}} if isinstance(item, dict) else item
-                for item in g998["env_wrapper"]
-            ],
+            "env_wrapper": _wrappers(g998, segment=segment),
             "n_timesteps": 150_000,
         }
     # Exploring starts on the states the 15-m decisions reach from (0, E) (the decision
     # wrapper's aligned_starts): every start lies on the grid of positions the station is on.
     sets["smart_gps_slotprog_g998_aligned"] = {
         **g998,
-        "env_wrapper": [
-            {WRAPPER: {**item[WRAPPER], "aligned_starts": True}} if isinstance(item, dict) else item
-            for item in g998["env_wrapper"]
-        ],
+        "env_wrapper": _wrappers(g998, aligned_starts=True),
     }
     # A Gaussian RBF input encoding (sb3_d3ql.common.features.RBFFeaturesExtractor) of 21 or 41
     # centres per observation dimension over [-1, 1] (10 or 5 m apart in x and y, E / 10 or
