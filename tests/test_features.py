@@ -52,3 +52,21 @@ def test_d3ql_trains_on_the_encoding_and_reloads(tmp_path):
     loaded = D3QL.load(tmp_path / "rbf")
     np.testing.assert_array_equal(model.predict(obs)[0], loaded.predict(obs)[0])
     assert loaded.q_net.features_extractor.features_dim == 3 + 21
+
+
+@pytest.mark.parametrize("n_centers", [4, [4, 6, 3]])
+def test_every_feature_is_its_dimensions_gaussian_in_dimension_major_order(n_centers):
+    # Equal counts broadcast over a (batch, d, n) view, unequal ones gather columns: both
+    # give the raw values, then dimension 0's centres, dimension 1's, ...
+    low, high = np.array([-1.0, 0.0, -2.0]), np.array([1.0, 3.0, 2.0])
+    space = gym.spaces.Box(low.astype(np.float32), high.astype(np.float32))
+    extractor = RBFFeaturesExtractor(space, n_centers=n_centers)
+    counts = [n_centers] * 3 if isinstance(n_centers, int) else n_centers
+    obs = np.random.default_rng(1).uniform(low, high, (8, 3)).astype(np.float32)
+    expected = [obs]
+    for i, count in enumerate(counts):
+        centers = np.linspace(low[i], high[i], count)
+        width = centers[1] - centers[0]
+        expected.append(np.exp(-0.5 * ((obs[:, i : i + 1] - centers) / width) ** 2))
+    out = extractor(th.as_tensor(obs)).numpy()
+    np.testing.assert_allclose(out, np.concatenate(expected, axis=1), rtol=1e-5, atol=1e-6)

@@ -56,8 +56,16 @@ class RBFFeaturesExtractor(BaseFeaturesExtractor):
         self.register_buffer("centers", th.as_tensor(np.concatenate(centers), dtype=th.float32))
         self.register_buffer("widths", th.as_tensor(np.concatenate(widths), dtype=th.float32))
         self.register_buffer("dims", th.as_tensor(np.concatenate(dims), dtype=th.long))
+        #: ``(d, n)`` when every dimension has the same ``n`` centres: the forward pass then
+        #: broadcasts over a ``(batch, d, n)`` view instead of gathering columns (the same
+        #: arithmetic, element by element, in about two thirds of the time).
+        self._grid = (dim, self.n_centers[0]) if len(set(self.n_centers)) == 1 else None
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
         x = observations.float()
-        z = (x[:, self.dims] - self.centers) / self.widths
+        if self._grid is None:
+            z = (x[:, self.dims] - self.centers) / self.widths
+        else:
+            z = (x.unsqueeze(-1) - self.centers.view(self._grid)) / self.widths.view(self._grid)
+            z = z.flatten(1)
         return th.cat([x, th.exp(-0.5 * z * z)], dim=1)
