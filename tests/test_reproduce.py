@@ -375,8 +375,17 @@ def test_the_setting_table_gives_each_learner_its_seeds_slots_and_time():
                      "exact_gain": None, "training_slots": slots,
                      "train_seconds": seconds})  # fmt: skip
     table = setting_table(pd.DataFrame(rows), ["d3ql", "d3ql_tl"])
-    assert table.splitlines()[2] == "| p3=0.1 | D3QL | 3 | 0.950 | 0.800 | 2 | 150004 | 150 |"
-    assert len(table.splitlines()) == 3  # no D3QL-TL runs: no row
+    # median 0.95 but one seed at 0.8: not learned
+    assert table.splitlines()[2] == "| p3=0.1 | D3QL | 3 | 0.950 | 0.800 | 2 | 150004 | 150 | no |"
+    assert len(table.splitlines()) == 5  # no D3QL-TL runs: no row
+    assert table.splitlines()[4] == "Median >= 0.95 and every seed >= 0.9: D3QL at 0 of 1."
+    rows[2]["average_reward"] = 0.361  # every seed at least 0.9
+    table = setting_table(pd.DataFrame(rows), ["d3ql"])
+    assert table.splitlines()[2].endswith("| 150004 | 150 | yes |")
+    assert table.splitlines()[4].endswith("D3QL at 1 of 1.")
+    rows[1]["average_reward"] = 0.37  # and the median below 0.95
+    table = setting_table(pd.DataFrame(rows), ["d3ql"])
+    assert table.splitlines()[2] == "| p3=0.1 | D3QL | 3 | 0.925 | 0.902 | 3 | 150004 | 150 | no |"
 
 
 def test_the_curve_paired_table_compares_the_learners_at_the_nearest_evaluation():

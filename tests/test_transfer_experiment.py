@@ -169,7 +169,9 @@ def test_the_final_models_table_gives_each_schemes_scored_ratio():
     rows = {
         line.split("|")[2].strip(): [c.strip() for c in line.split("|")[3:-1]]
         for line in transfer.final_models_table(records, optimum=0.6).splitlines()[2:]
+        if line.startswith("| ")
     }
     assert rows["D3QL"][:4] == ["3", "0.833", "0.500", "1"]  # median 0.5/0.6; 0.55 >= 0.9 x 0.6
     assert rows["PT"][:4] == ["3", "0.967", "0.950", "3"]
+    assert (rows["D3QL"][-1], rows["PT"][-1]) == ("no", "yes")  # median >= 0.95, seeds >= 0.9
     assert transfer.final_models_table([], optimum=0.6) == ""

@@ -97,6 +97,9 @@ def policy_table(trace: pd.DataFrame) -> str:
 
 #: A learner below this ratio to the exact optimum fails a setting (named in the summaries).
 FAIL_RATIO = 0.9
+#: A learner learns a setting when its median ratio over the seeds is at least this and every
+#: seed at least :data:`FAIL_RATIO` (:func:`setting_table`'s last column).
+LEARNED_MEDIAN = 0.95
 
 
 def ratio_table(runs: pd.DataFrame, learners: Sequence[str]) -> str:
@@ -156,8 +159,10 @@ def _setting_groups(
 
 def setting_table(runs: pd.DataFrame, learners: Sequence[str]) -> str:
     """Markdown: one row per setting and learner with its ratio to the exact optimum over the
-    seeds (median, min, how many seeds reach :data:`FAIL_RATIO`), and the median training slots
-    and training seconds (``train_seconds``; ``-`` where the model was reused).
+    seeds (median, min, how many seeds reach :data:`FAIL_RATIO`), the median training slots
+    and training seconds (``train_seconds``; ``-`` where the model was reused) and whether it
+    learned the setting (median >= :data:`LEARNED_MEDIAN`, every seed >= :data:`FAIL_RATIO`),
+    then per learner the number of settings it learned.
 
     :param runs: :func:`runs_table` rows of one experiment, the ``optimum`` rows included.
     """
@@ -166,22 +171,30 @@ def setting_table(runs: pd.DataFrame, learners: Sequence[str]) -> str:
         return ""
     lines = [
         f"| setting | learner | seeds | median ratio | min ratio | seeds >= {FAIL_RATIO:g} | "
-        "training slots (median) | training seconds (median) |",
-        "|---|---|---|---|---|---|---|---|",
+        "training slots (median) | training seconds (median) | "
+        f"median >= {LEARNED_MEDIAN:g}, every seed >= {FAIL_RATIO:g} |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
+    learned: dict[str, list[bool]] = {}
     for setting, algorithm, g, gain in groups:
         if not g.empty:
             ratios = g["average_reward"].astype(float) / gain
             seconds = pd.to_numeric(g["train_seconds"], errors="coerce").dropna()
             slots = pd.to_numeric(g["training_slots"], errors="coerce").dropna()
+            ok = bool(ratios.median() >= LEARNED_MEDIAN and ratios.min() >= FAIL_RATIO)
+            learned.setdefault(algorithm, []).append(ok)
             lines.append(
                 f"| {setting} | {plots.label(algorithm)} | {len(g)} | {ratios.median():.3f} | "
                 f"{ratios.min():.3f} | {int((ratios >= FAIL_RATIO).sum())} | "
                 + (f"{slots.median():.0f}" if len(slots) else "-")
                 + " | "
                 + (f"{seconds.median():.0f}" if len(seconds) else "-")
-                + " |"
+                + f" | {'yes' if ok else 'no'} |"
             )
+    counts = "; ".join(
+        f"{plots.label(a)} at {sum(oks)} of {len(oks)}" for a, oks in learned.items()
+    )
+    lines += ["", f"Median >= {LEARNED_MEDIAN:g} and every seed >= {FAIL_RATIO:g}: {counts}."]
     return "\n".join(lines) + "\n"
 
 
