@@ -611,3 +611,33 @@ def test_seeds_and_budgets_reach_every_part_of_the_preset(tmp_path, monkeypatch,
         cli_main(["reproduce", "transfer", "--algorithms", "tl_policy", "--out", str(tmp_path)])
     assert exit_.value.code == 2
     assert "--algorithms does not apply to transfer" in capsys.readouterr().err
+
+
+def test_a_sweep_runs_the_transfer_schemes_it_is_asked_for_from_fig_6as_models():
+    preset = PRESETS["full"].replace(transfer_train_steps=50_000)
+    specs = build_grid("p3", preset, ["optimum", "tl_hybrid", "tl_policy"])
+    hybrid = [s for s in specs if s.algorithm == "tl_hybrid"]
+    assert len(hybrid) == len(preset.sweeps["p3"]) * len(preset.seeds)
+    assert {(s.budget, s.source_budget, s.n_experiences) for s in hybrid} == {(50_000, 150_000, 50)}
+    assert {s.n_experiences for s in specs if s.algorithm == "tl_policy"} == {0}
+    assert not any(s.algorithm == "d3ql" for s in specs)  # only the names asked for
+    # The source is the D3QL model on M_S of the same seed that Fig. 6a trains (and shares).
+    convergence = {
+        s.seed: s.train_key
+        for s in build_grid("convergence", preset, ["d3ql"])
+        if s.algorithm == "d3ql"
+    }
+    for spec in hybrid:
+        assert runners.transfer_source(spec).train_key == convergence[spec.seed]
+        assert spec.config() == sweep_config("p3", spec.value)  # the target: the sweep point
+    assert not [s for s in build_grid("p3", preset) if s.algorithm.startswith("tl_")]
+
+
+@pytest.mark.slow
+def test_a_sweeps_hybrid_transfer_learns_the_setting_from_the_m_s_model(tmp_path):
+    preset = TINY.replace(sweeps={"p3": (0.2,)}, transfer_train_steps=400, experience_scale=0.02)
+    result = run_experiment("p3", preset, tmp_path, ["optimum", "tl_hybrid"], progress=False)
+    assert result["pending"] == []
+    (record,) = [r for r in result["records"].values() if r["algorithm"] == "tl_hybrid"]
+    assert record["training_slots"] >= 400 and record["source_key"].startswith("convergence|M_S")
+    assert "| p3=0.2 | hybrid |" in (tmp_path / "p3.md").read_text()

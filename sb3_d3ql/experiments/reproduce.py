@@ -91,6 +91,11 @@ from sb3_d3ql.zoo.tuning import StorageError
 DISCOUNTS = (PAPER_GAMMA, 0.95, 0.99, 0.995, 0.999)
 #: Learners of the sweeps (Figs. 7-10), as in the paper's figures.
 SWEEP_LEARNERS = ("d3ql", "d3ql_tl")
+#: Fig. 11's transfer schemes, which a sweep runs when ``--algorithms`` names them: at each
+#: setting a target learner of ``transfer_train_steps`` slots from the ``M_S`` model of Fig. 6a
+#: of the same seed, with the experiences of the paper's ET-50 and hybrid-50.
+SWEEP_TRANSFERS = ("tl_experience", "tl_policy", "tl_hybrid")
+SWEEP_TRANSFER_EXPERIENCES = 50
 #: Exact references of the convergence plot and the sweeps.
 OPTIMA = ("optimum", "optimum_nora")
 #: Policies of a figure that are references, not learners.
@@ -126,7 +131,8 @@ def build_grid(
     :param algorithms: restrict to these algorithm names (default: the experiment's own);
         ``ValueError`` naming the accepted ones for a name :func:`get_algorithm` does not know.
         A zoo learner named here (:func:`~sb3_d3ql.experiments.runners.zoo_learners`, e.g. a
-        newly added algorithm) runs as a learner of ``convergence`` and of the sweeps.
+        newly added algorithm) runs as a learner of ``convergence`` and of the sweeps; a
+        transfer scheme (:data:`SWEEP_TRANSFERS`) as a learner of the sweeps, from ``M_S``.
     """
     if experiment not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {experiment!r}; accepted: {[*EXPERIMENTS, 'all']}")
@@ -139,6 +145,7 @@ def build_grid(
         return [n for n in names if algorithms is None or n in algorithms]
 
     added = [n for n in algorithms or () if n in zoo_learners()]
+    transfers = [n for n in algorithms or () if n in SWEEP_TRANSFERS]
 
     first = preset.seeds[0]
     specs: list[RunSpec] = []
@@ -183,6 +190,15 @@ def build_grid(
                     specs.append(RunSpec(experiment, name, seed, sweep=experiment,
                                          value=float(value), eval_slots=preset.eval_slots,
                                          hyperparameters=_hp(preset, name), **budgets))  # fmt: skip
+            experiences = max(1, round(SWEEP_TRANSFER_EXPERIENCES * preset.experience_scale))
+            for name in transfers:
+                for seed in preset.sweep_seed_list:
+                    specs.append(RunSpec(
+                        experiment, name, seed, sweep=experiment, value=float(value),
+                        budget=preset.transfer_train_steps, eval_slots=preset.eval_slots,
+                        hyperparameters=_hp(preset, name), source_budget=preset.train_steps,
+                        n_experiences=0 if name == "tl_policy" else experiences,
+                    ))  # fmt: skip
     return specs
 
 
