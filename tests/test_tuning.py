@@ -684,3 +684,50 @@ def test_tune_without_a_complete_trial_ends_with_one_line(inline_tune, tmp_path,
         "study d3ql_uav_ratio has no complete trial ({'FAIL': 1}; 1 of 1 workers failed, see "
         "their errors above): no best trial to print"
     )
+
+
+@pytest.mark.slow
+def test_a_trial_and_a_run_of_it_keep_the_policy_kwargs_the_trial_does_not_sample(tmp_path):
+    from sb3_d3ql.cli import main as cli_main
+    from sb3_d3ql.common.features import RBFFeaturesExtractor
+
+    conf = tmp_path / "rbf_d3ql.yml"
+    extractor = ("dict(features_extractor_class=RBFFeaturesExtractor, "
+                 "features_extractor_kwargs=dict(n_centers=5))")  # fmt: skip
+    conf.write_text(yaml.safe_dump({UAV: {**CONF[UAV], "policy_kwargs": extractor}}))
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    study = ("--storage", storage, "--study-name", "rbf")
+    argv = ["train", "--conf-file", str(conf), *TINY_TRIAL, "--n-trials", "1", *study,
+            "--optimization-log-path", str(tmp_path / "trials"),
+            "-f", str(tmp_path / "logs")]  # fmt: skip
+    assert cli_main(argv) == 0
+    (trial,) = load(storage, "rbf").trials
+    arch = {"small": [64, 64], "medium": [256, 256], "big": [400, 300]}[trial.params["net_arch"]]
+    (path,) = (tmp_path / "trials").rglob("best_model.zip")
+    runs = [D3QL.load(path)]
+    # A run of the trial (--trial-id) trains what the trial trained.
+    argv = ["train", "--conf-file", str(conf), "--algo", "d3ql", "--env", UAV, "-n", "30",
+            *study, "--trial-id", "0", "-f", str(tmp_path / "run"), "--no-progress"]  # fmt: skip
+    assert cli_main(argv) == 0
+    runs.append(D3QL.load(next((tmp_path / "run").glob(f"d3ql/{UAV}_1/{UAV}.zip"))))
+    for model in runs:
+        assert isinstance(model.q_net.features_extractor, RBFFeaturesExtractor)  # the entry's
+        assert model.q_net.features_extractor.features_dim == 3 + 3 * 5
+        assert model.policy.net_arch == arch  # the trial's
+        aggregation = trial.params["dueling_aggregation"]
+        assert model.q_net.dueling_aggregation == aggregation
+
+
+def test_a_trials_policy_kwargs_go_over_the_entrys_string_as_a_string():
+    from torch import nn
+
+    entry = "dict(net_arch=[128], features_extractor_class=RBFFeaturesExtractor)"
+    merged = tuning.policy_kwargs_over_entry(entry, {"net_arch": [64, 64]})
+    assert merged == f"dict({entry}, **{{'net_arch': [64, 64]}})"
+    namespace = {"RBFFeaturesExtractor": "the class"}
+    expected = {"net_arch": [64, 64], "features_extractor_class": "the class"}
+    assert eval(merged, namespace) == expected
+    # Not literals (a class), or no entry string: the trial's own, as rl-zoo3 has it.
+    trial = {"net_arch": [64], "activation_fn": nn.Tanh}
+    assert tuning.policy_kwargs_over_entry(entry, trial) is trial
+    assert tuning.policy_kwargs_over_entry(None, {"net_arch": [64]}) == {"net_arch": [64]}

@@ -64,6 +64,7 @@ from typing import Any
 
 import optuna
 import rl_zoo3.exp_manager
+import yaml
 
 from sb3_d3ql import zoo
 from sb3_d3ql.zoo import trial_eval, tuning
@@ -145,13 +146,36 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
         trial_eval.install()  # evaluations on the slot budget's schedule
         callbacks = zoo.entry_callbacks({"callback": self._specified_callbacks})
         sampled = tuning.sample_callback_params(trial, callbacks)
-        if not sampled:
-            return super().objective(trial)
-        self._trial_state.callbacks = tuning.set_callback_params(callbacks, sampled)
-        try:
-            return super().objective(trial)
-        finally:
-            del self._trial_state.callbacks
+        with tuning.entry_policy_kwargs(self._hyperparams.get("policy_kwargs")):
+            if not sampled:
+                return super().objective(trial)
+            self._trial_state.callbacks = tuning.set_callback_params(callbacks, sampled)
+            try:
+                return super().objective(trial)
+            finally:
+                del self._trial_state.callbacks
+
+    def load_trial(
+        self, storage: str, study_name: str, trial_id: int | None = None, convert: bool = True
+    ) -> dict[str, Any]:
+        """rl-zoo3's (a trial's parameters, converted to hyperparameters), with the trial's
+        ``policy_kwargs`` merged over the entry's (:func:`~sb3_d3ql.zoo.tuning.
+        policy_kwargs_over_entry`), as the trial trained (:meth:`objective`)."""
+        params = super().load_trial(storage, study_name, trial_id, convert)
+        if convert and isinstance(params.get("policy_kwargs"), dict):
+            entry = self._entry_value("policy_kwargs")
+            params["policy_kwargs"] = tuning.policy_kwargs_over_entry(
+                entry if isinstance(entry, str) else None, params["policy_kwargs"]
+            )
+        return params
+
+    def _entry_value(self, key: str) -> Any:
+        """``key`` of this env's entry in the ``--conf-file`` (a YAML file), else ``None``."""
+        if not str(self.config).endswith((".yml", ".yaml")):
+            return None
+        with open(self.config) as f:
+            entries = yaml.safe_load(f) or {}
+        return (entries.get(self.env_name.gym_id) or {}).get(key)
 
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
         # rl-zoo3 replaces the entry's env_kwargs by an override's (-params, Python) and then by

@@ -20,10 +20,12 @@
 
 from __future__ import annotations
 
+import ast
 import contextlib
 import json
 import os
 import socket
+import threading
 import time
 import warnings
 from collections.abc import Iterator, Sequence
@@ -67,6 +69,40 @@ GRADIENT_STEPS_PER_SLOT = (0.05, 2.0)
 REWARD_RATE_HORIZON = (2_000, 100_000)
 
 
+#: The ``policy_kwargs`` of the entry whose trial this thread samples (see
+#: :func:`entry_policy_kwargs`).
+_ENTRY = threading.local()
+
+
+@contextlib.contextmanager
+def entry_policy_kwargs(policy_kwargs: dict[str, Any] | None) -> Iterator[None]:
+    """Within: :func:`sample_d3ql_params` merges each sampled ``policy_kwargs`` over
+    ``policy_kwargs`` (the entry's, as rl-zoo3 evaluated them), so that a trial changes what it
+    samples (``net_arch``, ``dueling_aggregation``) and keeps the rest of the entry's (e.g. the
+    UAV entries' ``features_extractor_class``). Per thread: rl-zoo3's ``--n-jobs`` threads
+    each sample their own trial."""
+    saved = getattr(_ENTRY, "policy_kwargs", None)
+    _ENTRY.policy_kwargs = dict(policy_kwargs or {})
+    try:
+        yield
+    finally:
+        _ENTRY.policy_kwargs = saved
+
+
+def policy_kwargs_over_entry(entry: str | None, trial: dict[str, Any]) -> str | dict[str, Any]:
+    """A trial's ``policy_kwargs`` (a dict of literals, as the samplers give them) over an
+    entry's ``policy_kwargs`` string, as a string of the same form for rl-zoo3 to evaluate (the
+    entry's names, e.g. ``RBFFeaturesExtractor``, stay names): ``"dict(<entry>, **<trial>)"``.
+    ``trial`` itself when the entry has none or a value of ``trial`` is not a literal."""
+    try:
+        literal = ast.literal_eval(repr(trial)) == trial
+    except (ValueError, SyntaxError):
+        literal = False
+    if not entry or not literal:
+        return trial
+    return f"dict({entry}, **{trial!r})"
+
+
 def worker_name() -> str:
     """``host:pid`` of this process, stored on each trial as the ``worker`` user attribute."""
     return f"{socket.gethostname()}:{os.getpid()}"
@@ -93,6 +129,9 @@ def sample_d3ql_params(
     - ``n_steps`` (n-step return, over decisions for a ``semi_mdp`` entry) in 1..5;
     - ``net_arch`` in :data:`NET_ARCHS`, ``dueling_aggregation`` in ``("mean", "max")``,
       ``double_q`` in ``(True, False)``.
+
+    Within :func:`entry_policy_kwargs` (every trial of ``sb3-d3ql train -optimize``), the
+    sampled ``policy_kwargs`` are merged over the entry's.
 
     ``n_actions``, ``n_envs`` and ``additional_args`` are part of the zoo's signature and unused.
     The trial also gets the user attributes ``gamma``, ``batch_size`` and ``worker``.
@@ -122,7 +161,11 @@ def sample_d3ql_params(
     trial.set_user_attr("gamma", 1.0 - sampled["one_minus_gamma"])
     trial.set_user_attr("batch_size", 2 ** sampled["batch_size_pow"])
     trial.set_user_attr("worker", worker_name())
-    return convert_d3ql_params(sampled)
+    hyperparams = convert_d3ql_params(sampled)
+    entry = getattr(_ENTRY, "policy_kwargs", None)
+    if entry:
+        hyperparams["policy_kwargs"] = {**entry, **hyperparams["policy_kwargs"]}
+    return hyperparams
 
 
 def convert_d3ql_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
