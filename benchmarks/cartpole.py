@@ -31,7 +31,7 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
-from sb3_d3ql import D3QL
+from sb3_d3ql import D3QL, zoo
 from sb3_d3ql.common.files import atomic_write_text
 from sb3_d3ql.experiments.options import add_n_jobs
 from sb3_d3ql.experiments.runners import EVAL_SEED_OFFSET
@@ -44,9 +44,8 @@ def zoo_hyperparameters(env_id: str = ENV_ID) -> dict:
     """rl-zoo3's tuned DQN hyperparameters for ``env_id`` (``policy_kwargs`` evaluated)."""
     path = Path(rl_zoo3.__file__).parent / "hyperparams" / "dqn.yml"
     hyperparams = dict(yaml.safe_load(path.read_text())[env_id])
-    if isinstance(hyperparams.get("policy_kwargs"), str):
-        # as rl-zoo3 does, but with nothing but dict() in scope
-        hyperparams["policy_kwargs"] = eval(hyperparams["policy_kwargs"], {"dict": dict})
+    if "policy_kwargs" in hyperparams:
+        hyperparams["policy_kwargs"] = zoo.policy_kwargs(hyperparams["policy_kwargs"])
     return hyperparams
 
 

@@ -125,6 +125,11 @@ class DecisionWrapper(gym.Wrapper):
         self.aligned_starts = bool(aligned_starts)
         if self.aligned_starts:
             uav = env.unwrapped
+            if not uav.random_start:
+                raise ValueError(
+                    "aligned_starts=True aligns the exploring starts of an env with "
+                    "random_start=True; this env has random_start=False (it starts at (0, E))"
+                )
             uav.set_start_lattice(*decision_lattice(uav.config, self.hold, self.segment))
         self.gamma: float | None = None
         if gamma is not None:

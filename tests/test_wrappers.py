@@ -418,6 +418,8 @@ def test_aligned_starts_draw_the_states_the_decisions_reach():
     assert DecisionWrapper(UAVDataCollectionEnv(), segment=15).env.start_lattice == (1, 1)
     with pytest.raises(ValueError, match="aligned_starts must be True or False"):
         DecisionWrapper(UAVDataCollectionEnv(), segment=15, aligned_starts="yes")
+    with pytest.raises(ValueError, match=r"aligned_starts=True aligns .* random_start=False"):
+        DecisionWrapper(UAVDataCollectionEnv(), segment=15, aligned_starts=True)
 
 
 def test_reset_into_a_given_state_is_validated():
