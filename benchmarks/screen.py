@@ -198,6 +198,15 @@ def option_sets() -> dict[str, dict[str, Any]]:
             "features_extractor_class=RBFFeaturesExtractor, "
             f"features_extractor_kwargs=dict(n_centers={centers}))",
         }
+    # A decision that empties the battery as its segment ends goes on through the forced
+    # return (the decision wrapper's forced_returns_in_decision): no decision is asked at an
+    # empty battery, whose value (a forced return, reward 0) the network would otherwise have
+    # to tell from that of the states just above it (a chosen return, about 4).
+    rbf21 = sets["smart_gps_slotprog_g998_rbf21"]
+    sets["smart_gps_slotprog_g998_rbf21_frd"] = {
+        **rbf21,
+        "env_wrapper": _wrappers(rbf21, forced_returns_in_decision=True),
+    }
     return sets
 
 

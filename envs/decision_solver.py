@@ -40,10 +40,14 @@ class DecisionTable:
     duration: np.ndarray
 
 
-def build_decision_table(config: UAVConfig, segment: int = 15) -> DecisionTable:
+def build_decision_table(
+    config: UAVConfig, segment: int = 15, forced_returns_in_decision: bool = False
+) -> DecisionTable:
     """Roll every (state, action) of the per-slot graph out to the end of its decision.
 
     :param segment: metres a speed decision lasts (>= 1), as in ``DecisionWrapper(segment=)``.
+    :param forced_returns_in_decision: as in ``DecisionWrapper``: a decision that ends at an
+        empty battery goes on through the forced return and the replenishment.
     """
     if isinstance(segment, bool) or not isinstance(segment, (int, np.integer)) or segment < 1:
         raise ValueError(f"segment must be an integer >= 1 metre, got {segment!r}")
@@ -76,7 +80,10 @@ def build_decision_table(config: UAVConfig, segment: int = 15) -> DecisionTable:
         # the segment is flown.
         after = state[active]
         back = after < table.n_working
-        done = back & (returned[active] | (metres[active] >= segment))
+        flown = metres[active] >= segment
+        if forced_returns_in_decision:
+            flown &= after % (E + 1) != 0  # an empty battery: its forced return comes next
+        done = back & (returned[active] | flown)
         still = active.copy()
         still[active] = ~done
         active = still
@@ -114,15 +121,21 @@ def decision_policy_gain(decisions: DecisionTable, policy: np.ndarray, start: in
 
 
 def solve_decisions(
-    config: UAVConfig | str | None = None, segment: int = 15, tol: float = 1e-9, max_iter: int = 50
+    config: UAVConfig | str | None = None,
+    segment: int = 15,
+    tol: float = 1e-9,
+    max_iter: int = 50,
+    forced_returns_in_decision: bool = False,
 ) -> DecisionSolution:
     """The exact optimum of the decision view of ``config`` (reward per slot from ``(0, E)``).
 
     :param segment: metres per speed decision, as in ``DecisionWrapper(segment=)``.
     :param tol: stop when no policy's mean ``R - g tau`` per decision exceeds it.
+    :param forced_returns_in_decision: as in ``DecisionWrapper`` (the optimum is the same:
+        an empty battery offers no choice).
     """
     config = as_config(config)
-    decisions = build_decision_table(config, segment)
+    decisions = build_decision_table(config, segment, forced_returns_in_decision)
     slots = decisions.slots
     start = int(slots.working_index(0, config.E))
     # Start from "always the lowest speed".

@@ -103,6 +103,13 @@ class DecisionWrapper(gym.Wrapper):
         (:func:`decision_lattice`, set as the env's ``start_lattice``) instead of from every
         working state: a decision taken from another position stays off the positions it
         would take from ``(0, E)``, the station among them. ``False`` (default): the env's own.
+    :param forced_returns_in_decision: with ``True``, a decision that empties the battery
+        exactly as its segment ends goes on through the forced return and the replenishment
+        that follow whatever the action (as one that empties it earlier does): no decision is
+        asked at an empty battery, where every action is the same. The learner then never
+        has to tell that state's value (a forced return, reward 0) from the neighbouring
+        states' with a little energy left (a chosen return). ``False`` (default): a decision
+        ends there and the next one, at the empty battery, is the forced return.
     """
 
     def __init__(
@@ -113,6 +120,7 @@ class DecisionWrapper(gym.Wrapper):
         gamma: float | None = None,
         reward_offset: float = 0.0,
         aligned_starts: bool = False,
+        forced_returns_in_decision: bool = False,
     ) -> None:
         super().__init__(env)
         if not isinstance(env.unwrapped, UAVDataCollectionEnv):
@@ -123,6 +131,12 @@ class DecisionWrapper(gym.Wrapper):
         if not isinstance(aligned_starts, (bool, np.bool_)):
             raise ValueError(f"aligned_starts must be True or False, got {aligned_starts!r}")
         self.aligned_starts = bool(aligned_starts)
+        if not isinstance(forced_returns_in_decision, (bool, np.bool_)):
+            raise ValueError(
+                "forced_returns_in_decision must be True or False, got "
+                f"{forced_returns_in_decision!r}"
+            )
+        self.forced_returns_in_decision = bool(forced_returns_in_decision)
         if self.aligned_starts:
             uav = env.unwrapped
             if not uav.random_start:
@@ -177,9 +191,12 @@ class DecisionWrapper(gym.Wrapper):
                     "hold": self.hold,
                     "segment": self.segment,
                     "config": dataclasses.asdict(uav.config),
+                    # only when set: the formats of models saved without it stay as they were
+                    **({"forced_returns_in_decision": True} if self.forced_returns_in_decision
+                       else {}),
                 },
             }
-        )
+        )  # fmt: skip
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Run one decision: a held speed, or a whole return and replenishment."""
@@ -216,6 +233,8 @@ class DecisionWrapper(gym.Wrapper):
                 break
             if uav.replenishing:
                 continue  # idle through the replacement: it belongs to this decision
+            if self.forced_returns_in_decision and uav.state[1] == 0:
+                continue  # an empty battery: the forced return belongs to this decision
             if flags["voluntary_return"] or flags["forced_return"]:
                 break
             if (metres >= self.segment) if self.segment else (slots >= self.hold):
@@ -276,7 +295,8 @@ class HoldPolicy:
     decision; the current decision and its progress are carried in ``predict``'s ``state``
     (SB3's recurrent-policy protocol, so ``evaluate_policy`` threads it).
 
-    :param policy: anything with SB3's ``predict``; :param hold, segment: as in the wrapper.
+    :param policy: anything with SB3's ``predict``; :param hold, segment,
+        forced_returns_in_decision: as in the wrapper.
     :param config: the scenario (a :class:`UAVConfig`, or a dict of its fields); its speeds
         (metres per slot) measure a segment and its ``allow_return`` says whether action 0 is
         the return. Required with ``segment``.
@@ -288,9 +308,11 @@ class HoldPolicy:
         hold: int = 1,
         segment: int | None = None,
         config: UAVConfig | dict[str, Any] | None = None,
+        forced_returns_in_decision: bool = False,
     ) -> None:
         self.policy = policy
         self.hold, self.segment = _check_duration(hold, segment)
+        self.forced_returns_in_decision = bool(forced_returns_in_decision)
         if isinstance(config, dict):
             config = UAVConfig(**config)
         if config is None:
@@ -325,6 +347,9 @@ class HoldPolicy:
         working = ~(observation == -1).all(axis=1)
         progress[~working] = limit  # a new decision once back on the loop
         new = working & (progress >= limit)
+        if self.forced_returns_in_decision:
+            # An empty battery starts no decision: its forced return ends the current one.
+            new &= observation[:, 2] > 0
         if new.any():
             # A model that decides at the decision level says so (D3QL's predict_decision).
             decide = getattr(self.policy, "predict_decision", self.policy.predict)

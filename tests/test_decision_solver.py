@@ -13,16 +13,18 @@ from envs.wrappers import DecisionWrapper
 SMALL = UAVConfig.source(E=60, p=(1.0, 0.0, 1.0, 0.0), t_b=3, v_r=2.0)
 
 
+@pytest.mark.parametrize("in_decision", [False, True])
 @pytest.mark.parametrize("segment", [5, 15])
-def test_each_decision_ends_where_the_decision_wrapper_ends_it(segment):
-    table = build_decision_table(SMALL, segment)
+def test_each_decision_ends_where_the_decision_wrapper_ends_it(segment, in_decision):
+    table = build_decision_table(SMALL, segment, forced_returns_in_decision=in_decision)
     slots = table.slots
     rng = np.random.default_rng(0)
     E = SMALL.E
     for _ in range(60):
         s, e = int(rng.integers(SMALL.loop_length)), int(rng.integers(0, E + 1))
         for action in range(SMALL.n_actions):
-            env = DecisionWrapper(UAVDataCollectionEnv(SMALL), segment=segment, gamma=1.0)
+            env = DecisionWrapper(UAVDataCollectionEnv(SMALL), segment=segment, gamma=1.0,
+                                  forced_returns_in_decision=in_decision)  # fmt: skip
             env.reset(seed=0, options={"state": (s, e)})
             _, _, _, _, info = env.step(action)
             x = int(slots.working_index(s, e))
@@ -48,6 +50,16 @@ def test_longer_decisions_are_a_restriction_and_the_optimum_is_a_cycle_ratio():
     for action in range(SMALL.n_actions):
         policy = np.full(table.slots.n_states, action)
         assert decision_policy_gain(table, policy, start) <= found.gain + 1e-9
+
+
+@pytest.mark.parametrize("config", [SMALL, UAVConfig.source()])
+def test_forced_returns_in_the_decision_lose_no_choice(config):
+    # An empty battery offers none: the optimum of the decision view is the same, while
+    # the decisions that end at an empty battery change.
+    plain, merged = (build_decision_table(config, 15, in_decision) for in_decision in (False, True))
+    assert (plain.duration != merged.duration).any()
+    gains = [solve_decisions(config, 15, forced_returns_in_decision=v).gain for v in (False, True)]
+    assert gains[1] == pytest.approx(gains[0], abs=1e-9)
 
 
 def test_a_bad_segment_is_refused():

@@ -440,3 +440,59 @@ def test_reward_offset_is_charged_on_every_slot_replenishment_included():
     assert reward == pytest.approx(-10 - 0.5 * info["slots"]) and info["slots"] == 14
     assert info["slot_reward_sum"] == pytest.approx(-10)  # plain sum, no offset
     assert info["energy_at_return"] == 300 - 4
+
+
+@pytest.mark.parametrize("in_decision", [False, True])
+def test_a_decision_that_empties_the_battery_as_its_segment_ends(in_decision):
+    # M_S: 15 m at level 1 costs 30 units, so from (225, 30) the UAV reaches the station empty.
+    env = DecisionWrapper(UAVDataCollectionEnv(), segment=15, gamma=1.0,
+                          forced_returns_in_decision=in_decision)  # fmt: skip
+    env.reset(seed=0, options={"state": (225, 30)})
+    _, _, _, _, info = env.step(1)
+    if in_decision:  # on through the forced return (reward 0) and the t_b = 10 slots at s = 0
+        assert info["forced_return"] and info["slots"] == 15 + 10
+        assert env.unwrapped.state == (0, 300, 0)
+        assert env.decision_format["replay_kwargs"]["forced_returns_in_decision"] is True
+    else:  # the next decision, at the empty battery, is the forced return
+        assert not info["forced_return"] and info["slots"] == 15
+        assert env.unwrapped.state == (0, 0, 0)
+        assert "forced_returns_in_decision" not in env.decision_format["replay_kwargs"]
+        _, reward, _, _, info = env.step(2)
+        assert info["forced_return"] and reward == 0.0 and info["slots"] == 10
+    with pytest.raises(ValueError, match="forced_returns_in_decision must be True or False"):
+        DecisionWrapper(UAVDataCollectionEnv(), segment=15, forced_returns_in_decision="yes")
+
+
+class Lowest:
+    """Always level 1; counts how often it is asked."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        self.calls += 1
+        return np.ones(len(obs), dtype=np.int64), None
+
+
+@pytest.mark.parametrize("in_decision", [False, True])
+def test_hold_policy_asks_where_the_wrapper_does_around_an_empty_battery(in_decision):
+    # Level 1 from (0, 300): 10 decisions of 30 units empty the battery as the 10th ends.
+    kwargs = {"segment": 15, "forced_returns_in_decision": in_decision}
+    env = DecisionWrapper(UAVDataCollectionEnv(), gamma=1.0, **kwargs)
+    env.reset(seed=0)
+    decisions = 0
+    while True:
+        decisions += 1
+        if env.step(1)[4]["forced_return"]:
+            break
+    assert decisions == (10 if in_decision else 11)
+    inner, per_slot = Lowest(), UAVDataCollectionEnv()
+    replay = HoldPolicy(inner, config=UAVConfig(), **kwargs)
+    obs, _ = per_slot.reset(seed=0)
+    state = None
+    while True:
+        action, state = replay.predict(obs[None], state)
+        obs, _, _, _, info = per_slot.step(int(action[0]))
+        if info["forced_return"]:
+            break
+    assert inner.calls == decisions

@@ -20,7 +20,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 #: that change what a stored transition means: its top-level keys, then those of its
 #: ``replay_kwargs``. The scenario's own parameters may differ (transfer between scenarios).
 FORMAT_KEYS = ("gamma", "reward_offset")
-REPLAY_KEYS = ("hold", "segment")
+REPLAY_KEYS = ("hold", "segment", "forced_returns_in_decision")
 
 
 def decision_format_items(decision_format: dict[str, Any] | None) -> dict[str, Any] | None:
