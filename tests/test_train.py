@@ -341,6 +341,9 @@ def test_trial_id_applies_that_trial_including_trial_0(tmp_path, trial_id, kind)
     assert config["gamma"] == pytest.approx(sampled[trial_id]["gamma"])
     assert config["batch_size"] == sampled[trial_id]["batch_size"]
     assert config["learning_starts"] == 20  # -params still override the trial
+    # A trial that records no entry policy_kwargs (sampled outside -optimize) replaces the
+    # entry's, as in rl-zoo3.
+    assert config["policy_kwargs"] == sampled[trial_id]["policy_kwargs"]
 
 
 @pytest.mark.parametrize(

@@ -702,6 +702,7 @@ def test_a_trial_and_a_run_of_it_keep_the_policy_kwargs_the_trial_does_not_sampl
             "-f", str(tmp_path / "logs")]  # fmt: skip
     assert cli_main(argv) == 0
     (trial,) = load(storage, "rbf").trials
+    assert trial.user_attrs[tuning.ENTRY_POLICY_KWARGS_ATTR] == extractor  # what it went over
     arch = {"small": [64, 64], "medium": [256, 256], "big": [400, 300]}[trial.params["net_arch"]]
     (path,) = (tmp_path / "trials").rglob("best_model.zip")
     runs = [D3QL.load(path)]

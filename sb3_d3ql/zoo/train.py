@@ -39,6 +39,10 @@ Where this project's manager differs from rl-zoo3's (:class:`ExperimentManager`)
   ``GreedyRewardRate``) on an entry with those callbacks (:meth:`ExperimentManager.objective`),
   and, as overrides (``-params gradient_steps_per_slot:0.4``, ``--trial-id``), they are written
   into those callbacks' arguments (:meth:`ExperimentManager.read_hyperparameters`);
+- with ``-optimize``, a D3QL trial's sampled ``policy_kwargs`` (``net_arch``,
+  ``dueling_aggregation``) are merged over the entry's (rl-zoo3 replaces them): a trial of a
+  UAV entry keeps its ``RBFFeaturesExtractor``; the trial records the entry's, and a run of it
+  (``--trial-id``) merges them the same way (:meth:`ExperimentManager.load_trial`);
 - with ``-optimize``, a training with a slot budget is evaluated every ``max_slots /
   --n-evaluations`` slots, the last time when the budget is met
   (:class:`sb3_d3ql.zoo.trial_eval.SlotTrialEvalCallback`); the zoo evaluates every
@@ -64,7 +68,6 @@ from typing import Any
 
 import optuna
 import rl_zoo3.exp_manager
-import yaml
 
 from sb3_d3ql import zoo
 from sb3_d3ql.zoo import trial_eval, tuning
@@ -142,11 +145,13 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
         They are ``trial.params`` like the rest: the zoo's report shows them, and ``--trial-id``
         (or ``-params`` with the printed values) applies them (:meth:`read_hyperparameters`).
         A training with a slot budget is evaluated on a schedule of slots
-        (:class:`~sb3_d3ql.zoo.trial_eval.SlotTrialEvalCallback`)."""
+        (:class:`~sb3_d3ql.zoo.trial_eval.SlotTrialEvalCallback`). A D3QL trial's
+        ``policy_kwargs`` go over the entry's (:func:`~sb3_d3ql.zoo.tuning.entry_policy_kwargs`)."""
         trial_eval.install()  # evaluations on the slot budget's schedule
         callbacks = zoo.entry_callbacks({"callback": self._specified_callbacks})
         sampled = tuning.sample_callback_params(trial, callbacks)
-        with tuning.entry_policy_kwargs(self._hyperparams.get("policy_kwargs")):
+        given = self._hyperparams.get("policy_kwargs")
+        with tuning.entry_policy_kwargs(given, getattr(self, "_policy_kwargs_text", None)):
             if not sampled:
                 return super().objective(trial)
             self._trial_state.callbacks = tuning.set_callback_params(callbacks, sampled)
@@ -159,23 +164,17 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
         self, storage: str, study_name: str, trial_id: int | None = None, convert: bool = True
     ) -> dict[str, Any]:
         """rl-zoo3's (a trial's parameters, converted to hyperparameters), with the trial's
-        ``policy_kwargs`` merged over the entry's (:func:`~sb3_d3ql.zoo.tuning.
-        policy_kwargs_over_entry`), as the trial trained (:meth:`objective`)."""
+        ``policy_kwargs`` merged over those it was merged over in :meth:`objective` (the
+        trial's :data:`~sb3_d3ql.zoo.tuning.ENTRY_POLICY_KWARGS_ATTR`; a trial without it, e.g.
+        of another sampler, is as in rl-zoo3), so that it trains what the trial trained."""
         params = super().load_trial(storage, study_name, trial_id, convert)
         if convert and isinstance(params.get("policy_kwargs"), dict):
-            entry = self._entry_value("policy_kwargs")
-            params["policy_kwargs"] = tuning.policy_kwargs_over_entry(
-                entry if isinstance(entry, str) else None, params["policy_kwargs"]
-            )
+            source: Any = tuning.journal_storage(storage) if storage.endswith(".log") else storage
+            study = optuna.load_study(study_name=study_name, storage=source)
+            trial = study.trials[trial_id] if trial_id is not None else study.best_trial
+            text = trial.user_attrs.get(tuning.ENTRY_POLICY_KWARGS_ATTR)
+            params["policy_kwargs"] = tuning.policy_kwargs_over_entry(text, params["policy_kwargs"])
         return params
-
-    def _entry_value(self, key: str) -> Any:
-        """``key`` of this env's entry in the ``--conf-file`` (a YAML file), else ``None``."""
-        if not str(self.config).endswith((".yml", ".yaml")):
-            return None
-        with open(self.config) as f:
-            entries = yaml.safe_load(f) or {}
-        return (entries.get(self.env_name.gym_id) or {}).get(key)
 
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
         # rl-zoo3 replaces the entry's env_kwargs by an override's (-params, Python) and then by
@@ -220,6 +219,8 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
             self.eval_env_kwargs = merged
         self._apply_slot_budget(hyperparams)
         saved.update({k: hyperparams[k] for k in ("callback", "n_timesteps") if k in hyperparams})
+        # As given (before rl-zoo3 evaluates a string): what an -optimize trial records.
+        self._policy_kwargs_text = hyperparams.get("policy_kwargs")
         return hyperparams, saved
 
     def _apply_slot_budget(self, hyperparams: dict[str, Any]) -> None:

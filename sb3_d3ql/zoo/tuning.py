@@ -9,6 +9,9 @@
   the gradient steps per slot of ``GradientStepsPerSlot``, the horizon of ``GreedyRewardRate``),
   sampled by :meth:`sb3_d3ql.zoo.train.ExperimentManager.objective`, set on each trial's
   callbacks, read back from a callback list.
+- :func:`entry_policy_kwargs` / :func:`policy_kwargs_over_entry`: a D3QL trial's sampled
+  ``policy_kwargs`` go over the entry's (which the trial records), in the trial and in a run of
+  it (``--trial-id``).
 - :func:`sample_qlearning_params` / :func:`convert_qlearning_params`: the same for ``"qlearning"``.
 - :func:`default_storage` / :func:`default_study_name`: where ``sb3-d3ql train -optimize`` keeps a
   study when no ``--storage`` is given (a SQLite file in the log folder, so an interrupted study
@@ -72,33 +75,50 @@ REWARD_RATE_HORIZON = (2_000, 100_000)
 #: The ``policy_kwargs`` of the entry whose trial this thread samples (see
 #: :func:`entry_policy_kwargs`).
 _ENTRY = threading.local()
+#: The trial user attribute holding the ``policy_kwargs`` text a trial's were merged over.
+ENTRY_POLICY_KWARGS_ATTR = "entry_policy_kwargs"
 
 
 @contextlib.contextmanager
-def entry_policy_kwargs(policy_kwargs: dict[str, Any] | None) -> Iterator[None]:
+def entry_policy_kwargs(
+    policy_kwargs: dict[str, Any] | None, text: str | dict[str, Any] | None = None
+) -> Iterator[None]:
     """Within: :func:`sample_d3ql_params` merges each sampled ``policy_kwargs`` over
     ``policy_kwargs`` (the entry's, as rl-zoo3 evaluated them), so that a trial changes what it
     samples (``net_arch``, ``dueling_aggregation``) and keeps the rest of the entry's (e.g. the
-    UAV entries' ``features_extractor_class``). Per thread: rl-zoo3's ``--n-jobs`` threads
-    each sample their own trial."""
-    saved = getattr(_ENTRY, "policy_kwargs", None)
-    _ENTRY.policy_kwargs = dict(policy_kwargs or {})
+    UAV entries' ``features_extractor_class``), and records ``text`` (the same as the entry
+    gave it: a string for rl-zoo3 to evaluate, or a dict of literals) as the trial's
+    :data:`ENTRY_POLICY_KWARGS_ATTR`, from which a run of the trial merges them the same way
+    (:func:`policy_kwargs_over_entry`). Per thread: rl-zoo3's ``--n-jobs`` threads each sample
+    their own trial."""
+    saved = getattr(_ENTRY, "value", None)
+    _ENTRY.value = (dict(policy_kwargs or {}), _as_text(text))
     try:
         yield
     finally:
-        _ENTRY.policy_kwargs = saved
+        _ENTRY.value = saved
+
+
+def _as_text(value: str | dict[str, Any] | None) -> str | None:
+    """``value`` as a string rl-zoo3 evaluates to it (``None``: not a string or literals)."""
+    if isinstance(value, str) or value is None:
+        return value
+    return repr(value) if _is_literal(value) else None
+
+
+def _is_literal(value: Any) -> bool:
+    try:
+        return ast.literal_eval(repr(value)) == value
+    except (ValueError, SyntaxError):
+        return False
 
 
 def policy_kwargs_over_entry(entry: str | None, trial: dict[str, Any]) -> str | dict[str, Any]:
     """A trial's ``policy_kwargs`` (a dict of literals, as the samplers give them) over an
-    entry's ``policy_kwargs`` string, as a string of the same form for rl-zoo3 to evaluate (the
+    entry's ``policy_kwargs`` text, as a string of the same form for rl-zoo3 to evaluate (the
     entry's names, e.g. ``RBFFeaturesExtractor``, stay names): ``"dict(<entry>, **<trial>)"``.
-    ``trial`` itself when the entry has none or a value of ``trial`` is not a literal."""
-    try:
-        literal = ast.literal_eval(repr(trial)) == trial
-    except (ValueError, SyntaxError):
-        literal = False
-    if not entry or not literal:
+    ``trial`` itself when there is no entry text or a value of ``trial`` is not a literal."""
+    if not entry or not _is_literal(trial):
         return trial
     return f"dict({entry}, **{trial!r})"
 
@@ -131,7 +151,7 @@ def sample_d3ql_params(
       ``double_q`` in ``(True, False)``.
 
     Within :func:`entry_policy_kwargs` (every trial of ``sb3-d3ql train -optimize``), the
-    sampled ``policy_kwargs`` are merged over the entry's.
+    sampled ``policy_kwargs`` are merged over the entry's, which the trial records.
 
     ``n_actions``, ``n_envs`` and ``additional_args`` are part of the zoo's signature and unused.
     The trial also gets the user attributes ``gamma``, ``batch_size`` and ``worker``.
@@ -162,9 +182,11 @@ def sample_d3ql_params(
     trial.set_user_attr("batch_size", 2 ** sampled["batch_size_pow"])
     trial.set_user_attr("worker", worker_name())
     hyperparams = convert_d3ql_params(sampled)
-    entry = getattr(_ENTRY, "policy_kwargs", None)
+    entry, text = getattr(_ENTRY, "value", None) or ({}, None)
     if entry:
         hyperparams["policy_kwargs"] = {**entry, **hyperparams["policy_kwargs"]}
+        if text is not None:
+            trial.set_user_attr(ENTRY_POLICY_KWARGS_ATTR, text)
     return hyperparams
 
 
