@@ -106,10 +106,10 @@ class DecisionWrapper(gym.Wrapper):
     :param forced_returns_in_decision: with ``True``, a decision that empties the battery
         exactly as its segment ends goes on through the forced return and the replenishment
         that follow whatever the action (as one that empties it earlier does): no decision is
-        asked at an empty battery, where every action is the same. The learner then never
-        has to tell that state's value (a forced return, reward 0) from the neighbouring
-        states' with a little energy left (a chosen return). ``False`` (default): a decision
-        ends there and the next one, at the empty battery, is the forced return.
+        asked at an empty battery, where every action is the same, so the learner need not
+        tell that state's value (a forced return, reward 0) from the neighbouring states'
+        with a little energy left (a chosen return). ``False`` (default): a decision ends
+        there and the next one, at the empty battery, is the forced return.
     """
 
     def __init__(
@@ -312,6 +312,11 @@ class HoldPolicy:
     ) -> None:
         self.policy = policy
         self.hold, self.segment = _check_duration(hold, segment)
+        if not isinstance(forced_returns_in_decision, (bool, np.bool_)):
+            raise ValueError(
+                "forced_returns_in_decision must be True or False, got "
+                f"{forced_returns_in_decision!r}"
+            )
         self.forced_returns_in_decision = bool(forced_returns_in_decision)
         if isinstance(config, dict):
             config = UAVConfig(**config)

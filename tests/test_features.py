@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -70,3 +72,7 @@ def test_every_feature_is_its_dimensions_gaussian_in_dimension_major_order(n_cen
         expected.append(np.exp(-0.5 * ((obs[:, i : i + 1] - centers) / width) ** 2))
     out = extractor(th.as_tensor(obs)).numpy()
     np.testing.assert_allclose(out, np.concatenate(expected, axis=1), rtol=1e-5, atol=1e-6)
+    # The broadcast path is the gather path's arithmetic, element by element.
+    gather = copy.deepcopy(extractor)
+    gather._grid = None
+    np.testing.assert_array_equal(gather(th.as_tensor(obs)).numpy(), out)

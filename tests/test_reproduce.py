@@ -377,15 +377,18 @@ def test_the_setting_table_gives_each_learner_its_seeds_slots_and_time():
     table = setting_table(pd.DataFrame(rows), ["d3ql", "d3ql_tl"])
     # median 0.95 but one seed at 0.8: not learned
     assert table.splitlines()[2] == "| p3=0.1 | D3QL | 3 | 0.950 | 0.800 | 2 | 150004 | 150 | no |"
-    assert len(table.splitlines()) == 5  # no D3QL-TL runs: no row
-    assert table.splitlines()[4] == "Median >= 0.95 and every seed >= 0.9: D3QL at 0 of 1."
-    rows[2]["average_reward"] = 0.361  # every seed at least 0.9
+    assert len(table.splitlines()) == 3  # no D3QL-TL runs: no row; one setting: no count
+    rows[1]["average_reward"], rows[2]["average_reward"] = 0.382, 0.361  # every seed >= 0.9
     table = setting_table(pd.DataFrame(rows), ["d3ql"])
-    assert table.splitlines()[2].endswith("| 150004 | 150 | yes |")
-    assert table.splitlines()[4].endswith("D3QL at 1 of 1.")
+    assert table.splitlines()[2] == "| p3=0.1 | D3QL | 3 | 0.955 | 0.902 | 3 | 150004 | 150 | yes |"
     rows[1]["average_reward"] = 0.37  # and the median below 0.95
     table = setting_table(pd.DataFrame(rows), ["d3ql"])
     assert table.splitlines()[2] == "| p3=0.1 | D3QL | 3 | 0.925 | 0.902 | 3 | 150004 | 150 | no |"
+    # Over two settings a count line per learner; over one, none.
+    other = [{**r, "setting": "p3=0.2", "value": 0.2} for r in rows]
+    lines = setting_table(pd.DataFrame(rows + other), ["d3ql"]).splitlines()
+    assert lines[-1] == "Median >= 0.95 and every seed >= 0.9: D3QL at 0 of 2."
+    assert len(setting_table(pd.DataFrame(rows), ["d3ql"]).splitlines()) == 3
 
 
 def test_the_curve_paired_table_compares_the_learners_at_the_nearest_evaluation():
@@ -617,7 +620,7 @@ def test_a_sweep_runs_the_transfer_schemes_it_is_asked_for_from_fig_6as_models()
     preset = PRESETS["full"].replace(transfer_train_steps=50_000)
     specs = build_grid("p3", preset, ["optimum", "tl_hybrid", "tl_policy"])
     hybrid = [s for s in specs if s.algorithm == "tl_hybrid"]
-    assert len(hybrid) == len(preset.sweeps["p3"]) * len(preset.seeds)
+    assert len(hybrid) == len(preset.sweeps["p3"]) * len(preset.sweep_seed_list)
     assert {(s.budget, s.source_budget, s.n_experiences) for s in hybrid} == {(50_000, 150_000, 50)}
     assert {s.n_experiences for s in specs if s.algorithm == "tl_policy"} == {0}
     assert not any(s.algorithm == "d3ql" for s in specs)  # only the names asked for

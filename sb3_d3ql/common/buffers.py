@@ -18,9 +18,10 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 #: The parts of a decision format (``D3QL.decision_format``, a buffer's ``decision_format``)
 #: that change what a stored transition means: its top-level keys, then those of its
-#: ``replay_kwargs``. The scenario's own parameters may differ (transfer between scenarios).
+#: ``replay_kwargs`` (and ``forced_returns_in_decision``, ``False`` where absent). The
+#: scenario's own parameters may differ (transfer between scenarios).
 FORMAT_KEYS = ("gamma", "reward_offset")
-REPLAY_KEYS = ("hold", "segment", "forced_returns_in_decision")
+REPLAY_KEYS = ("hold", "segment")
 
 
 def decision_format_items(decision_format: dict[str, Any] | None) -> dict[str, Any] | None:
@@ -31,6 +32,8 @@ def decision_format_items(decision_format: dict[str, Any] | None) -> dict[str, A
     return {
         **{k: decision_format.get(k) for k in FORMAT_KEYS},
         **{k: replay.get(k) for k in REPLAY_KEYS},
+        # absent from the formats saved without it: the default
+        "forced_returns_in_decision": bool(replay.get("forced_returns_in_decision", False)),
     }
 
 

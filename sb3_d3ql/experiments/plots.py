@@ -214,10 +214,10 @@ def plot_sweep(runs: pd.DataFrame, sweep: str, path: Path) -> Path:
     order = [a for a in STYLES if a in set(runs["algorithm"])]
     order += [a for a in dict.fromkeys(runs["algorithm"]) if a not in order]
     for ax, (metric, metric_label) in zip(axes, METRICS.items(), strict=True):
-        for algorithm in order:
+        for index, algorithm in enumerate(order):
             group = runs[runs["algorithm"] == algorithm]
             stats = group.groupby("value")[metric].agg(["mean", "std", "count"]).sort_index()
-            colour, marker, style = STYLES.get(algorithm, ("tab:cyan", "o", "-"))
+            colour, marker, style = STYLES.get(algorithm, (f"C{index % 10}", "o", "-"))
             counts = stats["count"].astype(int)
             half = t_quantile(np.maximum(counts - 1, 1)) * stats["std"].fillna(0.0)
             half = np.where(counts > 1, half / np.sqrt(counts), 0.0)

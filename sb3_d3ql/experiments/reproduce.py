@@ -91,11 +91,10 @@ from sb3_d3ql.zoo.tuning import StorageError
 DISCOUNTS = (PAPER_GAMMA, 0.95, 0.99, 0.995, 0.999)
 #: Learners of the sweeps (Figs. 7-10), as in the paper's figures.
 SWEEP_LEARNERS = ("d3ql", "d3ql_tl")
-#: Fig. 11's transfer schemes, which a sweep runs when ``--algorithms`` names them: at each
-#: setting a target learner of ``transfer_train_steps`` slots from the ``M_S`` model of Fig. 6a
-#: of the same seed, with the experiences of the paper's ET-50 and hybrid-50.
-SWEEP_TRANSFERS = ("tl_experience", "tl_policy", "tl_hybrid")
-SWEEP_TRANSFER_EXPERIENCES = 50
+#: Fig. 11's transfer schemes that a sweep runs when ``--algorithms`` names them, each as the
+#: scheme of :data:`.transfer.SCHEMES` named here (its experiences): at each setting a target
+#: learner of ``transfer_train_steps`` slots from the ``M_S`` model of Fig. 6a of the same seed.
+SWEEP_TRANSFERS = {"tl_experience": "ET-50", "tl_policy": "PT", "tl_hybrid": "hybrid-50"}
 #: Exact references of the convergence plot and the sweeps.
 OPTIMA = ("optimum", "optimum_nora")
 #: Policies of a figure that are references, not learners.
@@ -190,14 +189,14 @@ def build_grid(
                     specs.append(RunSpec(experiment, name, seed, sweep=experiment,
                                          value=float(value), eval_slots=preset.eval_slots,
                                          hyperparameters=_hp(preset, name), **budgets))  # fmt: skip
-            experiences = max(1, round(SWEEP_TRANSFER_EXPERIENCES * preset.experience_scale))
+            experiences = {scheme: n for scheme, _, n in transfer.schemes(preset)}
             for name in transfers:
                 for seed in preset.sweep_seed_list:
                     specs.append(RunSpec(
                         experiment, name, seed, sweep=experiment, value=float(value),
                         budget=preset.transfer_train_steps, eval_slots=preset.eval_slots,
                         hyperparameters=_hp(preset, name), source_budget=preset.train_steps,
-                        n_experiences=0 if name == "tl_policy" else experiences,
+                        n_experiences=experiences[SWEEP_TRANSFERS[name]],
                     ))  # fmt: skip
     return specs
 
@@ -341,6 +340,14 @@ def run_experiment(
     else:
         notes = [f"preset `{preset.name}`: {preset.train_steps} training slots per learner, "
                  f"seeds {list(preset.seeds)}, evaluation {preset.eval_slots} slots"]  # fmt: skip
+    schemes = [a for a in SWEEP_TRANSFERS if any(s.algorithm == a for s in specs)]
+    if experiment in SWEEP_AXES and schemes:
+        notes.append(
+            f"transfer schemes {', '.join(plots.label(a) for a in schemes)}: "
+            f"{preset.transfer_train_steps} training slots each, from the D3QL model on M_S "
+            f"({preset.train_steps} slots) of the same seed; "
+            + ", ".join(f"{plots.label(a)} as {SWEEP_TRANSFERS[a]}" for a in schemes)
+        )
     if pending:
         notes.append(f"{len(pending)} run(s) without a result yet (running elsewhere?)")
     files = write_outputs(experiment, ordered, out, notes)

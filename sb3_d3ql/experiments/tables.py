@@ -161,8 +161,9 @@ def setting_table(runs: pd.DataFrame, learners: Sequence[str]) -> str:
     """Markdown: one row per setting and learner with its ratio to the exact optimum over the
     seeds (median, min, how many seeds reach :data:`FAIL_RATIO`), the median training slots
     and training seconds (``train_seconds``; ``-`` where the model was reused) and whether it
-    learned the setting (median >= :data:`LEARNED_MEDIAN`, every seed >= :data:`FAIL_RATIO`),
-    then per learner the number of settings it learned.
+    learned the setting (median >= :data:`LEARNED_MEDIAN`, every seed >= :data:`FAIL_RATIO`,
+    on the unrounded ratios), then, over more than one setting, per learner the number of
+    settings it learned.
 
     :param runs: :func:`runs_table` rows of one experiment, the ``optimum`` rows included.
     """
@@ -191,10 +192,12 @@ def setting_table(runs: pd.DataFrame, learners: Sequence[str]) -> str:
                 + (f"{seconds.median():.0f}" if len(seconds) else "-")
                 + f" | {'yes' if ok else 'no'} |"
             )
-    counts = "; ".join(
-        f"{plots.label(a)} at {sum(oks)} of {len(oks)}" for a, oks in learned.items()
-    )
-    lines += ["", f"Median >= {LEARNED_MEDIAN:g} and every seed >= {FAIL_RATIO:g}: {counts}."]
+    if len({setting for setting, *_ in groups}) > 1:
+        counts = "; ".join(
+            f"{plots.label(a)} at {sum(oks)} of {len(oks)}" for a, oks in learned.items()
+        )
+        lines += ["", f"Median >= {LEARNED_MEDIAN:g} and every seed >= {FAIL_RATIO:g}: "
+                  f"{counts or 'none'}."]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 

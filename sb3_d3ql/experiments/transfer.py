@@ -194,8 +194,9 @@ def markdown(scenario: int, metrics: pd.DataFrame, optimum: float, notes: Sequen
 def final_models_table(records: Sequence[dict[str, Any]], optimum: float) -> str:
     """Markdown (:func:`~sb3_d3ql.experiments.tables.setting_table`): per scheme, the ratio of
     its final models' average reward per slot (each scored over the records' ``eval_slots``
-    slots) to the target's exact ``optimum``: median, min, seeds at 0.9 or above, and the median
-    training slots and seconds.
+    slots) to the target's exact ``optimum``: median, min, seeds at 0.9 or above, the median
+    training slots and seconds, and whether the median is at least 0.95 with every seed at
+    least 0.9 (on ``M_T1`` 15-m decisions allow at most 0.945 of the optimum: never).
 
     :param records: the scenario's run records, each with its ``scheme``.
     """
