@@ -114,6 +114,8 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
         # This thread's trial's callback spec (see specified_callbacks); before rl-zoo3's
         # __init__, which sets specified_callbacks.
         self._trial_state = threading.local()
+        # The policy_kwargs as given (read_hyperparameters sets it): what a trial records.
+        self._policy_kwargs_text: str | dict[str, Any] | None = None
         super().__init__(*args, **kwargs)
         if python_hyperparams:
             self.custom_hyperparams = {**(self.custom_hyperparams or {}), **python_hyperparams}
@@ -151,7 +153,7 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
         callbacks = zoo.entry_callbacks({"callback": self._specified_callbacks})
         sampled = tuning.sample_callback_params(trial, callbacks)
         given = self._hyperparams.get("policy_kwargs")
-        with tuning.entry_policy_kwargs(given, getattr(self, "_policy_kwargs_text", None)):
+        with tuning.entry_policy_kwargs(given, self._policy_kwargs_text):
             if not sampled:
                 return super().objective(trial)
             self._trial_state.callbacks = tuning.set_callback_params(callbacks, sampled)
@@ -219,8 +221,7 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
             self.eval_env_kwargs = merged
         self._apply_slot_budget(hyperparams)
         saved.update({k: hyperparams[k] for k in ("callback", "n_timesteps") if k in hyperparams})
-        # As given (before rl-zoo3 evaluates a string): what an -optimize trial records.
-        self._policy_kwargs_text = hyperparams.get("policy_kwargs")
+        self._policy_kwargs_text = hyperparams.get("policy_kwargs")  # before rl-zoo3's eval
         return hyperparams, saved
 
     def _apply_slot_budget(self, hyperparams: dict[str, Any]) -> None:
