@@ -60,6 +60,13 @@ def _check_duration(hold: Any, segment: Any) -> tuple[int, int | None]:
     return int(hold), segment
 
 
+def _check_flag(name: str, value: Any) -> bool:
+    """``value`` as a bool; ``ValueError`` naming ``name`` unless it is ``True`` or ``False``."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
 def _plain(data: dict[str, Any]) -> dict[str, Any]:
     """``data`` as JSON would give it back (tuples as lists): equal before and after saving."""
     return json.loads(json.dumps(data))
@@ -128,15 +135,10 @@ class DecisionWrapper(gym.Wrapper):
                 f"DecisionWrapper needs a UAVDataCollectionEnv, got {type(env.unwrapped).__name__}"
             )
         self.hold, self.segment = _check_duration(hold, segment)
-        if not isinstance(aligned_starts, (bool, np.bool_)):
-            raise ValueError(f"aligned_starts must be True or False, got {aligned_starts!r}")
-        self.aligned_starts = bool(aligned_starts)
-        if not isinstance(forced_returns_in_decision, (bool, np.bool_)):
-            raise ValueError(
-                "forced_returns_in_decision must be True or False, got "
-                f"{forced_returns_in_decision!r}"
-            )
-        self.forced_returns_in_decision = bool(forced_returns_in_decision)
+        self.aligned_starts = _check_flag("aligned_starts", aligned_starts)
+        self.forced_returns_in_decision = _check_flag(
+            "forced_returns_in_decision", forced_returns_in_decision
+        )
         if self.aligned_starts:
             uav = env.unwrapped
             if not uav.random_start:
@@ -312,12 +314,9 @@ class HoldPolicy:
     ) -> None:
         self.policy = policy
         self.hold, self.segment = _check_duration(hold, segment)
-        if not isinstance(forced_returns_in_decision, (bool, np.bool_)):
-            raise ValueError(
-                "forced_returns_in_decision must be True or False, got "
-                f"{forced_returns_in_decision!r}"
-            )
-        self.forced_returns_in_decision = bool(forced_returns_in_decision)
+        self.forced_returns_in_decision = _check_flag(
+            "forced_returns_in_decision", forced_returns_in_decision
+        )
         if isinstance(config, dict):
             config = UAVConfig(**config)
         if config is None:
