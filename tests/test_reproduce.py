@@ -610,10 +610,36 @@ def test_seeds_and_budgets_reach_every_part_of_the_preset(tmp_path, monkeypatch,
     assert presets[-1].transfer_train_steps == 500 and presets[-1].train_steps == 3000
     assert cli_main(argv) == 0  # nothing given: the preset's own
     assert presets[-1] == PRESETS["paper"]
+
+
+def test_algorithms_pick_the_transfer_schemes_and_a_name_it_does_not_run_is_refused(
+    tmp_path, monkeypatch, capsys
+):
+    from sb3_d3ql.experiments import transfer
+
+    grid = transfer.build_grid(1, PRESETS["full"], ["d3ql", "tl_hybrid"])
+    assert sorted(grid) == ["D3QL", "hybrid-1000", "hybrid-50"]
+    assert {s.algorithm for runs in grid.values() for s in runs} == {"d3ql", "tl_hybrid"}
+    given = []
+
+    def run(name, preset, out, algorithms, *args, **kwargs):
+        given.append((name, algorithms))
+        return {"pending": [], "files": []}
+
+    monkeypatch.setattr(reproduce, "run_experiment", run)
+    argv = ["reproduce", "transfer", "--out", str(tmp_path), "--algorithms"]
+    assert cli_main([*argv, "tl_policy"]) == 0
+    assert given == [("transfer", ["tl_policy"])]
     with pytest.raises(SystemExit) as exit_:
-        cli_main(["reproduce", "transfer", "--algorithms", "tl_policy", "--out", str(tmp_path)])
+        cli_main([*argv, "q_learning"])
     assert exit_.value.code == 2
-    assert "--algorithms does not apply to transfer" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "--algorithms q_learning: transfer runs none of them" in err
+    assert "its algorithms: d3ql d3ql_from_start tl_experience tl_hybrid tl_policy" in err
+    with pytest.raises(SystemExit) as exit_:
+        cli_main(["reproduce", "model", "--out", str(tmp_path), "--algorithms", "d3ql"])
+    assert exit_.value.code == 2
+    assert "--algorithms does not apply to model" in capsys.readouterr().err
 
 
 def test_a_sweep_runs_the_transfer_schemes_it_is_asked_for_from_fig_6as_models():

@@ -312,7 +312,7 @@ def run_experiment(
     """
     out = Path(out)
     if experiment == "transfer":
-        return _transfer(preset, out, storage, n_jobs, progress, report_only)
+        return _transfer(preset, out, storage, n_jobs, progress, report_only, algorithms)
     if experiment == "model":
         files = [
             plots.plot_return_reward(UAVConfig.source(), out / "fig4_return_reward.png"),
@@ -354,6 +354,20 @@ def run_experiment(
     return {"records": records, "pending": pending, "files": files}
 
 
+def _specs(
+    experiment: str, preset: Preset, algorithms: Sequence[str] | None = None
+) -> list[RunSpec]:
+    """Every run of ``experiment`` (both scenarios for ``transfer``)."""
+    if experiment == "transfer":
+        return [
+            s
+            for k in sorted(transfer.SCENARIOS)
+            for runs in transfer.build_grid(k, preset, algorithms).values()
+            for s in runs
+        ]
+    return build_grid(experiment, preset, algorithms)
+
+
 def _transfer(
     preset: Preset,
     out: Path,
@@ -361,10 +375,12 @@ def _transfer(
     n_jobs: int,
     progress: bool,
     report_only: bool,
+    algorithms: Sequence[str] | None = None,
 ) -> dict[str, Any]:
-    """Fig. 11: both scenarios of :mod:`sb3_d3ql.experiments.transfer`, in ``out``."""
+    """Fig. 11: both scenarios of :mod:`sb3_d3ql.experiments.transfer`, in ``out`` (only the
+    schemes of ``algorithms``, if given)."""
     results = [
-        transfer.run_scenario(k, preset, out, storage, n_jobs, progress, report_only)
+        transfer.run_scenario(k, preset, out, storage, n_jobs, progress, report_only, algorithms)
         for k in sorted(transfer.SCENARIOS)
     ]
     return {
@@ -437,14 +453,13 @@ def main(argv: list[str]) -> int:
         parser.error(str(error))
     check_output(parser, args.out, args.storage)
     names = EXPERIMENTS if args.name == "all" else (args.name,)
-    if args.algorithms and args.name in ("model", "transfer"):
-        parser.error(f"--algorithms does not apply to {args.name}, which runs all of its "
-                     "learners")  # fmt: skip
+    if args.algorithms and args.name == "model":
+        parser.error("--algorithms does not apply to model, which trains nothing")
     if args.algorithms:
-        candidates = {n for n in names if n not in ("model", "transfer")}
-        empty = {n for n in candidates if not build_grid(n, preset, args.algorithms)}
+        candidates = {n for n in names if n != "model"}
+        empty = {n for n in candidates if not _specs(n, preset, args.algorithms)}
         if empty and (args.name != "all" or empty == candidates):
-            runs = sorted({s.algorithm for n in empty for s in build_grid(n, preset)})
+            runs = sorted({s.algorithm for n in empty for s in _specs(n, preset)})
             parser.error(f"--algorithms {' '.join(args.algorithms)}: {args.name} runs none of "
                          f"them; its algorithms: {' '.join(runs)}")  # fmt: skip
         names = tuple(n for n in names if n not in empty)

@@ -75,8 +75,14 @@ def schemes(preset: Preset) -> list[tuple[str, str, int]]:
     return [(name, a, max(1, round(n * scale)) if n else 0) for name, a, n in SCHEMES]
 
 
-def build_grid(scenario: int, preset: Preset) -> dict[str, list[RunSpec]]:
-    """The runs of one scenario by scheme name: every scheme for every preset seed."""
+def build_grid(
+    scenario: int, preset: Preset, algorithms: Sequence[str] | None = None
+) -> dict[str, list[RunSpec]]:
+    """The runs of one scenario by scheme name: every scheme for every preset seed.
+
+    :param algorithms: only the schemes of these algorithms (``d3ql``, ``d3ql_from_start``,
+        ``tl_experience``, ``tl_policy``, ``tl_hybrid``; default: every scheme).
+    """
     if scenario not in SCENARIOS:
         raise ValueError(f"scenario must be one of {sorted(SCENARIOS)}, got {scenario!r}")
     hyperparameters = tuple(sorted(preset.hyperparameters.get("d3ql", {}).items()))
@@ -98,6 +104,7 @@ def build_grid(scenario: int, preset: Preset) -> dict[str, list[RunSpec]]:
             for seed in preset.seeds
         ]
         for name, algorithm, n in schemes(preset)
+        if algorithms is None or algorithm in algorithms
     }
 
 
@@ -268,14 +275,16 @@ def run_scenario(
     n_jobs: int = 1,
     progress: bool = True,
     report_only: bool = False,
+    algorithms: Sequence[str] | None = None,
 ) -> dict[str, Any]:
     """Run (or, with ``report_only``, only report) one scenario's grid and write its outputs.
 
+    :param algorithms: only the schemes of these algorithms (:func:`build_grid`).
     :return: ``{"records": {key: record}, "pending": [keys], "files": [paths]}``.
     """
     out = Path(out)
     experiment = f"transfer{scenario}"
-    grid = build_grid(scenario, preset)
+    grid = build_grid(scenario, preset, algorithms)
     names = {s.key: name for name, runs in grid.items() for s in runs}
     specs = [s for runs in grid.values() for s in runs]
     if report_only:
@@ -342,6 +351,8 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--preset", default="quick", choices=sorted(PRESETS),
                         help="budgets and seeds (default: quick, small budgets)")  # fmt: skip
     parser.add_argument("--seeds", type=seed_type, nargs="+", help="seeds (default: the preset's)")
+    parser.add_argument("--algorithms", nargs="+", choices=sorted({a for _, a, _ in SCHEMES}),
+                        help="run only the schemes of these algorithms")  # fmt: skip
     parser.add_argument("--out", type=Path, default=Path("results"),
                         help="output directory (default: results)")  # fmt: skip
     parser.add_argument("--storage", help="Optuna storage shared by the workers")
@@ -363,7 +374,7 @@ def main(argv: list[str]) -> int:
         try:
             result = run_scenario(
                 scenario, preset, args.out, args.storage, args.n_jobs, not args.no_progress,
-                args.report_only,
+                args.report_only, args.algorithms,
             )  # fmt: skip
         except StorageError as error:
             parser.error(str(error))
