@@ -669,4 +669,7 @@ def test_a_sweeps_hybrid_transfer_learns_the_setting_from_the_m_s_model(tmp_path
     assert result["pending"] == []
     (record,) = [r for r in result["records"].values() if r["algorithm"] == "tl_hybrid"]
     assert record["training_slots"] >= 400 and record["source_key"].startswith("convergence|M_S")
-    assert "| p3=0.2 | hybrid |" in (tmp_path / "p3.md").read_text()
+    summary = (tmp_path / "p3.md").read_text()
+    assert "| p3=0.2 | hybrid |" in summary
+    # The notes state the budgets of the learners run: hybrid's, and no D3QL-TL.
+    assert "hybrid: 400 training slots each" in summary and "D3QL-TL" not in summary

@@ -78,6 +78,54 @@ def test_a_full_preset_summary_is_regenerated_from_its_records(tmp_path, monkeyp
     _assert_regenerated(experiment, "full", FULL, tmp_path, monkeypatch)
 
 
+FULL_RBF = RESULTS / "full_rbf"
+#: The shipped entry's ``full``-preset outputs in ``docs/results/full_rbf`` and the commands of
+#: RESULTS.md that write them: (experiment, budgets changed from the preset, --algorithms).
+FULL_RBF_COMMANDS = {
+    **{
+        sweep: (
+            {"transfer_train_steps": 50_000},
+            ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql", "tl_hybrid"],
+        )
+        for sweep in ("t_b", "v_r", "p3", "E")
+    },
+    "transfer": ({}, ["d3ql", "tl_hybrid"]),
+}
+
+
+def _command(experiment: str) -> str:
+    overrides, algorithms = FULL_RBF_COMMANDS[experiment]
+    flags = "".join(f" --{k.replace('_', '-')} {v}" for k, v in overrides.items())
+    return (
+        f"sb3-d3ql reproduce {experiment} --preset full --algorithms {' '.join(algorithms)}"
+        f"{flags} --out docs/results/full_rbf"
+    )
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("experiment", sorted(FULL_RBF_COMMANDS))
+def test_the_shipped_entrys_full_preset_outputs_are_regenerated_from_its_records(
+    tmp_path, monkeypatch, experiment
+):
+    overrides, algorithms = FULL_RBF_COMMANDS[experiment]
+    name = "transfer1" if experiment == "transfer" else experiment
+    if not (FULL_RBF / f"{name}.md").is_file():
+        pytest.skip(f"the shipped entry's {experiment} has not been written")
+    text = " ".join((ROOT / "docs" / "RESULTS.md").read_text().split())
+    assert _command(experiment) in text, "RESULTS.md states the command of these outputs"
+    monkeypatch.setenv("SB3_D3QL_ZOO_CONFIGS", str(FULL_RBF / "zoo_configs"))
+    shutil.copytree(FULL_RBF / "runs", tmp_path / "runs")
+    preset = PRESETS["full"].replace(**overrides)
+    result = reproduce.run_experiment(
+        experiment, preset, tmp_path, algorithms, progress=False, report_only=True
+    )
+    assert result["pending"] == []
+    written = [p for p in result["files"] if p.suffix in (".md", ".csv")]
+    assert len(written) == (6 if experiment == "transfer" else 2)
+    for path in written:
+        assert path.read_text() == (FULL_RBF / path.name).read_text(), path.name
+
+
 @pytest.mark.parametrize(
     ("experiment", "section"),
     [

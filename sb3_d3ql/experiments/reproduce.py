@@ -333,9 +333,10 @@ def run_experiment(
     if withheld:
         return {"records": records, "pending": pending, "files": [], "withheld": withheld}
     if experiment in SWEEP_AXES:
-        notes = [f"preset `{preset.name}`: D3QL {preset.sweep_steps} training slots, D3QL-TL "
-                 f"{preset.sweep_tl_steps} (its source: the D3QL run of the same setting and "
-                 f"seed), seeds {list(preset.sweep_seed_list)}, evaluation {preset.eval_slots} "
+        tl = (f", D3QL-TL {preset.sweep_tl_steps} (its source: the D3QL run of the same "
+              "setting and seed)") if any(s.algorithm == "d3ql_tl" for s in specs) else ""
+        notes = [f"preset `{preset.name}`: D3QL {preset.sweep_steps} training slots{tl}, seeds "
+                 f"{list(preset.sweep_seed_list)}, evaluation {preset.eval_slots} "
                  "slots"]  # fmt: skip
     else:
         notes = [f"preset `{preset.name}`: {preset.train_steps} training slots per learner, "
