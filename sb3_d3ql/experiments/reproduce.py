@@ -333,14 +333,10 @@ def run_experiment(
     if withheld:
         return {"records": records, "pending": pending, "files": [], "withheld": withheld}
     if experiment in SWEEP_AXES:
-        tl = (
-            (
-                f", D3QL-TL {preset.sweep_tl_steps} (its source: the D3QL run of the same "
-                "setting and seed)"
-            )
-            if any(s.algorithm == "d3ql_tl" for s in specs)
-            else ""
-        )
+        tl = ""
+        if any(s.algorithm == "d3ql_tl" for s in specs):
+            tl = f", D3QL-TL {preset.sweep_tl_steps} (its source: the D3QL run of the same "
+            tl += "setting and seed)"
         notes = [f"preset `{preset.name}`: D3QL {preset.sweep_steps} training slots{tl}, seeds "
                  f"{list(preset.sweep_seed_list)}, evaluation {preset.eval_slots} "
                  "slots"]  # fmt: skip
