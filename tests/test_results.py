@@ -79,17 +79,15 @@ def test_a_full_preset_summary_is_regenerated_from_its_records(tmp_path, monkeyp
 
 
 FULL_RBF = RESULTS / "full_rbf"
+SWEEPS = ("t_b", "v_r", "p3", "E")
 #: The shipped entry's ``full``-preset outputs in ``docs/results/full_rbf`` and the commands of
 #: RESULTS.md that write them: (experiment, budgets changed from the preset, --algorithms).
 FULL_RBF_COMMANDS = {
     **{
-        sweep: (
-            {"transfer_train_steps": 50_000},
-            ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql", "tl_hybrid"],
-        )
-        for sweep in ("t_b", "v_r", "p3", "E")
+        sweep: ({}, ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql"])
+        for sweep in SWEEPS
     },
-    "transfer": ({}, ["d3ql", "tl_hybrid"]),
+    "transfer": ({}, ["d3ql"]),
 }
 
 
@@ -124,6 +122,24 @@ def test_the_shipped_entrys_full_preset_outputs_are_regenerated_from_its_records
     assert len(written) == (6 if experiment == "transfer" else 2)
     for path in written:
         assert path.read_text() == (FULL_RBF / path.name).read_text(), path.name
+
+
+@pytest.mark.parametrize(
+    ("name", "section"),
+    [
+        *((sweep, "## Per setting: seeds, slots and training time") for sweep in SWEEPS),
+        *((f"transfer{k}", "## The final models, each scored over") for k in (1, 2)),
+    ],
+)
+def test_the_write_ups_tables_of_the_shipped_entry_are_its_full_preset_output(name, section):
+    summary = FULL_RBF / f"{name}.md"
+    if not summary.is_file():
+        pytest.skip(f"the shipped entry's {name} has not been written")
+    rows = _table(summary.read_text().split(section, 1)[1].split("\n## ", 1)[0])
+    assert len(rows) >= 3
+    text = (ROOT / "docs" / "RESULTS.md").read_text()
+    missing = [row for row in rows if row not in text]
+    assert not missing, missing
 
 
 @pytest.mark.parametrize(

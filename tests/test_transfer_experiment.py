@@ -109,6 +109,9 @@ def test_the_paired_matrix_gives_row_minus_column_seed_by_seed():
     assert cells["D3QL"][2].strip().startswith("-0.303 [")
     assert cells["ET-50"][0].strip() == "+0.100"  # n = 1: no interval
     assert cells["PT"][2].strip() == ""  # the diagonal
+    # One scheme (a run of some schemes only) has nothing to pair: no matrix.
+    alone = pd.DataFrame([r for r in rows if r["scheme"] == "PT"])
+    assert transfer.paired_matrix(alone, "final_ratio") == ""
 
 
 def test_slots_to_threshold_are_paired_over_the_seeds_that_reach_it():

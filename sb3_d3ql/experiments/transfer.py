@@ -227,7 +227,7 @@ def paired_matrix(metrics: pd.DataFrame, column: str, digits: int = 3) -> str:
     ``digits`` decimals; a claim "row above column" holds when the interval is above 0 and does
     not reproduce when it is below (:func:`~sb3_d3ql.experiments.verdicts.verdict`).
 
-    Only finite values are paired: a seed that never reaches the threshold
+    Empty with fewer than two schemes. Only finite values are paired: a seed that never reaches the threshold
     (``slots_to_threshold`` is ``inf``) is left out of that pair, and a cell paired over fewer
     seeds than the pair shares says how many (``n=3 of 5``).
 
@@ -235,9 +235,9 @@ def paired_matrix(metrics: pd.DataFrame, column: str, digits: int = 3) -> str:
     """
     from sb3_d3ql.experiments.verdicts import interval, paired_differences, signed
 
-    if metrics.empty:
+    present = [name for name, _, _ in SCHEMES if name in set(metrics.get("scheme", ()))]
+    if len(present) < 2:
         return ""
-    present = [name for name, _, _ in SCHEMES if name in set(metrics["scheme"])]
     values = {
         name: dict(zip(g["seed"].astype(int), g[column].astype(float), strict=True))
         for name, g in metrics.groupby("scheme")
