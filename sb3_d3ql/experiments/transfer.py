@@ -227,9 +227,9 @@ def paired_matrix(metrics: pd.DataFrame, column: str, digits: int = 3) -> str:
     ``digits`` decimals; a claim "row above column" holds when the interval is above 0 and does
     not reproduce when it is below (:func:`~sb3_d3ql.experiments.verdicts.verdict`).
 
-    Empty with fewer than two schemes. Only finite values are paired: a seed that never reaches the threshold
-    (``slots_to_threshold`` is ``inf``) is left out of that pair, and a cell paired over fewer
-    seeds than the pair shares says how many (``n=3 of 5``).
+    Empty with fewer than two schemes. Only finite values are paired: a seed that never
+    reaches the threshold (``slots_to_threshold`` is ``inf``) is left out of that pair, and a
+    cell paired over fewer seeds than the pair shares says how many (``n=3 of 5``).
 
     :param metrics: :func:`scheme_metrics` rows.
     """
