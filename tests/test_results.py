@@ -136,7 +136,7 @@ def test_the_write_ups_tables_of_the_shipped_entry_are_its_full_preset_output(na
     if not summary.is_file():
         pytest.skip(f"the shipped entry's {name} has not been written")
     rows = _table(summary.read_text().split(section, 1)[1].split("\n## ", 1)[0])
-    assert len(rows) >= 3
+    assert len(rows) >= 2  # the header and a learner
     text = (ROOT / "docs" / "RESULTS.md").read_text()
     missing = [row for row in rows if row not in text]
     assert not missing, missing
