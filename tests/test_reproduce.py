@@ -622,14 +622,21 @@ def test_algorithms_pick_the_transfer_schemes_and_a_name_it_does_not_run_is_refu
     assert {s.algorithm for runs in grid.values() for s in runs} == {"d3ql", "tl_hybrid"}
     given = []
 
-    def run(name, preset, out, algorithms, *args, **kwargs):
-        given.append((name, algorithms))
-        return {"pending": [], "files": []}
+    def run(scenario, preset, out, storage, n_jobs, progress, report_only, algorithms):
+        given.append((scenario, algorithms))
+        return {"records": {}, "pending": [], "files": []}
 
-    monkeypatch.setattr(reproduce, "run_experiment", run)
+    # Both commands hand the algorithms down to each scenario's grid.
+    monkeypatch.setattr(transfer, "run_scenario", run)
     argv = ["reproduce", "transfer", "--out", str(tmp_path), "--algorithms"]
     assert cli_main([*argv, "tl_policy"]) == 0
-    assert given == [("transfer", ["tl_policy"])]
+    assert given == [(1, ["tl_policy"]), (2, ["tl_policy"])]
+    given.clear()
+    assert (
+        cli_main(["transfer", "--scenario", "2", "--out", str(tmp_path), "--algorithms", "d3ql"])
+        == 0
+    )
+    assert given == [(2, ["d3ql"])]
     with pytest.raises(SystemExit) as exit_:
         cli_main([*argv, "q_learning"])
     assert exit_.value.code == 2
@@ -673,3 +680,4 @@ def test_a_sweeps_hybrid_transfer_learns_the_setting_from_the_m_s_model(tmp_path
     assert "| p3=0.2 | hybrid |" in summary
     # The notes state the budgets of the learners run: hybrid's, and no D3QL-TL.
     assert "hybrid: 400 training slots each" in summary and "D3QL-TL" not in summary
+    assert "- preset `tiny`: seeds [0], evaluation" in summary  # no D3QL budget either

@@ -106,9 +106,6 @@ def test_the_shipped_entrys_full_preset_outputs_are_regenerated_from_its_records
     tmp_path, monkeypatch, experiment
 ):
     overrides, algorithms = FULL_RBF_COMMANDS[experiment]
-    name = "transfer1" if experiment == "transfer" else experiment
-    if not (FULL_RBF / f"{name}.md").is_file():
-        pytest.skip(f"the shipped entry's {experiment} has not been written")
     text = " ".join((ROOT / "docs" / "RESULTS.md").read_text().split())
     assert _command(experiment) in text, "RESULTS.md states the command of these outputs"
     monkeypatch.setenv("SB3_D3QL_ZOO_CONFIGS", str(FULL_RBF / "zoo_configs"))
@@ -132,11 +129,11 @@ def test_the_shipped_entrys_full_preset_outputs_are_regenerated_from_its_records
     ],
 )
 def test_the_write_ups_tables_of_the_shipped_entry_are_its_full_preset_output(name, section):
-    summary = FULL_RBF / f"{name}.md"
-    if not summary.is_file():
-        pytest.skip(f"the shipped entry's {name} has not been written")
-    rows = _table(summary.read_text().split(section, 1)[1].split("\n## ", 1)[0])
+    part = (FULL_RBF / f"{name}.md").read_text().split(section, 1)[1].split("\n## ", 1)[0]
+    rows = _table(part)
     assert len(rows) >= 2  # the header and a learner
+    # The table's rows and its count line ("Median >= 0.95 and every seed >= 0.9: ...").
+    rows += [line for line in part.splitlines() if line.startswith("Median >= ")]
     text = (ROOT / "docs" / "RESULTS.md").read_text()
     missing = [row for row in rows if row not in text]
     assert not missing, missing

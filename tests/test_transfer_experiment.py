@@ -142,6 +142,16 @@ def test_slots_to_threshold_are_paired_over_the_seeds_that_reach_it():
     assert "## slots to threshold: each scheme minus another, seed by seed" in table
 
 
+def test_a_scenario_of_some_schemes_states_only_what_they_use(tmp_path):
+    result = transfer.run_scenario(1, QUICK, tmp_path, progress=False, algorithms=["d3ql"])
+    assert {r["algorithm"] for r in result["records"].values()} == {"d3ql"}
+    summary = (tmp_path / "transfer1.md").read_text()
+    assert "| D3QL | 1 |" in summary and "| PT |" not in summary
+    # No source and no experience counts: no transfer scheme ran.
+    assert "source" not in summary and "experience counts" not in summary
+    assert "each scheme minus another" not in summary  # one scheme: nothing to pair
+
+
 def test_bad_scenarios_are_refused():
     with pytest.raises(ValueError, match=r"scenario must be one of \[1, 2\]"):
         transfer.build_grid(3, QUICK)

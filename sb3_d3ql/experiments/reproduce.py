@@ -125,7 +125,8 @@ def _convergence_run(
 def build_grid(
     experiment: str, preset: Preset, algorithms: Sequence[str] | None = None
 ) -> list[RunSpec]:
-    """The runs of one experiment (``transfer``: :func:`.transfer.build_grid`).
+    """The runs of one experiment (none for ``transfer``, whose runs :func:`_specs` and
+    :func:`.transfer.build_grid` give).
 
     :param algorithms: restrict to these algorithm names (default: the experiment's own);
         ``ValueError`` naming the accepted ones for a name :func:`get_algorithm` does not know.
@@ -333,13 +334,16 @@ def run_experiment(
     if withheld:
         return {"records": records, "pending": pending, "files": [], "withheld": withheld}
     if experiment in SWEEP_AXES:
-        tl = ""
-        if any(s.algorithm == "d3ql_tl" for s in specs):
-            tl = f", D3QL-TL {preset.sweep_tl_steps} (its source: the D3QL run of the same "
-            tl += "setting and seed)"
-        notes = [f"preset `{preset.name}`: D3QL {preset.sweep_steps} training slots{tl}, seeds "
-                 f"{list(preset.sweep_seed_list)}, evaluation {preset.eval_slots} "
-                 "slots"]  # fmt: skip
+        # The budgets of the learners that run: D3QL (also D3QL-TL's source) and D3QL-TL.
+        ran = {s.algorithm for s in specs}
+        budgets = ""
+        if ran & {"d3ql", "d3ql_tl"}:
+            budgets += f"D3QL {preset.sweep_steps} training slots, "
+        if "d3ql_tl" in ran:
+            budgets += f"D3QL-TL {preset.sweep_tl_steps} (its source: the D3QL run of the same "
+            budgets += "setting and seed), "
+        notes = [f"preset `{preset.name}`: {budgets}seeds {list(preset.sweep_seed_list)}, "
+                 f"evaluation {preset.eval_slots} slots"]  # fmt: skip
     else:
         notes = [f"preset `{preset.name}`: {preset.train_steps} training slots per learner, "
                  f"seeds {list(preset.seeds)}, evaluation {preset.eval_slots} slots"]  # fmt: skip

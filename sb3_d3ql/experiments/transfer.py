@@ -315,13 +315,17 @@ def run_scenario(
         files.append(
             plots.plot_convergence(curves, references, out / f"fig11_{experiment}.png", title=title)
         )
+    # The source is named only when a transfer scheme runs; counts only of the schemes run.
+    source = ""
+    if any(s.algorithm.startswith("tl_") for s in specs):
+        source = f"source D3QL on M_S for {preset.train_steps} slots, "
     notes = [
-        f"preset `{preset.name}`: source D3QL on M_S for {preset.train_steps} slots, target "
-        f"{preset.transfer_train_steps} slots, {preset.transfer_curve_points} curve points of "
-        f"{preset.curve_eval_slots} slots, seeds {list(preset.seeds)}"
+        f"preset `{preset.name}`: {source}target {preset.transfer_train_steps} slots, "
+        f"{preset.transfer_curve_points} curve points of {preset.curve_eval_slots} slots, "
+        f"seeds {list(preset.seeds)}"
     ]
-    if preset.experience_scale != 1:
-        counts = ", ".join(f"{name} {n}" for name, _, n in schemes(preset) if n)
+    counts = ", ".join(f"{name} {n}" for name, _, n in schemes(preset) if n and name in grid)
+    if preset.experience_scale != 1 and counts:
         notes.append(
             f"experience counts scaled by {preset.experience_scale} (the schemes keep the "
             f"paper's names): {counts}"
