@@ -237,7 +237,7 @@ def test_transfer_runs_both_scenarios_of_the_transfer_module(tmp_path, monkeypat
 
     calls = []
 
-    def fake(scenario, preset, out, storage, n_jobs, progress, report_only):
+    def fake(scenario, preset, out, storage, n_jobs, progress, report_only, algorithms=None):
         calls.append((scenario, out, n_jobs, report_only))
         return {"records": {f"k{scenario}": {}}, "pending": [], "files": [out / f"{scenario}"]}
 
