@@ -87,7 +87,7 @@ FULL_RBF_COMMANDS = {
         sweep: ({}, ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql"])
         for sweep in SWEEPS
     },
-    "transfer": ({}, ["d3ql"]),
+    "transfer": ({}, ["d3ql", "tl_hybrid"]),
 }
 
 
