@@ -207,6 +207,13 @@ def option_sets() -> dict[str, dict[str, Any]]:
         **rbf21,
         "env_wrapper": _wrappers(rbf21, forced_returns_in_decision=True),
     }
+    # Levers against the never-return mode (no chosen return, every return forced): a chosen
+    # return near an empty battery earns a few units more than flying on to the forced one, a
+    # small gap beside values of about rho / (1 - gamma). Advantage learning (al_alpha: the gap
+    # of every action below the greedy one widened by 1 / (1 - al_alpha)), and returns over 3
+    # decisions (n_steps: the forced return's cost reaches the decisions before it sooner).
+    sets["smart_gps_slotprog_g998_rbf21_al05"] = {**rbf21, "al_alpha": 0.5}
+    sets["smart_gps_slotprog_g998_rbf21_n3"] = {**rbf21, "n_steps": 3}
     return sets
 
 

@@ -393,7 +393,14 @@ class D3QL(SavedFilesMixin, DQN):
         # For n-step replay, the discount factor is gamma**n_steps (when no early termination)
         discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
         with th.no_grad():
-            next_q_values = self.q_net_target(replay_data.next_observations)
+            if self.al_alpha > 0.0:
+                # One pass of the target network over s' and s (the gap is of Q_target(s, .))
+                both = self.q_net_target(
+                    _concat_observations(replay_data.next_observations, replay_data.observations)
+                )
+                next_q_values, q_values = both.split(len(both) // 2)
+            else:
+                next_q_values = self.q_net_target(replay_data.next_observations)
             if self.double_q:
                 # The online network selects the action, the target network evaluates it
                 if online_next_q_values is None:
@@ -407,7 +414,6 @@ class D3QL(SavedFilesMixin, DQN):
                 rewards = rewards - self.average_reward * self._durations(replay_data)
             target_q_values = rewards + (1 - replay_data.dones) * discounts * next_q_values
             if self.al_alpha > 0.0:
-                q_values = self.q_net_target(replay_data.observations)
                 action_gap = q_values.max(dim=1, keepdim=True).values - th.gather(
                     q_values, dim=1, index=replay_data.actions.long()
                 )
