@@ -209,7 +209,6 @@ class ExperimentManager(rl_zoo3.exp_manager.ExperimentManager):
             import gymnasium as gym
 
             gym.make(self.env_name.gym_id, **merged).close()
-        if self.env_name.gym_id in zoo.uav_env_ids():
             # The setting trained on, one long episode from s = 0, e = E; an explicit
             # --eval-env-kwargs is merged over it (so it keeps the setting's config fields).
             self.eval_env_kwargs = {
