@@ -212,7 +212,7 @@ def option_sets() -> dict[str, dict[str, Any]]:
     # small gap beside values of about rho / (1 - gamma). Advantage learning (al_alpha: the gap
     # of every action below the greedy one widened by 1 / (1 - al_alpha)), and returns over 3
     # decisions (n_steps: the forced return's cost reaches the decisions before it sooner).
-    for alpha in ("0.3", "0.5", "0.7", "0.9"):
+    for alpha in ("0.5", "0.7", "0.9"):
         sets[f"smart_gps_slotprog_g998_rbf21_al{alpha[0]}{alpha[2]}"] = {
             **rbf21,
             "al_alpha": float(alpha),
