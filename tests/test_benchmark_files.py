@@ -90,3 +90,27 @@ def test_a_scored_screen_run_asked_for_other_eval_slots_is_scored_again(tmp_path
     assert again["eval_slots"] == 300 and again["average_reward"] < 1.0  # a real score
     assert again["training_slots"] == 150000  # the training's count is kept
     assert json.loads((folder / "result.json").read_text()) == again
+
+
+def test_the_returns_log_counts_what_the_evaluation_counts():
+    """``benchmarks/returns.py`` logs each return with its place: as many chosen and forced
+    returns, and the same reward, as ``envs.evaluate`` over the same episode; a fixed speed
+    never chooses to return, and the optimum of ``M_S`` returns by choice at the station."""
+    import envs
+    from envs.baselines import FixedSpeedPolicy
+    from envs.solver_policy import OptimalPolicy
+
+    returns = _benchmark("returns")
+    config = envs.UAVConfig()
+    solution = envs.solve(config)
+    for policy in (FixedSpeedPolicy(1, config), OptimalPolicy(solution.actions, config)):
+        found = returns.returns_of(policy, config, 3_000, seed=5)
+        expected = envs.evaluate(policy, config, n_slots=3_000, seed=5)
+        assert len(found["chosen"]) == expected.voluntary_returns
+        assert len(found["forced"]) == expected.forced_returns
+        assert abs(found["average_reward"] - expected.average_reward) < 1e-12
+    fixed = returns.returns_of(FixedSpeedPolicy(1, config), config, 3_000, seed=5)
+    assert not fixed["chosen"] and fixed["forced"]
+    optimum = returns.returns_of(OptimalPolicy(solution.actions, config), config, 3_000, seed=5)
+    assert optimum["chosen"] and all(d == 0.0 for _, d in optimum["chosen"])
+    assert all(e > 0 for e, _ in optimum["chosen"])
