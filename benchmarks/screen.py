@@ -218,6 +218,15 @@ def option_sets() -> dict[str, dict[str, Any]]:
             "al_alpha": float(alpha),
         }
     sets["smart_gps_slotprog_g998_rbf21_n3"] = {**rbf21, "n_steps": 3}
+    # A finer encoding of energy alone (81 centres: E / 40 apart, against E / 10): the runs
+    # without a chosen return come round to the station with an empty battery where the
+    # optimum keeps a few units, a difference of a few units of E.
+    sets["smart_gps_slotprog_g998_rbf21_e81"] = {
+        **rbf21,
+        "policy_kwargs": "dict(net_arch=[128, 128], dueling_aggregation='mean', "
+        "features_extractor_class=RBFFeaturesExtractor, "
+        "features_extractor_kwargs=dict(n_centers=[21, 21, 81]))",
+    }
     return sets
 
 

@@ -64,7 +64,7 @@ class RBFFeaturesExtractor(BaseFeaturesExtractor):
     def forward(self, observations: th.Tensor) -> th.Tensor:
         x = observations.float()
         if self._grid is None:
-            z = (x[:, self.dims] - self.centers) / self.widths
+            z = (x.index_select(1, self.dims) - self.centers) / self.widths
         else:
             z = (x.unsqueeze(-1) - self.centers.view(self._grid)) / self.widths.view(self._grid)
             z = z.flatten(1)
