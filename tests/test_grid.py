@@ -142,3 +142,57 @@ def test_bad_arguments(tmp_path):
 def test_study_name_depends_on_the_grid():
     assert study_name("t_b", cheap_grid(2)) != study_name("t_b", cheap_grid(3))
     assert study_name("t_b", cheap_grid(2)) == study_name("t_b", cheap_grid(2))
+
+
+def test_a_trial_two_local_workers_popped_runs_once_and_the_second_carries_on(
+    tmp_path, monkeypatch
+):
+    """Two workers can pop one re-queued trial of a SQLite storage at the same moment: the
+    first runs it, the second leaves it untold (it would fail "Cannot tell a COMPLETE trial"
+    and stop) and goes on with the next trial."""
+    specs = cheap_grid(1)
+    storage = default_storage(tmp_path)
+    study = grid._load_or_create(study_name("t_b", specs), storage, len(specs))
+    calls: list[str] = []
+    real = grid.execute
+    monkeypatch.setattr(
+        grid, "execute", lambda spec, context=None: calls.append(spec.key) or real(spec, context)
+    )
+    objective = grid._Objective(specs, tmp_path, heartbeat=False)
+    trial = study.ask()
+    objective(trial)  # the first worker's run
+    assert len(calls) == 1
+    with pytest.raises(grid._TakenElsewhere):
+        objective(trial)  # the second worker holds the same trial
+    assert len(calls) == 1
+    # Optuna's optimize passes the claim on untold; the worker loop takes the next trial.
+    taken = []
+
+    def second_worker(trial: optuna.Trial) -> float:
+        if not taken:
+            taken.append(trial.number)
+            raise grid._TakenElsewhere
+        trial.study.stop()
+        return 0.0
+
+    grid._optimize(study, second_worker)
+    states = {t.number: t.state for t in study.trials}
+    assert states[taken[0]] == optuna.trial.TrialState.RUNNING  # left to its first worker
+    assert list(states.values()).count(optuna.trial.TrialState.COMPLETE) == 1
+
+
+def test_a_study_made_again_under_its_name_claims_its_trials_afresh(tmp_path):
+    """Claims are keyed by the study instance: a grid started over (its database deleted)
+    reuses trial ids, and none of them is taken by the old claims."""
+    specs = cheap_grid(1)
+    storage = default_storage(tmp_path)
+    first = grid._load_or_create(study_name("t_b", specs), storage, len(specs))
+    grid_id = first.user_attrs[grid.GRID_ID_ATTR]
+    trial_id = first.ask()._trial_id
+    assert grid.claim_trial(grid_id, trial_id) and not grid.claim_trial(grid_id, trial_id)
+    again = grid._load_or_create(study_name("t_b", specs), storage, len(specs))
+    assert again.user_attrs[grid.GRID_ID_ATTR] == grid_id  # the same study: the same id
+    (tmp_path / "grid.db").unlink()
+    fresh = grid._load_or_create(study_name("t_b", specs), storage, len(specs))
+    assert fresh.user_attrs[grid.GRID_ID_ATTR] != grid_id
+    assert grid.claim_trial(fresh.user_attrs[grid.GRID_ID_ATTR], fresh.ask()._trial_id)

@@ -23,7 +23,9 @@ Design (no scheduler of our own):
 
   and the driver re-enqueues, at start-up, runs whose trials all FAILED (or were lost). Stale
   trials of crashed workers are failed by Optuna's heartbeat and retried by
-  :class:`optuna.storages.RetryHeartbeatStaleTrialCallback`. Two workers can still, rarely,
+  :class:`optuna.storages.RetryHeartbeatStaleTrialCallback`; a re-queued trial that two local
+  workers pop at once (SQLite has no row locks) is run by the first to claim it
+  (:func:`claim_trial`), and the other goes on. Two workers can still, rarely,
   compute the same run at the same moment (or without heartbeats, e.g. a journal file); the
   results are deduplicated (the first record of a run key wins), so every grid point appears
   exactly once in the results.
@@ -35,8 +37,11 @@ import contextlib
 import hashlib
 import json
 import multiprocessing
+import os
 import sys
+import tempfile
 import time
+import uuid
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -212,25 +217,78 @@ def _storage_records(study: optuna.Study) -> dict[str, dict[str, Any]]:
     return records
 
 
+#: The study's user attribute naming this instance of it (a study made again under the same
+#: name, e.g. after its database file was deleted, gets a new one): the key of trial claims.
+GRID_ID_ATTR = "grid_id"
+
+
 def _load_or_create(name: str, storage: str, n: int) -> optuna.Study:
     sampler = optuna.samplers.GridSampler({"run": list(range(n))}, seed=0)
-    return optuna.create_study(
+    study = optuna.create_study(
         study_name=name,
         storage=open_storage(storage),
         sampler=sampler,
         direction="maximize",
         load_if_exists=True,
     )
+    if GRID_ID_ATTR not in study.user_attrs:
+        study.set_user_attr(GRID_ID_ATTR, uuid.uuid4().hex)
+    return study
+
+
+class _TakenElsewhere(BaseException):
+    """The trial is another local process's (see :func:`claim_trial`): leave it untold.
+
+    A ``BaseException`` so that Optuna's ``optimize`` passes it on without telling the trial
+    (it tells ``Exception`` and ``KeyboardInterrupt`` as FAIL); the worker loop catches it.
+    """
+
+
+def claim_trial(grid_id: str, trial_id: int) -> bool:
+    """Take trial ``trial_id`` of the study ``grid_id`` (:data:`GRID_ID_ATTR`) for this
+    process, once per machine.
+
+    Two local workers can pop the same re-queued (``WAITING``) trial of a SQLite storage at
+    the same moment (SQLite has no row locks); both would run it, and the second to finish
+    could not tell it (Optuna: "Cannot tell a COMPLETE trial") and would stop. The claim is
+    an empty file made with ``O_EXCL`` in the temporary directory.
+
+    :return: ``True`` for the first caller, ``False`` for any later one.
+    """
+    folder = Path(tempfile.gettempdir()) / "sb3-d3ql-trials" / grid_id
+    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        os.close(os.open(folder / str(trial_id), os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+    except FileExistsError:
+        return False
+    return True
+
+
+def _optimize(study: optuna.Study, objective: Any, **kwargs: Any) -> None:
+    """``study.optimize`` until the grid is exhausted, past trials another process took."""
+    while True:
+        try:
+            study.optimize(objective, n_trials=None, **kwargs)
+            return
+        except _TakenElsewhere:
+            continue
 
 
 class _Objective:
     def __init__(
-        self, specs: Sequence[RunSpec], out: Path, heartbeat: bool, progress: bool = False
+        self,
+        specs: Sequence[RunSpec],
+        out: Path,
+        heartbeat: bool,
+        progress: bool = False,
     ) -> None:
         self.specs, self.out, self.heartbeat = list(specs), Path(out), heartbeat
         self.context = RunContext(models=self.out / "models", progress=progress)
 
     def __call__(self, trial: optuna.Trial) -> float:
+        grid_id = trial.study.user_attrs.get(GRID_ID_ATTR)
+        if grid_id is not None and not claim_trial(grid_id, trial._trial_id):
+            raise _TakenElsewhere
         index = trial.suggest_int("run", 0, len(self.specs) - 1)
         spec = self.specs[index]
         trial.set_user_attr("run_key", spec.key)
@@ -307,7 +365,7 @@ def _worker(
     heartbeat = is_heartbeat_enabled(study._storage)
     objective = _Objective(specs, out, heartbeat, progress)
     try:
-        study.optimize(objective, n_trials=None, gc_after_trial=True)
+        _optimize(study, objective, gc_after_trial=True)
     except KeyboardInterrupt:
         # Ctrl-C reaches every worker: Optuna has failed the run in progress (a rerun takes
         # it again); the command that started the worker processes says so, once.
@@ -397,7 +455,7 @@ def _run_here(
             bar.update(1)
 
     objective = _Objective(specs, out, heartbeat, progress)
-    study.optimize(objective, n_trials=None, callbacks=[tick])
+    _optimize(study, objective, callbacks=[tick])
 
 
 def _progress_bar(total: int, initial: int, experiment: str, enabled: bool) -> Any:
