@@ -276,11 +276,7 @@ def _optimize(study: optuna.Study, objective: Any, **kwargs: Any) -> None:
 
 class _Objective:
     def __init__(
-        self,
-        specs: Sequence[RunSpec],
-        out: Path,
-        heartbeat: bool,
-        progress: bool = False,
+        self, specs: Sequence[RunSpec], out: Path, heartbeat: bool, progress: bool = False
     ) -> None:
         self.specs, self.out, self.heartbeat = list(specs), Path(out), heartbeat
         self.context = RunContext(models=self.out / "models", progress=progress)
