@@ -83,7 +83,7 @@ SWEEPS = ("t_b", "v_r", "p3", "E")
 #: The shipped entry's ``full``-preset outputs in ``docs/results/full_rbf`` and the commands of
 #: RESULTS.md that write them: (experiment, budgets changed from the preset, --algorithms).
 #: The sweeps whose outputs include D3QL-TL (hybrid-50 from the M_S model, 5e4 target slots).
-FULL_RBF_HYBRID_SWEEPS = ("t_b", "v_r")
+FULL_RBF_HYBRID_SWEEPS = ("t_b", "v_r", "p3")
 FULL_RBF_COMMANDS = {
     **{
         sweep: ({}, ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql"])
