@@ -23,8 +23,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import screen
@@ -37,22 +35,20 @@ from sb3_d3ql import D3QL, zoo
 
 
 def returns_of(policy: Any, config: envs.UAVConfig, n_slots: int, seed: int) -> dict[str, Any]:
-    """Play ``policy`` for ``n_slots`` slots from ``s = 0, e = E``; its returns and reward."""
-    env = UAVDataCollectionEnv(config)
-    obs, _ = env.reset(seed=seed)
-    state, start = None, np.ones(1, dtype=bool)
-    total, chosen, forced = 0.0, [], []
-    for _ in range(n_slots):
-        action, state = policy.predict(obs[None], state, start, True)
-        start[:] = False
-        obs, reward, _, _, info = env.step(int(np.asarray(action).reshape(-1)[0]))
-        total += reward
-        distance = float(env.model.distance[info["position"]])
+    """Play ``policy`` for ``n_slots`` slots from ``s = 0, e = E`` (``envs.evaluate``); its
+    returns, each chosen one as ``(energy left, distance in m)``, each forced one as its
+    distance, and its average reward."""
+    distance = UAVDataCollectionEnv(config).model.distance
+    chosen, forced = [], []
+
+    def log_returns(_: int, info: dict[str, Any]) -> None:
         if info["voluntary_return"]:
-            chosen.append((info["energy_at_return"], distance))
+            chosen.append((info["energy_at_return"], float(distance[info["position"]])))
         elif info["forced_return"]:
-            forced.append(distance)
-    return {"average_reward": total / n_slots, "chosen": chosen, "forced": forced}
+            forced.append(float(distance[info["position"]]))
+
+    result = envs.evaluate(policy, config, n_slots=n_slots, seed=seed, on_step=log_returns)
+    return {"average_reward": result.average_reward, "chosen": chosen, "forced": forced}
 
 
 def row(name: str, found: dict[str, Any], gain: float) -> str:

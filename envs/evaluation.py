@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -83,6 +84,7 @@ def evaluate(
     seed: int | None = 0,
     n_envs: int = 1,
     deterministic: bool = True,
+    on_step: Callable[[int, dict[str, Any]], None] | None = None,
 ) -> EvaluationResult:
     """Run ``policy`` for ``n_slots`` slots of one continuing episode and report the metrics.
 
@@ -100,6 +102,9 @@ def evaluate(
     :param n_slots: slots per copy (>= 1).
     :param seed: seed of the packet arrivals of copy 0.
     :param n_envs: number of independent copies (>= 1).
+    :param on_step: called after each slot of each copy as ``on_step(i, info)``, ``i`` the
+        copy's index and ``info`` the env's info dict of that slot (position, energy, returns:
+        :class:`~envs.uav_env.UAVDataCollectionEnv`), e.g. to log where the returns start.
     """
     if not isinstance(n_slots, (int, np.integer)) or n_slots < 1:
         raise ValueError(f"n_slots must be an integer >= 1, got {n_slots!r}")
@@ -126,6 +131,8 @@ def evaluate(
                 row[3] += info["voluntary_return"]
                 row[4] += info["forced_return"]
                 row[5] += info["energy_at_return"]
+            if on_step is not None:
+                on_step(i, info)
     per_env = tuple(_result(row[None], n_slots, s) for row, s in zip(totals, seeds, strict=True))
     result = _result(totals, n_slots, seeds[0])
     if n_envs == 1:

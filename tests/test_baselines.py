@@ -75,6 +75,23 @@ def test_vectorised_evaluation_reproduces_single_runs():
     assert evaluate(policy, "M_S", n_slots=3_000, seed=7) != single[0]
 
 
+def test_evaluate_hands_every_slot_of_every_copy_to_on_step():
+    policy = fixed_speed_policies()["middle"]
+    seen: dict[int, list[dict]] = {0: [], 1: []}
+    both = evaluate(
+        policy, "M_S", n_slots=2_000, seed=5, n_envs=2, on_step=lambda i, info: seen[i].append(info)
+    )
+    for i, result in enumerate(both.per_env):
+        infos = seen[i]
+        assert len(infos) == 2_000
+        assert sum(info["packets"] for info in infos) == pytest.approx(result.throughput * 2_000)
+        assert sum(info["forced_return"] for info in infos) == result.forced_returns
+    assert (
+        evaluate(policy, "M_S", n_slots=2_000, seed=5, on_step=lambda i, info: None)
+        == both.per_env[0]
+    )
+
+
 def test_evaluate_accepts_wrapped_envs_and_ignores_their_time_limit():
     policy = fixed_speed_policies()["lowest"]
     env = gym.make("UAVDataCollection-v0", t_b=20, max_episode_steps=10)
