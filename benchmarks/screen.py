@@ -47,6 +47,7 @@ GREEDY = "sb3_d3ql.common.reward_rate.GreedyRewardRate"
 FIXED = "sb3_d3ql.experiments.fixed_policy_rate.FixedPolicyRewardRate"
 WRAPPER = "envs.wrappers.DecisionWrapper"
 GPS = "sb3_d3ql.common.callbacks.GradientStepsPerSlot"
+SNAPSHOT = "sb3_d3ql.experiments.greedy_snapshot.GreedyEvaluationSnapshot"
 FIELDS = [
     "option",
     "setting",
@@ -226,6 +227,14 @@ def option_sets() -> dict[str, dict[str, Any]]:
         "policy_kwargs": "dict(net_arch=[128, 128], dueling_aggregation='mean', "
         "features_extractor_class=RBFFeaturesExtractor, "
         "features_extractor_kwargs=dict(n_centers=[21, 21, 81]))",
+    }
+    # The best of the learner's own snapshots: its greedy policy scored over 10 000 slots from
+    # (0, E) of the setting every 10 000 training slots and at the end (one arrival seed for
+    # all, apart from the scoring seeds), the best one kept as the final model. The
+    # evaluations leave the training alone: the last snapshot is the shipped entry's model.
+    sets["smart_gps_slotprog_g998_rbf21_best"] = {
+        **rbf21,
+        "callback": [*rbf21["callback"], {SNAPSHOT: {"every_slots": 10_000, "n_slots": 10_000}}],
     }
     return sets
 
