@@ -280,6 +280,7 @@ class UAVConfig:
         if unknown:
             raise ValueError(
                 f"UAVConfig has no field(s) {unknown}; accepted fields: {sorted(names)}"
+                + "".join(field_hint(name, self) for name in unknown)
             )
         return dataclasses.replace(self, **overrides)
 
@@ -309,6 +310,20 @@ class UAVConfig:
         except (KeyError, AttributeError):
             raise ValueError(f"unknown scenario {name!r}; accepted: {sorted(SCENARIOS)}") from None
         return factory(**overrides)
+
+
+def field_hint(name: str, config: UAVConfig | None = None) -> str:
+    """A hint for a name of the paper's that is not a field itself: ``p1``, ``p2``... are the
+    items of the tuple ``p`` (the packet probabilities of the zones); else ``""``."""
+    digits = name[1:]
+    if name[:1] == "p" and digits.isdigit() and int(digits) >= 1:
+        p = (config or UAVConfig()).p
+        example = list(p) if int(digits) <= len(p) else [*p, 0.5]
+        return (
+            f"; {name} is the packet probability of zone {digits}, item {int(digits) - 1} of "
+            f"the field p: give the whole tuple, e.g. p={tuple(example)}"
+        )
+    return ""
 
 
 def _retraced_metres(waypoints: tuple[tuple[float, float], ...], length: int) -> int:

@@ -34,7 +34,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from envs.config import UAVConfig, as_config
+from envs.config import UAVConfig, as_config, field_hint
 from envs.solver_policy import OptimalPolicy
 
 Criterion = Literal["average", "discounted"]
@@ -549,7 +549,10 @@ def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
         if not sep or not key:
             raise ValueError(f"--set items must be FIELD=VALUE, got {item!r}")
         if key not in names:
-            raise ValueError(f"--set {item!r}: UAVConfig has no field {key!r}; accepted: {names}")
+            raise ValueError(
+                f"--set {item!r}: UAVConfig has no field {key!r}; accepted: {names}"
+                + field_hint(key)
+            )
         if key in overrides:
             raise ValueError(f"--set gives the field {key!r} twice")
         try:

@@ -71,6 +71,41 @@ def test_a_number_out_of_range_is_a_parser_error(argv, expected, capsys):
     assert "Traceback" not in err
 
 
+@pytest.mark.parametrize("command", [["reproduce", "convergence"], ["transfer", "--scenario", "1"]])
+@pytest.mark.usefixtures("no_work")
+def test_a_seed_given_twice_is_a_parser_error(command, capsys, tmp_path):
+    err = refused([*command, "--seeds", "3", "1", "3", "--out", str(tmp_path)], capsys)
+    assert "error: --seeds: each seed once, got 3 1 3 (3 repeated)" in err
+    assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize(
+    "argv", [["reproduce", "convergence", "--report-only"], ["transfer"], ["evaluate", "--quick"]]
+)
+@pytest.mark.usefixtures("no_work")
+def test_a_zoo_config_folder_that_does_not_exist_is_a_parser_error(
+    argv, capsys, monkeypatch, tmp_path
+):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("SB3_D3QL_ZOO_CONFIGS", "docs/results/full/zoo_configs")
+    err = refused(argv, capsys)
+    assert (
+        "error: SB3_D3QL_ZOO_CONFIGS=docs/results/full/zoo_configs: no such folder "
+        f"(relative to {tmp_path})" in err
+    )
+    assert "Traceback" not in err
+
+
+@pytest.mark.usefixtures("no_work")
+def test_a_log_folder_below_a_file_is_a_parser_error(tmp_path, capsys):
+    (tmp_path / "file").write_text("")
+    err = refused(["evaluate", "--log-folder", str(tmp_path / "file" / "logs")], capsys)
+    assert (
+        f"error: --log-folder {tmp_path / 'file' / 'logs'}: {tmp_path / 'file'} is not a folder"
+        in err
+    )
+
+
 @pytest.mark.usefixtures("no_work")
 def test_the_bounds_themselves_are_accepted():
     for argv in (

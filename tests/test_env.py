@@ -350,6 +350,18 @@ def test_unknown_override_is_refused_with_the_accepted_fields():
         gym.make("UAVDataCollection-v0", tb=20)
 
 
+def test_a_zones_packet_probability_by_its_paper_name_points_at_the_tuple_p():
+    message = (
+        r"p3 is the packet probability of zone 3, item 2 of the field p: .* "
+        r"p=\(0.1, 0.25, 0.6, 0.15\)"
+    )
+    with pytest.raises(ValueError, match=message):
+        gym.make("UAVDataCollection-v0", p3=0.25)
+    with pytest.raises(ValueError, match="p3 is the packet probability of zone 3") as error:
+        gym.make("UAVDataCollection-v0", p3=0.25, tb=20)
+    assert "tb is" not in str(error.value)  # a hint for the paper's names only
+
+
 def test_unknown_scenario_and_render_mode_are_refused():
     with pytest.raises(ValueError, match="unknown scenario 'M_X'"):
         UAVDataCollectionEnv("M_X")

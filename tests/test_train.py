@@ -205,6 +205,10 @@ def test_a_callback_parameter_is_an_override_of_its_callback(tmp_path, capsys):
         (["-optimize", "--storage", "study"], "nor a journal file ending in .log"),
         (["--env-kwargs", "t_b:-1"], "UAVConfig.t_b must be an integer >= 0"),
         (["-params", "env_kwargs:dict(v_r=0)"], "UAVConfig.v_r must be"),
+        (["--env-kwargs", "config:M_T1"], "VALUE must be a Python value (NameError"),
+        (["--env-kwargs", "t_b"], "--env-kwargs t_b: each item is NAME:VALUE"),
+        (["-params", "gamma:(0.9"], "-params gamma:(0.9: VALUE must be a Python value"),
+        (["-f", "/dev/null/logs"], "-f/--log-folder /dev/null/logs: /dev/null is not a folder"),
     ],
 )
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys, flags, message):
@@ -478,3 +482,12 @@ def test_a_trial_id_of_a_study_of_another_algorithm_says_so(tmp_path, capsys):
     assert cli_main(argv) == 2
     assert "study 's' was run with --algo d3ql (its trials hold d3ql's" in capsys.readouterr().err
     assert not (tmp_path / "logs").exists()
+
+
+def test_a_study_whose_every_trial_was_pruned_says_so(tmp_path, capsys):
+    # -n 100 decisions end each trial far short of its 1.5e5-slot budget: pruned, none complete
+    argv = ["train", "--algo", "d3ql", "--env", ENV_ID, "-f", str(tmp_path), "-optimize",
+            "--n-trials", "1", "-n", "100", "--no-progress", "--no-optim-plots"]  # fmt: skip
+    assert cli_main(argv) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("sb3-d3ql train: error: -optimize: no trial completed")

@@ -25,6 +25,7 @@ from sb3_d3ql.experiments import runners
 from sb3_d3ql.experiments.options import int_in_range, seed_type
 from sb3_d3ql.experiments.presets import PAPER_GAMMA
 from sb3_d3ql.experiments.runners import EVAL_SEED_OFFSET, ZOO_ENV_ID, RunContext, RunSpec
+from sb3_d3ql.zoo.train import check_log_folder
 
 #: Scenario name -> registered Gymnasium id.
 SCENARIO_IDS = {scenario: env_id for env_id, scenario in ENV_IDS.items()}
@@ -106,6 +107,11 @@ def evaluate_main(argv: list[str]) -> int:
     )
     parser.add_argument("--no-progress", dest="progress", action="store_false")
     args = parser.parse_args(argv)
+    try:
+        zoo.check_config_dir()
+        check_log_folder(args.log_folder, flag="--log-folder")
+    except ValueError as error:
+        parser.error(str(error))
     if args.quick:  # (only the values not given)
         args.budget, args.n_slots = args.budget or 3_000, args.n_slots or 5_000
     args.n_slots = args.n_slots or 50_000

@@ -50,6 +50,16 @@ def int_in_range(minimum: int, maximum: int | None = None) -> Callable[[str], in
 seed_type = int_in_range(*SEED_RANGE)
 
 
+def check_unique_seeds(parser: argparse.ArgumentParser, seeds: list[int] | None) -> None:
+    """Refuse (``parser.error``, exit 2) a ``--seeds`` list that names a seed twice: the same
+    run twice, which a grid holds once."""
+    if seeds:
+        repeated = sorted({s for s in seeds if seeds.count(s) > 1})
+        if repeated:
+            parser.error(f"--seeds: each seed once, got {' '.join(map(str, seeds))} "
+                         f"({' '.join(map(str, repeated))} repeated)")  # fmt: skip
+
+
 def check_output(parser: argparse.ArgumentParser, out: Path, storage: str | None) -> None:
     """End with a one-line ``parser.error`` if ``out`` cannot hold results (it is made if
     absent) or ``storage`` is an unusable URL, before any run starts."""

@@ -39,6 +39,7 @@ from typing import Any
 import pandas as pd
 
 from envs import UAVConfig
+from sb3_d3ql import zoo
 from sb3_d3ql.experiments import plots, transfer
 from sb3_d3ql.experiments.grid import (
     collect,
@@ -51,6 +52,7 @@ from sb3_d3ql.experiments.options import (
     EXIT_CODES,
     add_n_jobs,
     check_output,
+    check_unique_seeds,
     int_in_range,
     seed_type,
 )
@@ -443,6 +445,11 @@ def main(argv: list[str]) -> int:
                         help="run nothing; write the outputs from the results so far")  # fmt: skip
     parser.epilog = EXIT_CODES
     args = parser.parse_args(argv)
+    check_unique_seeds(parser, args.seeds)
+    try:
+        zoo.check_config_dir()
+    except ValueError as error:
+        parser.error(str(error))
     overrides: dict[str, Any] = {}
     if args.seeds:
         overrides["seeds"], overrides["sweep_seeds"] = tuple(args.seeds), None

@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 
 from envs import UAVConfig, solve
+from sb3_d3ql import zoo
 from sb3_d3ql.experiments import plots
 from sb3_d3ql.experiments.grid import (
     collect,
@@ -39,7 +40,13 @@ from sb3_d3ql.experiments.grid import (
     run_grid,
     withheld_outputs,
 )
-from sb3_d3ql.experiments.options import EXIT_CODES, add_n_jobs, check_output, seed_type
+from sb3_d3ql.experiments.options import (
+    EXIT_CODES,
+    add_n_jobs,
+    check_output,
+    check_unique_seeds,
+    seed_type,
+)
 from sb3_d3ql.experiments.presets import PRESETS, Preset, get_preset
 from sb3_d3ql.experiments.runners import RunSpec
 from sb3_d3ql.experiments.tables import FAIL_RATIO, runs_table, setting_table, write_text
@@ -366,6 +373,11 @@ def main(argv: list[str]) -> int:
                         help="run nothing; write the outputs from the results so far")  # fmt: skip
     parser.epilog = EXIT_CODES
     args = parser.parse_args(argv)
+    check_unique_seeds(parser, args.seeds)
+    try:
+        zoo.check_config_dir()
+    except ValueError as error:
+        parser.error(str(error))
     preset = get_preset(args.preset)
     if args.seeds:
         try:

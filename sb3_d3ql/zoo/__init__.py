@@ -57,6 +57,17 @@ def config_dir() -> Path:
     return Path(str(installed))
 
 
+def check_config_dir() -> None:
+    """Refuse a ``$SB3_D3QL_ZOO_CONFIGS`` that is not a folder (``ValueError`` naming it)."""
+    override = os.environ.get(CONFIG_DIR_ENV)
+    if override and not Path(override).is_dir():
+        where = "" if Path(override).is_absolute() else f" (relative to {Path.cwd()})"
+        raise ValueError(
+            f"{CONFIG_DIR_ENV}={override}: no such folder{where}; it names a folder of "
+            "<algo>.yml zoo files, such as docs/results/full/zoo_configs of the repository"
+        )
+
+
 def default_config(algo: str, env_id: str) -> Path | None:
     """This project's hyperparameter file for ``algo`` if it has an entry for ``env_id``.
 

@@ -63,6 +63,7 @@ import math
 import os
 import sys
 import threading
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -463,6 +464,8 @@ def _peek_parser() -> argparse.ArgumentParser:
     parser.add_argument("--algo", default="ppo")
     parser.add_argument("--env", default="CartPole-v1")
     parser.add_argument("--env-kwargs", nargs="+", default=())
+    parser.add_argument("--eval-env-kwargs", nargs="+", default=())
+    parser.add_argument("-params", "--hyperparams", nargs="+", default=())
     parser.add_argument("-conf", "--conf-file", default=None)
     parser.add_argument("-optimize", "--optimize-hyperparameters", action="store_true")
     parser.add_argument("--storage", default=None)
@@ -563,6 +566,36 @@ def check_trial_id(
         )
 
 
+def check_store_dict(flag: str, items: Sequence[str]) -> None:
+    """Refuse an item of a ``NAME:VALUE`` flag that rl-zoo3's ``StoreDict`` would answer with a
+    traceback: no ``:``, or a VALUE that Python cannot evaluate (rl-zoo3 evaluates it in its
+    ``rl_zoo3.utils`` module, as here)."""
+    import rl_zoo3.utils
+
+    for item in items:
+        name, colon, value = item.partition(":")
+        if not colon or not name:
+            raise ValueError(f"{flag} {item}: each item is NAME:VALUE, e.g. t_b:30")
+        try:
+            eval(value, vars(rl_zoo3.utils))  # what rl-zoo3's StoreDict does with it
+        except Exception as error:  # (any error: rl-zoo3 would raise it)
+            raise ValueError(
+                f"{flag} {item}: VALUE must be a Python value ({type(error).__name__}: {error}); "
+                "a string is quoted inside the shell's quotes, e.g. \"config:'M_T1'\""
+            ) from None
+
+
+def check_log_folder(folder: str | os.PathLike, flag: str = "-f/--log-folder") -> None:
+    """Refuse a log folder that cannot be made or written (``ValueError`` naming ``flag``): a
+    file, or below one, or in a folder without write permission."""
+    path = Path(folder)
+    existing = next(part for part in (path, *path.parents) if part.exists())
+    if not existing.is_dir():
+        raise ValueError(f"{flag} {folder}: {existing} is not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ValueError(f"{flag} {folder}: {existing} is not writable")
+
+
 def check_argv(argv: list[str]) -> None:
     """Refuse, before anything is written, what rl-zoo3 would answer with a traceback or an
     empty run folder: an unknown algorithm or env id, a budget below 1, ``--n-trials`` below 1,
@@ -570,6 +603,14 @@ def check_argv(argv: list[str]) -> None:
     args, _ = _peek_parser().parse_known_args(argv)
     own, _ = _own_parser().parse_known_args(argv)
     check_algo_env(args.algo, args.env, prefix="--")
+    zoo.check_config_dir()
+    for flag, items in (
+        ("--env-kwargs", args.env_kwargs),
+        ("--eval-env-kwargs", args.eval_env_kwargs),
+        ("-params", args.hyperparams),
+    ):
+        check_store_dict(flag, items)
+    check_log_folder(args.log_folder)
     if own.max_slots is not None and own.max_slots < 1:
         raise ValueError(f"--max-slots must be an integer >= 1, got {own.max_slots}")
     if args.n_timesteps == 0 or args.n_timesteps < -1:
@@ -651,17 +692,33 @@ def main(argv: list[str] | None = None) -> int:
     except TrainingInterrupted as error:
         print(f"sb3-d3ql train: {error}", file=sys.stderr)
         return 130
-    except (ValueError, tuning.StorageError, FileNotFoundError) as error:
+    except ValueError as error:
+        if peek.optimize_hyperparameters and str(error) == "Record does not exist.":
+            # rl-zoo3 reads study.best_trial, which Optuna refuses without a complete trial.
+            print(
+                "sb3-d3ql train: error: -optimize: no trial completed (each was pruned or "
+                "failed; the log above says why, e.g. an -n that ends a trial before its "
+                "slot budget)",
+                file=sys.stderr,
+            )
+            return 1
+        return _refused(made, error)
+    except (tuning.StorageError, FileNotFoundError) as error:
         # (FileNotFoundError: a file an entry names, such as a TransferCallback's source.)
-        for refused in made:
-            remove_unused_run_folder(refused)
-        message = str(error).strip().splitlines()
-        line = message[-1] if message else repr(error)
-        print(f"sb3-d3ql train: error: {line}", file=sys.stderr)
-        return 2
+        return _refused(made, error)
     finally:
         sys.argv, rl_zoo3.train.ExperimentManager = saved_argv, saved_manager
     return 0
+
+
+def _refused(made: list[ExperimentManager], error: Exception) -> int:
+    """Exit code 2 with the last line of ``error``; the run folders left unused removed."""
+    for refused in made:
+        remove_unused_run_folder(refused)
+    message = str(error).strip().splitlines()
+    line = message[-1] if message else repr(error)
+    print(f"sb3-d3ql train: error: {line}", file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":
