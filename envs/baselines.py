@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.config import UAVConfig
+from envs.config import UAVConfig, as_config
 from envs.solver import TransitionTable, policy_gain
 
 
@@ -64,9 +64,10 @@ class FixedSpeedPolicy:
         return f"FixedSpeedPolicy(level={self.level})"
 
 
-def fixed_speed_policies(config: UAVConfig | None = None) -> dict[str, FixedSpeedPolicy]:
-    """The paper's three baselines: ``"lowest"``, ``"middle"`` and ``"highest"`` speed."""
-    config = config or UAVConfig()
+def fixed_speed_policies(config: UAVConfig | str | None = None) -> dict[str, FixedSpeedPolicy]:
+    """The paper's three baselines: ``"lowest"``, ``"middle"`` and ``"highest"`` speed, for a
+    :class:`UAVConfig`, a scenario name or ``None`` (``M_S``)."""
+    config = as_config(config)
     a = config.n_speeds
     return {
         "lowest": FixedSpeedPolicy(1, config),

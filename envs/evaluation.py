@@ -63,7 +63,13 @@ class EvaluationResult:
 def check_policy(policy: Any, config: UAVConfig) -> None:
     """Refuse (``ValueError``) a policy that was not built for ``config``: its own
     ``check_config(config)`` if it has one (fixed speeds, the exact optimum), and an
-    ``observation_space`` or ``action_space`` (an SB3 model has both) other than the env's."""
+    ``observation_space`` or ``action_space`` (an SB3 model has both) other than the env's,
+    or an object without ``predict``."""
+    if not callable(getattr(policy, "predict", None)):
+        raise ValueError(
+            "policy must have SB3's predict(observation, state, episode_start, deterministic) "
+            f"(a model, envs.fixed_speed_policies(), envs.solve(...).policy), got {policy!r}"
+        )
     check = getattr(policy, "check_config", None)
     if callable(check):
         check(config)

@@ -79,16 +79,17 @@ class OptimalPolicy:
             for name, same in (
                 ("loop", np.array_equal(config.model.obs_xy, own.model.obs_xy)),
                 ("E", config.E == own.E),
-                ("speed levels", config.n_speeds == own.n_speeds),
+                ("number of speed levels", config.n_speeds == own.n_speeds),
                 ("allow_return", config.allow_return == own.allow_return),
             )
             if not same
         ]
         if differs:
             raise ValueError(
-                f"this OptimalPolicy was computed for scenario {own.name!r}; the env's "
-                f"{', '.join(differs)} differ ({config.name!r}): its table of (s, e) actions "
-                "does not apply there (solve the env's scenario)"
+                f"this OptimalPolicy was computed for a setting (of scenario {own.name!r}) "
+                f"whose {', '.join(differs)} {'differs' if len(differs) == 1 else 'differ'} "
+                "from the env's: its table of (s, e) actions does not apply there (solve the "
+                "env's setting)"
             )
 
     def __repr__(self) -> str:

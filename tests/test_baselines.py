@@ -164,16 +164,29 @@ def test_evaluate_refuses_a_fixed_speed_built_for_another_action_layout():
     )
 
 
+def test_evaluate_refuses_an_object_without_predict_and_the_baselines_take_a_scenario_name():
+    with pytest.raises(ValueError, match=r"policy must have SB3's predict.*got None"):
+        evaluate(None, "M_S", n_slots=10)
+    no_return = UAVConfig.source(allow_return=False)
+    assert fixed_speed_policies("M_S")["lowest"].action == 1  # action 0 is the return
+    assert fixed_speed_policies(no_return)["lowest"].action == 0
+    by_name = fixed_speed_policies("M_T1")["highest"]
+    assert evaluate(by_name, "M_T1", n_slots=500) == evaluate(
+        fixed_speed_policies(UAVConfig.scenario("M_T1"))["highest"], "M_T1", n_slots=500
+    )
+
+
 def test_evaluate_refuses_an_exact_policy_of_another_loop_or_capacity():
     from envs import solve
 
     small = UAVConfig.source(E=20)
     policy = solve(small).policy
-    with pytest.raises(ValueError, match=r"computed for scenario .* E differ"):
+    message = r"computed for a setting \(of scenario .*\) whose E differs from the env's"
+    with pytest.raises(ValueError, match=message):
         evaluate(policy, UAVConfig.source(), n_slots=10)
-    with pytest.raises(ValueError, match="allow_return differ"):
+    with pytest.raises(ValueError, match="whose allow_return differs"):
         evaluate(policy, small.replace(allow_return=False), n_slots=10)
-    with pytest.raises(ValueError, match="speed levels differ"):
+    with pytest.raises(ValueError, match="whose number of speed levels differs"):
         evaluate(policy, small.replace(speeds=(1.0, 3.0), costs=(2.0, 3.0)), n_slots=10)
     # Another packet probability keeps the states and actions: the table applies.
     assert evaluate(policy, small.replace(p=(0.5, 0.5, 0.5, 0.5)), n_slots=100).n_slots == 100
