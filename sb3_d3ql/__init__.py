@@ -11,7 +11,9 @@ from sb3_d3ql.common.callbacks import (  # noqa: F401
 )
 from sb3_d3ql.common.features import RBFFeaturesExtractor  # noqa: F401
 from sb3_d3ql.common.reward_rate import GreedyRewardRate  # noqa: F401
+from sb3_d3ql.common.snapshots import KeepBestSnapshot  # noqa: F401
 from sb3_d3ql.d3ql import D3QL, DuelingDQNPolicy, DuelingQNetwork  # noqa: F401
+from sb3_d3ql.experiments.greedy_snapshot import GreedyEvaluationSnapshot  # noqa: F401
 from sb3_d3ql.experiments.learning_curve import LearningCurveCallback  # noqa: F401
 from sb3_d3ql.qlearning import QLearning  # noqa: F401
 from sb3_d3ql.transfer import (  # noqa: F401

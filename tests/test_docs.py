@@ -72,6 +72,8 @@ KEYS = (
     "slot_progress",
     "features_extractor_class",
     "n_centers",
+    "snapshot_every",
+    "snapshot_slots",
 )
 
 #: Prose phrases -> the key whose value they state (group 1: the number).
@@ -130,6 +132,11 @@ def shipped() -> dict[str, Any]:
     values["slot_progress"] = budget.get("progress", False)
     values["rate_horizon"] = _item(entry["callback"], ".GreedyRewardRate")["horizon"]
     values["per_slot"] = _item(entry["callback"], ".GradientStepsPerSlot")["per_slot"]
+    snapshot = _item(entry["callback"], ".GreedyEvaluationSnapshot")
+    values["snapshot_every"], values["snapshot_slots"] = (
+        snapshot["every_slots"],
+        snapshot["n_slots"],
+    )
     values["random_start"] = entry["env_kwargs"]["random_start"]
     values["max_episode_steps"] = entry["env_kwargs"]["max_episode_steps"]
     return values
@@ -231,6 +238,7 @@ def _first_int(call: ast.Call) -> Any:
 CALLBACK_KEYS = {
     "GreedyRewardRate": {"horizon": "rate_horizon"},
     "GradientStepsPerSlot": {"per_slot": "per_slot"},
+    "GreedyEvaluationSnapshot": {"every_slots": "snapshot_every", "n_slots": "snapshot_slots"},
     "StopTrainingOnSlotBudget": {"max_slots": None, "progress": "slot_progress"},
 }
 

@@ -218,11 +218,13 @@ def test_configs_have_every_uav_entry_and_build_their_model(algo):
             names = [type(c).__name__ for c in callbacks]
             assert names[0] == "UAVMetricsCallback"
             if algo == "d3ql":  # the paper's budget, in slots (not decisions)
-                # The reward rate and the gradient steps come from the setting's own slots.
+                # The reward rate and the gradient steps come from the setting's own slots, the
+                # model from its best-scored snapshot.
                 assert names[1:] == [
                     "StopTrainingOnSlotBudget",
                     "GreedyRewardRate",
                     "GradientStepsPerSlot",
+                    "GreedyEvaluationSnapshot",
                 ]
                 assert callbacks[1].max_slots == 150_000 and callbacks[1].progress
                 assert hyperparams["reward_centering"] and hyperparams["centering_step_size"] == 0

@@ -10,11 +10,14 @@
 # - exploration and prioritized replay's beta run over the slot budget (progress: true);
 # - gamma 0.998 per slot;
 # - each observation dimension encoded by 21 Gaussian radial basis functions over [-1, 1]
-#   (RBFFeaturesExtractor: 10 m apart in x and y, E / 10 in energy) before the network.
+#   (RBFFeaturesExtractor: 10 m apart in x and y, E / 10 in energy) before the network;
+# - the model training returns is the best of its snapshots (GreedyEvaluationSnapshot): every
+#   10 000 training slots and at the end, the greedy policy plays 10 000 slots from (0, E) of the
+#   setting in a separate env (simulated slots outside the budget; the training is unchanged).
 # Chosen in the robust-learner screen (docs/results/screens/robust.md, option set
-# smart_gps_slotprog_g998_rbf21: M_S, M_T2, t_b=40, p3=0.1, v_r=4, E=800 on seeds 0, 1). The other
-# values are the best trial (#28, rounded to 4 digits) of the Optuna study of the `paper`-run
-# entry's values (docs/results/tune/, docs/RESULTS.md "Where the entry's values come from").
+# smart_gps_slotprog_g998_rbf21_best: M_S, M_T2, t_b=40, p3=0.1, v_r=4, E=800 on seeds 0, 1).
+# The other values are the best trial (#28, rounded to 4 digits) of the Optuna study of the
+# `paper`-run entry's values (docs/results/tune/, docs/RESULTS.md "Where the entry's values come from").
 # n_timesteps only caps the decisions (1.5e5 slots of 3-slot decisions at the highest speed).
 UAVDataCollection-v0: &uav
   env_kwargs:
@@ -33,6 +36,9 @@ UAVDataCollection-v0: &uav
         horizon: 20000
     - sb3_d3ql.common.callbacks.GradientStepsPerSlot:
         per_slot: 0.27
+    - sb3_d3ql.experiments.greedy_snapshot.GreedyEvaluationSnapshot:
+        every_slots: 10000
+        n_slots: 10000
   n_timesteps: !!float 5e4
   policy: MlpPolicy
   semi_mdp: true

@@ -484,9 +484,10 @@ def _plain_q_network(spec: RunSpec) -> dict[str, Any]:
     return {"policy": "stable_baselines3.dqn.policies.DQNPolicy", "policy_kwargs": kwargs}
 
 
-#: Callbacks of the entry that the paper's settings do not have: the reward rate and the
-#: gradient steps per slot (the paper takes one gradient step per slot, the rewards as they are).
-_NOT_THE_PAPERS = ("GreedyRewardRate", "GradientStepsPerSlot")
+#: Callbacks of the entry that the paper's settings do not have: the reward rate, the gradient
+#: steps per slot (the paper takes one gradient step per slot, the rewards as they are) and the
+#: choice among snapshots (the paper's model is the last one).
+_NOT_THE_PAPERS = ("GreedyRewardRate", "GradientStepsPerSlot", "GreedyEvaluationSnapshot")
 
 
 def _paper_settings(spec: RunSpec) -> dict[str, Any]:
