@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 from importlib import metadata
 
@@ -66,6 +67,11 @@ def main(argv: list[str] | None = None) -> int:
         resume = RESUMES.get(name, "")
         print(f"sb3-d3ql {name}: interrupted (Ctrl-C){resume}", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader of the output went away (``sb3-d3ql train --help | head``): stop quietly,
+        # with nothing more written to the closed pipe (Python's documented recipe).
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     return int(result or 0)
 
 

@@ -232,3 +232,21 @@ def test_a_scenario_name_is_case_insensitive_as_in_uavconfig(capsys):
 
     assert cli(["baselines", "--scenario", "m_t1", "--n-slots", "200"]) == 0
     assert "| lowest speed |" in capsys.readouterr().out
+
+
+def test_help_into_a_pipe_whose_reader_is_gone_ends_quietly():
+    # `sb3-d3ql train --help | head -1`: the help is plain text, and a closed pipe no traceback
+    import os
+
+    command = [sys.executable, "-m", "sb3_d3ql", "train", "--help"]
+    shown = subprocess.run(command, capture_output=True, text=True, check=True).stdout
+    assert shown.startswith("sb3-d3ql train: rl-zoo3's own train script")
+    assert "``" not in shown and ":func:" not in shown
+    read, write = os.pipe()
+    os.close(read)  # the reader is gone before the first write
+    try:
+        done = subprocess.run(command, stdout=write, stderr=subprocess.PIPE, text=True)
+    finally:
+        os.close(write)
+    assert done.returncode == 1
+    assert "Traceback" not in done.stderr and "BrokenPipeError" not in done.stderr

@@ -84,7 +84,13 @@ def evaluate_main(argv: list[str]) -> int:
         default=None,
         help="evaluation slots (default 50 000; 5 000 with --quick)",
     )
-    parser.add_argument("--seed", type=seed_type, default=0)
+    parser.add_argument(
+        "--seed",
+        type=seed_type,
+        default=0,
+        help="training seed of the learners (default 0); the evaluation's arrivals use it "
+        "plus 10 000",
+    )
     parser.add_argument(
         "--log-folder",
         type=Path,
@@ -184,10 +190,17 @@ def evaluate_main(argv: list[str]) -> int:
 
 def baselines_main(argv: list[str]) -> int:
     """Print the fixed-speed baselines' metrics on one scenario (no training, no solver)."""
-    parser = argparse.ArgumentParser(prog="sb3-d3ql baselines")
-    parser.add_argument("--scenario", default="M_S", type=str.upper, choices=sorted(SCENARIO_IDS))
-    parser.add_argument("--n-slots", type=int_in_range(1), default=100_000)
-    parser.add_argument("--seed", type=seed_type, default=0)
+    parser = argparse.ArgumentParser(
+        prog="sb3-d3ql baselines",
+        description="The fixed-speed baselines' metrics on one scenario, each policy scored "
+        "over one continuing episode from s = 0, e = E (envs.evaluate): no training, no solver.",
+    )
+    parser.add_argument("--scenario", default="M_S", type=str.upper, choices=sorted(SCENARIO_IDS),
+                        help="M_S (default), M_T1 or M_T2")  # fmt: skip
+    parser.add_argument("--n-slots", type=int_in_range(1), default=100_000,
+                        help="slots of the episode (default 100 000)")  # fmt: skip
+    parser.add_argument("--seed", type=seed_type, default=0,
+                        help="seed of the packet arrivals (default 0)")  # fmt: skip
     args = parser.parse_args(argv)
     config = UAVConfig.scenario(args.scenario)
     print("| policy | avg reward/slot | throughput (pkt/slot) | energy/slot | forced returns |")

@@ -61,6 +61,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import sys
 import threading
 from collections.abc import Sequence
@@ -566,6 +567,13 @@ def check_trial_id(
         )
 
 
+def plain_text(text: str) -> str:
+    """A docstring for the terminal: reST roles and literals (``:func:`x` ``, double
+    backquotes) as their plain text (``x``)."""
+    text = re.sub(r":\w+:`~?([^`]+)`", r"\1", text)
+    return text.replace("``", "")
+
+
 def check_store_dict(flag: str, items: Sequence[str]) -> None:
     """Refuse an item of a ``NAME:VALUE`` flag that rl-zoo3's ``StoreDict`` would answer with a
     traceback: no ``:``, or a VALUE that Python cannot evaluate (rl-zoo3 evaluates it in its
@@ -646,7 +654,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     own, rest = _own_parser().parse_known_args(argv)
     if any(arg in ("-h", "--help") for arg in argv):
-        print(__doc__)
+        print(plain_text(__doc__ or ""))
         print("Options of sb3-d3ql train, read before rl-zoo3's (which follow):\n")
         print(_own_parser().format_help())
     zoo.register()
