@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_d3ql.common.checks import as_count
 from sb3_d3ql.common.files import atomic_write_text
 
 #: ``info`` keys of :class:`envs.UAVDataCollectionEnv` that the callback reads.
@@ -168,11 +169,7 @@ class StopTrainingOnSlotBudget(BaseCallback):
 
     def __init__(self, max_slots: int, progress: bool = False, verbose: int = 0) -> None:
         super().__init__(verbose)
-        if isinstance(max_slots, float) and max_slots.is_integer():
-            max_slots = int(max_slots)  # YAML's 1.5e5 (``!!float``)
-        if isinstance(max_slots, bool) or not isinstance(max_slots, int) or max_slots < 1:
-            raise ValueError(f"max_slots must be an integer >= 1, got {max_slots!r}")
-        self.max_slots = max_slots
+        self.max_slots = as_count("max_slots", max_slots)  # (YAML reads 1.5e5 as a float)
         self.progress = bool(progress)
         self.slots = 0
 

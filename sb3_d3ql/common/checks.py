@@ -42,6 +42,15 @@ def check_number(
         raise ValueError(f"{name} must be {kind} {accepted}, got {value!r}")
 
 
+def as_count(name: str, value: Any, low: int = 1) -> int:
+    """``value`` as an ``int`` if it is an integer ``>= low``, a whole float included (YAML
+    reads ``1.5e5`` as one); else the ``ValueError`` of :func:`check_number`."""
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    check_number(name, value, low, integer=True)
+    return int(value)
+
+
 def check_train_freq(train_freq: Any) -> None:
     """Raise ``ValueError`` unless ``train_freq`` is an integer >= 1 or a ``(frequency >= 1,
     "step" | "episode")`` tuple (such as SB3's ``TrainFreq``), the frequency a Python ``int``

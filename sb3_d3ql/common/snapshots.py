@@ -20,6 +20,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_d3ql.common.callbacks import step_slots
+from sb3_d3ql.common.checks import as_count
 
 
 class KeepBestSnapshot(BaseCallback):
@@ -44,11 +45,7 @@ class KeepBestSnapshot(BaseCallback):
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
-        if isinstance(every_slots, float) and every_slots.is_integer():
-            every_slots = int(every_slots)  # YAML's 1e4 (``!!float``)
-        if isinstance(every_slots, bool) or not isinstance(every_slots, int) or every_slots < 1:
-            raise ValueError(f"every_slots must be an integer >= 1, got {every_slots!r}")
-        self.every_slots = every_slots
+        self.every_slots = as_count("every_slots", every_slots)
         self._score = score
         #: ``(training slots, score)`` of every scored snapshot of the last ``learn``.
         self.scores: list[tuple[int, float]] = []

@@ -5,6 +5,7 @@ from __future__ import annotations
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from envs import evaluate
+from sb3_d3ql.common.checks import as_count
 from sb3_d3ql.common.snapshots import KeepBestSnapshot
 
 #: Arrival seed of the snapshot evaluations by default: one episode for every snapshot (the
@@ -36,11 +37,7 @@ class GreedyEvaluationSnapshot(KeepBestSnapshot):
         verbose: int = 0,
     ) -> None:
         super().__init__(every_slots, verbose=verbose)
-        if isinstance(n_slots, float) and n_slots.is_integer():
-            n_slots = int(n_slots)
-        if isinstance(n_slots, bool) or not isinstance(n_slots, int) or n_slots < 1:
-            raise ValueError(f"n_slots must be an integer >= 1, got {n_slots!r}")
-        self.n_slots, self.seed = n_slots, seed
+        self.n_slots, self.seed = as_count("n_slots", n_slots), seed
         self.evaluation_slots = 0
 
     def _on_training_start(self) -> None:
