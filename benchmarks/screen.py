@@ -231,7 +231,7 @@ def option_sets() -> dict[str, dict[str, Any]]:
     # The best of the learner's own snapshots: its greedy policy scored over 10 000 slots from
     # (0, E) of the setting every 10 000 training slots and at the end (one arrival seed for
     # all, apart from the scoring seeds), the best one kept as the final model. The
-    # evaluations leave the training alone: the last snapshot is the shipped entry's model.
+    # evaluations leave the training alone: the last snapshot is _rbf21's model.
     sets["smart_gps_slotprog_g998_rbf21_best"] = {
         **rbf21,
         "callback": [*rbf21["callback"], {SNAPSHOT: {"every_slots": 10_000, "n_slots": 10_000}}],

@@ -13,7 +13,8 @@
 #   (RBFFeaturesExtractor: 10 m apart in x and y, E / 10 in energy) before the network;
 # - the model training returns is the best of its snapshots (GreedyEvaluationSnapshot): every
 #   10 000 training slots and at the end, the greedy policy plays 10 000 slots from (0, E) of the
-#   setting in a separate env (simulated slots outside the budget; the training is unchanged).
+#   setting in a separate env (simulated slots outside the budget; the training is that of the
+#   entry without it).
 # Chosen in the robust-learner screen (docs/results/screens/robust.md, option set
 # smart_gps_slotprog_g998_rbf21_best: M_S, M_T2, t_b=40, p3=0.1, v_r=4, E=800 on seeds 0, 1).
 # The other values are the best trial (#28, rounded to 4 digits) of the Optuna study of the
