@@ -114,3 +114,29 @@ def test_the_returns_log_counts_what_the_evaluation_counts():
     optimum = returns.returns_of(OptimalPolicy(solution.actions, config), config, 3_000, seed=5)
     assert optimum["chosen"] and all(d == 0.0 for _, d in optimum["chosen"])
     assert all(e > 0 for e, _ in optimum["chosen"])
+
+
+def test_two_sets_of_runs_are_paired_seed_by_seed_with_their_runs_without_a_chosen_return(
+    tmp_path,
+):
+    import pandas as pd
+
+    paired = _benchmark("paired_sets").paired
+
+    def write(folder, rewards, voluntary, seeds=(10, 11)):
+        rows = [
+            dict(setting="p3=0.1", value=0.1, algorithm="d3ql", seed=s, average_reward=r,
+                 voluntary_returns=v, exact_gain=None)
+            for s, r, v in zip(seeds, rewards, voluntary, strict=True)
+        ]  # fmt: skip
+        rows.append(dict(setting="p3=0.1", value=0.1, algorithm="optimum", seed=10,
+                         average_reward=0.5, voluntary_returns=390, exact_gain=0.5))  # fmt: skip
+        folder.mkdir()
+        pd.DataFrame(rows).to_csv(folder / "p3.csv", index=False)
+
+    write(tmp_path / "best", [0.475, 0.49], [400, 410])
+    write(tmp_path / "last", [0.45, 0.49, 0.2], [0, 410, 0], seeds=(10, 11, 12))
+    text = paired("p3", tmp_path / "best", tmp_path / "last")
+    # ratios 0.95, 0.98 against 0.90, 0.98 (seed 12 has no pair): mean difference +0.025
+    assert "| p3=0.1 | 2 | " in text and "| +0.025 [" in text
+    assert "| d3ql (best) | 2 | 0 |" in text and "| d3ql (last) | 2 | 1 |" in text
