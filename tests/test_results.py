@@ -100,25 +100,42 @@ FULL_RBF_COMMANDS = {
 }
 
 
-def _command(experiment: str) -> str:
-    overrides, algorithms = FULL_RBF_COMMANDS[experiment]
+FULL_SNAPSHOT = RESULTS / "full_snapshot"
+#: The shipped entry's (with snapshot selection) ``full``-preset outputs in
+#: ``docs/results/full_snapshot`` and the commands of RESULTS.md that write them.
+FULL_SNAPSHOT_COMMANDS = {
+    "p3": ({}, ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql"]),
+}
+#: Each set of the shipped entries' outputs: its folder and its commands.
+SHIPPED_SETS = {
+    "full_rbf": (FULL_RBF, FULL_RBF_COMMANDS),
+    "full_snapshot": (FULL_SNAPSHOT, FULL_SNAPSHOT_COMMANDS),
+}
+
+
+def _command(name: str, experiment: str) -> str:
+    overrides, algorithms = SHIPPED_SETS[name][1][experiment]
     flags = "".join(f" --{k.replace('_', '-')} {v}" for k, v in overrides.items())
     return (
         f"sb3-d3ql reproduce {experiment} --preset full --algorithms {' '.join(algorithms)}"
-        f"{flags} --out docs/results/full_rbf"
+        f"{flags} --out docs/results/{name}"
     )
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("experiment", sorted(FULL_RBF_COMMANDS))
-def test_the_shipped_entrys_full_preset_outputs_are_regenerated_from_its_records(
-    tmp_path, monkeypatch, experiment
+@pytest.mark.parametrize(
+    ("name", "experiment"),
+    [(name, e) for name, (_, commands) in SHIPPED_SETS.items() for e in sorted(commands)],
+)
+def test_the_shipped_entries_full_preset_outputs_are_regenerated_from_their_records(
+    tmp_path, monkeypatch, name, experiment
 ):
-    overrides, algorithms = FULL_RBF_COMMANDS[experiment]
+    folder, commands = SHIPPED_SETS[name]
+    overrides, algorithms = commands[experiment]
     text = " ".join((ROOT / "docs" / "RESULTS.md").read_text().split())
-    assert _command(experiment) in text, "RESULTS.md states the command of these outputs"
-    monkeypatch.setenv("SB3_D3QL_ZOO_CONFIGS", str(FULL_RBF / "zoo_configs"))
-    shutil.copytree(FULL_RBF / "runs", tmp_path / "runs")
+    assert _command(name, experiment) in text, "RESULTS.md states the command of these outputs"
+    monkeypatch.setenv("SB3_D3QL_ZOO_CONFIGS", str(folder / "zoo_configs"))
+    shutil.copytree(folder / "runs", tmp_path / "runs")
     preset = PRESETS["full"].replace(**overrides)
     result = reproduce.run_experiment(
         experiment, preset, tmp_path, algorithms, progress=False, report_only=True
@@ -127,18 +144,25 @@ def test_the_shipped_entrys_full_preset_outputs_are_regenerated_from_its_records
     written = [p for p in result["files"] if p.suffix in (".md", ".csv")]
     assert len(written) == (6 if experiment == "transfer" else 2)
     for path in written:
-        assert path.read_text() == (FULL_RBF / path.name).read_text(), path.name
+        assert path.read_text() == (folder / path.name).read_text(), path.name
 
 
 @pytest.mark.parametrize(
-    ("name", "section"),
+    ("folder", "name", "section"),
     [
-        *((sweep, "## Per setting: seeds, slots and training time") for sweep in SWEEPS),
-        *((f"transfer{k}", "## The final models, each scored over") for k in (1, 2)),
+        *((FULL_RBF, sweep, "## Per setting: seeds, slots and training time") for sweep in SWEEPS),
+        *((FULL_RBF, f"transfer{k}", "## The final models, each scored over") for k in (1, 2)),
+        *(
+            (FULL_SNAPSHOT, sweep, "## Per setting: seeds, slots and training time")
+            for sweep in SWEEPS
+            if sweep in FULL_SNAPSHOT_COMMANDS
+        ),
     ],
 )
-def test_the_write_ups_tables_of_the_shipped_entry_are_its_full_preset_output(name, section):
-    part = (FULL_RBF / f"{name}.md").read_text().split(section, 1)[1].split("\n## ", 1)[0]
+def test_the_write_ups_tables_of_the_shipped_entries_are_their_full_preset_output(
+    folder, name, section
+):
+    part = (folder / f"{name}.md").read_text().split(section, 1)[1].split("\n## ", 1)[0]
     rows = _table(part)
     assert len(rows) >= 2  # the header and a learner
     # The table's rows and its count line ("Median >= 0.95 and every seed >= 0.9: ...").
@@ -436,3 +460,18 @@ def test_the_readmes_ci_timing_is_the_committed_dry_run():
         f"took {total // 60} min {total % 60} s in all, the tests {tests // 60} min {tests % 60} s"
     )
     assert said in readme
+
+
+@pytest.mark.parametrize(
+    "sweep", [s for s in SWEEPS if (FULL_SNAPSHOT / f"{s}_paired.md").exists()]
+)
+def test_the_paired_sets_tables_are_the_command_beside_them(sweep):
+    committed = (FULL_SNAPSHOT / f"{sweep}_paired.md").read_text()
+    assert _benchmark("paired_sets").paired(sweep, FULL_SNAPSHOT, FULL_RBF) == committed
+    text = " ".join((ROOT / "docs" / "RESULTS.md").read_text().split())
+    assert (
+        f"python benchmarks/paired_sets.py --sweep {sweep} --learner-set "
+        "docs/results/full_snapshot --baseline-set docs/results/full_rbf" in text
+    )
+    rows = _table(committed)
+    assert rows and all(row in (ROOT / "docs" / "RESULTS.md").read_text() for row in rows)
