@@ -317,11 +317,9 @@ def field_hint(name: str, config: UAVConfig | None = None) -> str:
     items of the tuple ``p`` (the packet probabilities of the zones); else ``""``."""
     digits = name[1:]
     if name[:1] == "p" and digits.isdigit() and int(digits) >= 1:
-        p = (config or UAVConfig()).p
-        example = list(p) if int(digits) <= len(p) else [*p, 0.5]
         return (
             f"; {name} is the packet probability of zone {digits}, item {int(digits) - 1} of "
-            f"the field p: give the whole tuple, e.g. p={tuple(example)}"
+            f"the field p: give the whole tuple, e.g. p={(config or UAVConfig()).p}"
         )
     return ""
 

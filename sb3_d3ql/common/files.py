@@ -121,3 +121,14 @@ def _fsync_directory(directory: pathlib.Path) -> None:
         pass
     finally:
         os.close(fd)
+
+
+def check_log_folder(folder: str | os.PathLike, flag: str = "-f/--log-folder") -> None:
+    """Refuse a log folder that cannot be made or written (``ValueError`` naming ``flag``): a
+    file, or below one, or in a folder without write permission."""
+    path = pathlib.Path(folder)
+    existing = next(part for part in (path, *path.parents) if part.exists())
+    if not existing.is_dir():
+        raise ValueError(f"{flag} {folder}: {existing} is not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ValueError(f"{flag} {folder}: {existing} is not writable")

@@ -47,14 +47,7 @@ class KeepBestSnapshot(BaseCallback):
         super().__init__(verbose)
         self.every_slots = as_count("every_slots", every_slots)
         self._score = score
-        #: ``(training slots, score)`` of every scored snapshot of the last ``learn``.
-        self.scores: list[tuple[int, float]] = []
-        self.best_score = -math.inf
-        #: Training slots of the kept snapshot (``None`` before the first score).
-        self.best_slots: int | None = None
-        self._best: dict[str, Any] | None = None
-        self._slots = 0
-        self._next = every_slots
+        self._on_training_start()
 
     def score(self, model: BaseAlgorithm) -> float:
         """The score of ``model``'s greedy policy (higher is better)."""
@@ -63,7 +56,12 @@ class KeepBestSnapshot(BaseCallback):
         return float(self._score(model))
 
     def _on_training_start(self) -> None:
-        self.scores, self.best_score, self.best_slots, self._best = [], -math.inf, None, None
+        #: ``(training slots, score)`` of every scored snapshot of the last ``learn``.
+        self.scores: list[tuple[int, float]] = []
+        self.best_score = -math.inf
+        #: Training slots of the kept snapshot (``None`` before the first score).
+        self.best_slots: int | None = None
+        self._best: dict[str, Any] | None = None
         self._slots, self._next = 0, self.every_slots
 
     def _on_step(self) -> bool:

@@ -21,11 +21,11 @@ from typing import Any
 from envs import ENV_IDS, UAVConfig, evaluate, fixed_speed_policies
 from envs.evaluation import check_policy
 from sb3_d3ql import zoo
+from sb3_d3ql.common.files import check_log_folder
 from sb3_d3ql.experiments import runners
 from sb3_d3ql.experiments.options import int_in_range, seed_type
 from sb3_d3ql.experiments.presets import PAPER_GAMMA
 from sb3_d3ql.experiments.runners import EVAL_SEED_OFFSET, ZOO_ENV_ID, RunContext, RunSpec
-from sb3_d3ql.zoo.train import check_log_folder
 
 #: Scenario name -> registered Gymnasium id.
 SCENARIO_IDS = {scenario: env_id for env_id, scenario in ENV_IDS.items()}

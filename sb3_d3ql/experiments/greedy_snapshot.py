@@ -18,8 +18,8 @@ class GreedyEvaluationSnapshot(KeepBestSnapshot):
     """:class:`~sb3_d3ql.common.snapshots.KeepBestSnapshot` scored by the greedy policy's
     average reward per slot over ``n_slots`` slots from ``s = 0, e = E`` of the training env's
     own setting (:func:`envs.evaluate`, a separate env: the training env and its random state
-    are untouched). The evaluation slots are extra env interaction, counted in
-    ``evaluation_slots``, not in the training budget. No exact solve is read.
+    are untouched). The evaluation slots are extra env interaction (:attr:`evaluation_slots`),
+    not in the training budget. No exact solve is read.
 
     With rl-zoo3, in the entry: ``callback: [..., {sb3_d3ql.experiments.greedy_snapshot.
     GreedyEvaluationSnapshot: {every_slots: 10000, n_slots: 10000}}]``.
@@ -38,13 +38,12 @@ class GreedyEvaluationSnapshot(KeepBestSnapshot):
     ) -> None:
         super().__init__(every_slots, verbose=verbose)
         self.n_slots, self.seed = as_count("n_slots", n_slots), seed
-        self.evaluation_slots = 0
 
-    def _on_training_start(self) -> None:
-        super()._on_training_start()
-        self.evaluation_slots = 0
+    @property
+    def evaluation_slots(self) -> int:
+        """Slots of the evaluations of the last ``learn`` (outside its training budget)."""
+        return self.n_slots * len(self.scores)
 
     def score(self, model: BaseAlgorithm) -> float:
         config = self.training_env.get_attr("config")[0]
-        self.evaluation_slots += self.n_slots
         return evaluate(model, config, n_slots=self.n_slots, seed=self.seed).average_reward

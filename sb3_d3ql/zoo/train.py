@@ -72,6 +72,7 @@ import optuna
 import rl_zoo3.exp_manager
 
 from sb3_d3ql import zoo
+from sb3_d3ql.common.files import check_log_folder
 from sb3_d3ql.zoo import trial_eval, tuning
 
 #: Slots of the one evaluation episode of a UAV env (the objective's "long evaluation").
@@ -593,17 +594,6 @@ def check_store_dict(flag: str, items: Sequence[str]) -> None:
             ) from None
 
 
-def check_log_folder(folder: str | os.PathLike, flag: str = "-f/--log-folder") -> None:
-    """Refuse a log folder that cannot be made or written (``ValueError`` naming ``flag``): a
-    file, or below one, or in a folder without write permission."""
-    path = Path(folder)
-    existing = next(part for part in (path, *path.parents) if part.exists())
-    if not existing.is_dir():
-        raise ValueError(f"{flag} {folder}: {existing} is not a folder")
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise ValueError(f"{flag} {folder}: {existing} is not writable")
-
-
 def check_argv(argv: list[str]) -> None:
     """Refuse, before anything is written, what rl-zoo3 would answer with a traceback or an
     empty run folder: an unknown algorithm or env id, a budget below 1, ``--n-trials`` below 1,
@@ -700,7 +690,8 @@ def main(argv: list[str] | None = None) -> int:
     except TrainingInterrupted as error:
         print(f"sb3-d3ql train: {error}", file=sys.stderr)
         return 130
-    except ValueError as error:
+    except (ValueError, tuning.StorageError, FileNotFoundError) as error:
+        # (FileNotFoundError: a file an entry names, such as a TransferCallback's source.)
         if peek.optimize_hyperparameters and str(error) == "Record does not exist.":
             # rl-zoo3 reads study.best_trial, which Optuna refuses without a complete trial.
             print(
@@ -710,23 +701,15 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
             return 1
-        return _refused(made, error)
-    except (tuning.StorageError, FileNotFoundError) as error:
-        # (FileNotFoundError: a file an entry names, such as a TransferCallback's source.)
-        return _refused(made, error)
+        for refused in made:
+            remove_unused_run_folder(refused)
+        message = str(error).strip().splitlines()
+        line = message[-1] if message else repr(error)
+        print(f"sb3-d3ql train: error: {line}", file=sys.stderr)
+        return 2
     finally:
         sys.argv, rl_zoo3.train.ExperimentManager = saved_argv, saved_manager
     return 0
-
-
-def _refused(made: list[ExperimentManager], error: Exception) -> int:
-    """Exit code 2 with the last line of ``error``; the run folders left unused removed."""
-    for refused in made:
-        remove_unused_run_folder(refused)
-    message = str(error).strip().splitlines()
-    line = message[-1] if message else repr(error)
-    print(f"sb3-d3ql train: error: {line}", file=sys.stderr)
-    return 2
 
 
 if __name__ == "__main__":
