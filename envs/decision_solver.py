@@ -41,13 +41,18 @@ class DecisionTable:
 
 
 def build_decision_table(
-    config: UAVConfig, segment: int = 15, forced_returns_in_decision: bool = False
+    config: UAVConfig,
+    segment: int = 15,
+    forced_returns_in_decision: bool = False,
+    zone_ends: bool = False,
 ) -> DecisionTable:
     """Roll every (state, action) of the per-slot graph out to the end of its decision.
 
     :param segment: metres a speed decision lasts (>= 1), as in ``DecisionWrapper(segment=)``.
     :param forced_returns_in_decision: as in ``DecisionWrapper``: a decision that ends at an
         empty battery goes on through the forced return and the replenishment.
+    :param zone_ends: as in ``DecisionWrapper``: a speed decision also ends at the end of the
+        zone it started in.
     """
     if isinstance(segment, bool) or not isinstance(segment, (int, np.integer)) or segment < 1:
         raise ValueError(f"segment must be an integer >= 1 metre, got {segment!r}")
@@ -64,6 +69,11 @@ def build_decision_table(
     returned = np.zeros((n, n_actions), dtype=bool)
     active = np.ones((n, n_actions), dtype=bool)
     metres_per_slot = np.array([0] * first_speed + list(model.speeds), dtype=np.int64)
+    # Metres each decision flies: the segment, or less to the end of its start's zone
+    limit = np.full((n, n_actions), segment, dtype=np.int64)
+    if zone_ends:
+        starts = np.arange(table.n_working) // (E + 1)
+        limit[: table.n_working] = np.minimum(segment, model.to_zone_end[starts])[:, None]
     while active.any():
         x, a = state[active], action[active]
         working = x < table.n_working
@@ -80,7 +90,7 @@ def build_decision_table(
         # the segment is flown.
         after = state[active]
         back = after < table.n_working
-        flown = metres[active] >= segment
+        flown = metres[active] >= limit[active]
         if forced_returns_in_decision:
             flown &= after % (E + 1) != 0  # an empty battery: its forced return comes next
         done = back & (returned[active] | flown)
@@ -126,6 +136,7 @@ def solve_decisions(
     tol: float = 1e-9,
     max_iter: int = 50,
     forced_returns_in_decision: bool = False,
+    zone_ends: bool = False,
 ) -> DecisionSolution:
     """The exact optimum of the decision view of ``config`` (reward per slot from ``(0, E)``).
 
@@ -133,9 +144,10 @@ def solve_decisions(
     :param tol: stop when no policy's mean ``R - g tau`` per decision exceeds it.
     :param forced_returns_in_decision: as in ``DecisionWrapper`` (the optimum is the same:
         an empty battery offers no choice).
+    :param zone_ends: as in ``DecisionWrapper``: speed decisions also end at zone ends.
     """
     config = as_config(config)
-    decisions = build_decision_table(config, segment, forced_returns_in_decision)
+    decisions = build_decision_table(config, segment, forced_returns_in_decision, zone_ends)
     slots = decisions.slots
     start = int(slots.working_index(0, config.E))
     # Start from "always the lowest speed".

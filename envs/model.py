@@ -67,6 +67,8 @@ class UAVModel:
 
     - ``xy``: ``(L, 2)`` float64, the point ``(x(s), y(s))`` in metres.
     - ``zone``: ``(L,)`` int64, the zone index (0-based) of position ``s``.
+    - ``to_zone_end``: ``(L,)`` int64, metres from ``s`` to the end of its zone (the next zone's
+      first position; for the last zone, the station at ``L = 0``), in ``[1, zone length]``.
     - ``p``: ``(L,)`` float64, the packet arrival probability at ``s``.
     - ``distance``: ``(L,)`` float64, ``l(s)``, metres from ``s`` to the station.
     - ``t_e``: ``(L,)`` int64, slots of a replenishment started at ``s`` (return slot included).
@@ -81,6 +83,7 @@ class UAVModel:
         self.xy = points_along(np.asarray(config.waypoints, dtype=np.float64), s)
         bounds = np.cumsum(config.zone_lengths)
         self.zone = np.searchsorted(bounds, np.arange(self.L), side="right").astype(np.int64)
+        self.to_zone_end = (bounds[self.zone] - np.arange(self.L)).astype(np.int64)
         self.p = np.asarray(config.p, dtype=np.float64)[self.zone]
         self.distance = np.hypot(
             self.xy[:, 0] - config.station[0], self.xy[:, 1] - config.station[1]
@@ -89,7 +92,15 @@ class UAVModel:
         self.speeds = np.asarray(config.speeds, dtype=np.int64)
         self.costs = np.asarray(config.costs, dtype=np.int64)
         self.obs_xy = (self.xy / config.area_size).astype(np.float32)
-        for table in (self.xy, self.zone, self.p, self.distance, self.t_e, self.obs_xy):
+        for table in (
+            self.xy,
+            self.zone,
+            self.to_zone_end,
+            self.p,
+            self.distance,
+            self.t_e,
+            self.obs_xy,
+        ):
             table.flags.writeable = False
 
     def speed_reward(self, level: int | np.ndarray, packets: int | np.ndarray) -> np.ndarray:

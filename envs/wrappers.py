@@ -60,6 +60,14 @@ def _check_duration(hold: Any, segment: Any) -> tuple[int, int | None]:
     return int(hold), segment
 
 
+def _check_zone_ends(zone_ends: Any, segment: int | None) -> bool:
+    """``zone_ends`` as a bool; ``ValueError`` unless a bool, or if ``True`` without a segment."""
+    zone_ends = _check_flag("zone_ends", zone_ends)
+    if zone_ends and segment is None:
+        raise ValueError("zone_ends=True ends segments at zone boundaries: give segment (metres)")
+    return zone_ends
+
+
 def _check_flag(name: str, value: Any) -> bool:
     """``value`` as a bool; ``ValueError`` naming ``name`` unless it is ``True`` or ``False``."""
     if not isinstance(value, (bool, np.bool_)):
@@ -117,6 +125,14 @@ class DecisionWrapper(gym.Wrapper):
         tell that state's value (a forced return, reward 0) from the neighbouring states'
         with a little energy left (a chosen return). ``False`` (default): a decision ends
         there and the next one, at the empty battery, is the forced return.
+    :param zone_ends: with ``True`` (needs ``segment``), a speed decision also ends once the UAV
+        reaches or passes the end of the zone it started in (the next zone's first position;
+        the station after the last zone), whichever comes first: every zone boundary is a
+        decision point, whether or not the segment divides the zone lengths (15 m and the
+        80-m zones of ``M_T1``). Where every zone length is a multiple of ``segment``, nothing
+        changes while decisions start on that grid (a battery that runs out inside a segment
+        leaves it). Not with ``aligned_starts`` (decisions that end at a boundary leave the
+        segment's lattice). ``False`` (default): ``segment`` metres only.
     """
 
     def __init__(
@@ -128,6 +144,7 @@ class DecisionWrapper(gym.Wrapper):
         reward_offset: float = 0.0,
         aligned_starts: bool = False,
         forced_returns_in_decision: bool = False,
+        zone_ends: bool = False,
     ) -> None:
         super().__init__(env)
         if not isinstance(env.unwrapped, UAVDataCollectionEnv):
@@ -139,6 +156,12 @@ class DecisionWrapper(gym.Wrapper):
         self.forced_returns_in_decision = _check_flag(
             "forced_returns_in_decision", forced_returns_in_decision
         )
+        self.zone_ends = _check_zone_ends(zone_ends, self.segment)
+        if self.zone_ends and self.aligned_starts:
+            raise ValueError(
+                "zone_ends=True is not for aligned_starts=True: decisions that end at a zone "
+                "boundary leave the lattice of the segment's positions"
+            )
         if self.aligned_starts:
             uav = env.unwrapped
             if not uav.random_start:
@@ -196,6 +219,7 @@ class DecisionWrapper(gym.Wrapper):
                     # only when set: the formats of models saved without it stay as they were
                     **({"forced_returns_in_decision": True} if self.forced_returns_in_decision
                        else {}),
+                    **({"zone_ends": True} if self.zone_ends else {}),
                 },
             }
         )  # fmt: skip
@@ -213,6 +237,10 @@ class DecisionWrapper(gym.Wrapper):
         except TypeError:
             return_chosen = False  # not an action: the env's step says so
         total, discount, slots, metres, raw, energy_at_return = 0.0, 1.0, 0, 0, 0.0, -1
+        # metres of this speed decision: the segment, or less to the end of the zone
+        segment = self.segment
+        if self.zone_ends and not uav.replenishing:
+            segment = min(segment, int(uav.model.to_zone_end[uav.state[0]]))
         sums = dict.fromkeys(SUMMED_KEYS, 0)
         flags = dict.fromkeys(ANY_KEYS, False)
         while True:
@@ -239,7 +267,7 @@ class DecisionWrapper(gym.Wrapper):
                 continue  # an empty battery: the forced return belongs to this decision
             if flags["voluntary_return"] or flags["forced_return"]:
                 break
-            if (metres >= self.segment) if self.segment else (slots >= self.hold):
+            if (metres >= segment) if segment else (slots >= self.hold):
                 break
         if terminated or truncated:
             self._restore_limits()
@@ -298,7 +326,8 @@ class HoldPolicy:
     (SB3's recurrent-policy protocol, so ``evaluate_policy`` threads it).
 
     :param policy: anything with SB3's ``predict``; :param hold, segment,
-        forced_returns_in_decision: as in the wrapper.
+        forced_returns_in_decision, zone_ends: as in the wrapper (with ``zone_ends`` the
+        position of a decision's start is the loop position whose observation is nearest).
     :param config: the scenario (a :class:`UAVConfig`, or a dict of its fields); its speeds
         (metres per slot) measure a segment and its ``allow_return`` says whether action 0 is
         the return. Required with ``segment``.
@@ -311,6 +340,7 @@ class HoldPolicy:
         segment: int | None = None,
         config: UAVConfig | dict[str, Any] | None = None,
         forced_returns_in_decision: bool = False,
+        zone_ends: bool = False,
     ) -> None:
         self.policy = policy
         self.hold, self.segment = _check_duration(hold, segment)
@@ -325,6 +355,7 @@ class HoldPolicy:
                     "HoldPolicy with segment needs config (its speeds measure the segment)"
                 )
             config = UAVConfig()
+        self.zone_ends = _check_zone_ends(zone_ends, self.segment)
         self.config = config
         self._return_action = RETURN if config.allow_return else -1
         # Metres flown per slot by each action (the return action flies none).
@@ -360,11 +391,21 @@ class HoldPolicy:
             actions, _ = decide(observation[new], deterministic=deterministic)
             last[new] = np.asarray(actions).reshape(-1)
             progress[new] = 0
+            if self.zone_ends:  # a zone end nearer than the segment: less of it to fly
+                to_end = self.config.model.to_zone_end[self._positions(observation[new])]
+                progress[new] = np.maximum(limit - to_end, 0)
         progress[working] += self._metres[last[working]] if self.segment else 1
         # A return (chosen, or forced at an empty battery) ends the decision after its slot.
         returning = working & ((last == self._return_action) | (observation[:, 2] <= 0))
         progress[returning] = limit
         return last.copy(), (last, progress)
+
+    def _positions(self, observation: np.ndarray) -> np.ndarray:
+        """Loop positions ``(n,)`` (metres) of working observations ``(n, 3)``: the nearest
+        point of the loop in ``(x, y)``."""
+        xy = self.config.model.obs_xy
+        gaps = ((observation[:, None, :2] - xy[None, :, :]) ** 2).sum(axis=2)
+        return gaps.argmin(axis=1)
 
 
 def make_decision_env(

@@ -13,18 +13,26 @@ from envs.wrappers import DecisionWrapper
 SMALL = UAVConfig.source(E=60, p=(1.0, 0.0, 1.0, 0.0), t_b=3, v_r=2.0)
 
 
+# Zones that 15-m segments do not divide.
+UNEVEN = SMALL.replace(zone_lengths=(50, 70, 60, 60))
+
+
+@pytest.mark.parametrize(("config", "zone_ends"), [(SMALL, False), (UNEVEN, False), (UNEVEN, True)])
 @pytest.mark.parametrize("in_decision", [False, True])
 @pytest.mark.parametrize("segment", [5, 15])
-def test_each_decision_ends_where_the_decision_wrapper_ends_it(segment, in_decision):
-    table = build_decision_table(SMALL, segment, forced_returns_in_decision=in_decision)
+def test_each_decision_ends_where_the_decision_wrapper_ends_it(
+    segment, in_decision, config, zone_ends
+):
+    table = build_decision_table(config, segment, in_decision, zone_ends)
     slots = table.slots
     rng = np.random.default_rng(0)
-    E = SMALL.E
+    E = config.E
     for _ in range(60):
-        s, e = int(rng.integers(SMALL.loop_length)), int(rng.integers(0, E + 1))
-        for action in range(SMALL.n_actions):
-            env = DecisionWrapper(UAVDataCollectionEnv(SMALL), segment=segment, gamma=1.0,
-                                  forced_returns_in_decision=in_decision)  # fmt: skip
+        s, e = int(rng.integers(config.loop_length)), int(rng.integers(0, E + 1))
+        for action in range(config.n_actions):
+            env = DecisionWrapper(UAVDataCollectionEnv(config), segment=segment, gamma=1.0,
+                                  forced_returns_in_decision=in_decision,
+                                  zone_ends=zone_ends)  # fmt: skip
             env.reset(seed=0, options={"state": (s, e)})
             _, _, _, _, info = env.step(action)
             x = int(slots.working_index(s, e))
@@ -60,6 +68,16 @@ def test_forced_returns_in_the_decision_lose_no_choice(config):
     assert (plain.duration != merged.duration).any()
     gains = [solve_decisions(config, 15, forced_returns_in_decision=v).gain for v in (False, True)]
     assert gains[1] == pytest.approx(gains[0], abs=1e-9)
+
+
+def test_zone_ends_lift_the_ceiling_of_segments_that_miss_the_zone_boundaries():
+    # M_T1's 80-m zones: 15-m segments from the station miss the boundary at 80 m
+    config = UAVConfig.trajectory()
+    plain, ends = (solve_decisions(config, 15, zone_ends=z).gain for z in (False, True))
+    assert plain < ends <= solve(config).gain + 1e-9
+    assert solve_decisions(SMALL, 15, zone_ends=True).gain == pytest.approx(
+        solve_decisions(SMALL, 15).gain, abs=1e-12
+    )
 
 
 def test_a_bad_segment_is_refused():

@@ -496,3 +496,93 @@ def test_hold_policy_asks_where_the_wrapper_does_around_an_empty_battery(in_deci
         if info["forced_return"]:
             break
     assert inner.calls == decisions
+
+
+def test_zone_ends_end_a_segment_at_the_zone_boundary():
+    # M_T1: zones of 80 m, so 15-m segments from the station miss the boundary at 80 m.
+    config = UAVConfig.trajectory()
+    plain, ends = (
+        DecisionWrapper(UAVDataCollectionEnv(config), segment=15, gamma=1.0, zone_ends=z)
+        for z in (False, True)
+    )
+    for env in (plain, ends):
+        env.reset(seed=0, options={"state": (75, 300)})
+    assert plain.step(3)[4]["slots"] == 3 and plain.unwrapped.state[0] == 90
+    assert ends.step(3)[4]["slots"] == 1 and ends.unwrapped.state[0] == 80  # the boundary
+    ends.reset(seed=0, options={"state": (78, 300)})
+    assert ends.step(2)[4]["slots"] == 1 and ends.unwrapped.state[0] == 81  # passed it
+    ends.reset(seed=0, options={"state": (150, 300)})
+    assert ends.step(1)[4]["slots"] == 10 and ends.unwrapped.state[0] == 0  # the station
+    assert ends.decision_format["replay_kwargs"]["zone_ends"] is True
+    assert "zone_ends" not in plain.decision_format["replay_kwargs"]
+
+
+@pytest.mark.parametrize("forced", [False, True])
+def test_zone_ends_change_nothing_while_decisions_stay_on_a_grid_that_holds_the_boundaries(
+    forced,
+):
+    # M_S: 60-m zones. Random speeds, returning by choice below 30 units (what a 15-m decision
+    # at most costs) keeps the decisions on the 15-m grid; running the battery out (forced)
+    # leaves the UAV between grid points, where the zone ends cut some segments short.
+    rng = np.random.default_rng(3)
+    speeds = rng.integers(1, 4, size=400)
+    runs = []
+    for z in (False, True):
+        env = DecisionWrapper(UAVDataCollectionEnv(), segment=15, gamma=1.0, zone_ends=z)
+        env.reset(seed=5)
+        run = []
+        for a in speeds:
+            a = RETURN if env.unwrapped.state[1] < 30 and not forced else int(a)
+            run.append((env.step(a)[1], env.unwrapped.state))
+        runs.append(run)
+    assert (runs[0] != runs[1]) == forced
+
+
+@pytest.mark.parametrize("config", [UAVConfig.trajectory(), UAVConfig.source(
+    zone_lengths=(50, 70, 60, 60), E=90)])  # fmt: skip
+def test_hold_policy_asks_where_the_wrapper_does_with_zone_ends(config):
+    # A policy of random speeds and returns: the replay asks a decision at every slot where
+    # the wrapper starts one (returns and forced returns included).
+    kwargs = {"segment": 15, "zone_ends": True}
+    rng = np.random.default_rng(0)
+    choices = rng.integers(0, config.n_actions, size=300)
+    env = DecisionWrapper(UAVDataCollectionEnv(config), gamma=1.0, **kwargs)
+    env.reset(seed=0)
+    wrapper_slots = [env.step(int(a))[4]["slots"] for a in choices]
+
+    class Scripted:
+        def __init__(self):
+            self.calls = 0
+
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            self.calls += 1
+            return np.array([choices[self.calls - 1]]), None
+
+    inner, per_slot = Scripted(), UAVDataCollectionEnv(config)
+    replay = HoldPolicy(inner, config=config, **kwargs)
+    obs, _ = per_slot.reset(seed=0)
+    state, asked_at = None, []
+    for slot in range(sum(wrapper_slots)):
+        before = inner.calls
+        action, state = replay.predict(obs[None], state)
+        if inner.calls > before:
+            asked_at.append(slot)
+        obs, *_ = per_slot.step(int(action[0]))
+    assert asked_at == list(np.cumsum([0, *wrapper_slots[:-1]]))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"hold": 3, "zone_ends": True}, "zone_ends=True ends segments"),
+        ({"segment": 15, "zone_ends": 1}, "zone_ends must be True or False"),
+    ],
+)
+def test_zone_ends_are_validated(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        DecisionWrapper(UAVDataCollectionEnv(), **kwargs)
+    with pytest.raises(ValueError, match=message):
+        HoldPolicy(None, config=UAVConfig(), **kwargs)
+    with pytest.raises(ValueError, match="not for aligned_starts"):
+        DecisionWrapper(UAVDataCollectionEnv(random_start=True), segment=15, zone_ends=True,
+                        aligned_starts=True)  # fmt: skip

@@ -18,8 +18,8 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 #: The parts of a decision format (``D3QL.decision_format``, a buffer's ``decision_format``)
 #: that change what a stored transition means: its top-level keys, then those of its
-#: ``replay_kwargs`` (and ``forced_returns_in_decision``, ``False`` where absent). The
-#: scenario's own parameters may differ (transfer between scenarios).
+#: ``replay_kwargs`` (and ``forced_returns_in_decision`` and ``zone_ends``, ``False`` where
+#: absent). The scenario's own parameters may differ (transfer between scenarios).
 FORMAT_KEYS = ("gamma", "reward_offset")
 REPLAY_KEYS = ("hold", "segment")
 
@@ -33,7 +33,7 @@ def decision_format_items(decision_format: dict[str, Any] | None) -> dict[str, A
         **{k: decision_format.get(k) for k in FORMAT_KEYS},
         **{k: replay.get(k) for k in REPLAY_KEYS},
         # absent from the formats saved without it: the default
-        "forced_returns_in_decision": bool(replay.get("forced_returns_in_decision", False)),
+        **{k: bool(replay.get(k, False)) for k in ("forced_returns_in_decision", "zone_ends")},
     }
 
 
