@@ -23,7 +23,7 @@ from envs.evaluation import check_policy
 from sb3_d3ql import zoo
 from sb3_d3ql.common.files import check_log_folder
 from sb3_d3ql.experiments import runners
-from sb3_d3ql.experiments.options import int_in_range, seed_type
+from sb3_d3ql.experiments.options import check_config_dir, int_in_range, seed_type
 from sb3_d3ql.experiments.presets import PAPER_GAMMA
 from sb3_d3ql.experiments.runners import EVAL_SEED_OFFSET, ZOO_ENV_ID, RunContext, RunSpec
 
@@ -113,8 +113,8 @@ def evaluate_main(argv: list[str]) -> int:
     )
     parser.add_argument("--no-progress", dest="progress", action="store_false")
     args = parser.parse_args(argv)
+    check_config_dir(parser)
     try:
-        zoo.check_config_dir()
         check_log_folder(args.log_folder, flag="--log-folder")
     except ValueError as error:
         parser.error(str(error))

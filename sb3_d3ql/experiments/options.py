@@ -8,6 +8,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from sb3_d3ql import zoo
+
 #: The seeds accepted: ``numpy.random.seed`` (which SB3's ``set_random_seed`` calls) takes
 #: ``0 <= seed < 2**32``.
 SEED_RANGE = (0, 2**32 - 1)
@@ -58,6 +60,14 @@ def check_unique_seeds(parser: argparse.ArgumentParser, seeds: list[int] | None)
         if repeated:
             parser.error(f"--seeds: each seed once, got {' '.join(map(str, seeds))} "
                          f"({' '.join(map(str, repeated))} repeated)")  # fmt: skip
+
+
+def check_config_dir(parser: argparse.ArgumentParser) -> None:
+    """Refuse (``parser.error``, exit 2) a ``$SB3_D3QL_ZOO_CONFIGS`` that names no folder."""
+    try:
+        zoo.check_config_dir()
+    except ValueError as error:
+        parser.error(str(error))
 
 
 def check_output(parser: argparse.ArgumentParser, out: Path, storage: str | None) -> None:

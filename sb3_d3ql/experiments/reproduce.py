@@ -39,7 +39,6 @@ from typing import Any
 import pandas as pd
 
 from envs import UAVConfig
-from sb3_d3ql import zoo
 from sb3_d3ql.experiments import plots, transfer
 from sb3_d3ql.experiments.grid import (
     collect,
@@ -51,6 +50,7 @@ from sb3_d3ql.experiments.grid import (
 from sb3_d3ql.experiments.options import (
     EXIT_CODES,
     add_n_jobs,
+    check_config_dir,
     check_output,
     check_unique_seeds,
     int_in_range,
@@ -446,10 +446,7 @@ def main(argv: list[str]) -> int:
     parser.epilog = EXIT_CODES
     args = parser.parse_args(argv)
     check_unique_seeds(parser, args.seeds)
-    try:
-        zoo.check_config_dir()
-    except ValueError as error:
-        parser.error(str(error))
+    check_config_dir(parser)
     overrides: dict[str, Any] = {}
     if args.seeds:
         overrides["seeds"], overrides["sweep_seeds"] = tuple(args.seeds), None

@@ -31,7 +31,6 @@ import numpy as np
 import pandas as pd
 
 from envs import UAVConfig, solve
-from sb3_d3ql import zoo
 from sb3_d3ql.experiments import plots
 from sb3_d3ql.experiments.grid import (
     collect,
@@ -43,6 +42,7 @@ from sb3_d3ql.experiments.grid import (
 from sb3_d3ql.experiments.options import (
     EXIT_CODES,
     add_n_jobs,
+    check_config_dir,
     check_output,
     check_unique_seeds,
     seed_type,
@@ -374,10 +374,7 @@ def main(argv: list[str]) -> int:
     parser.epilog = EXIT_CODES
     args = parser.parse_args(argv)
     check_unique_seeds(parser, args.seeds)
-    try:
-        zoo.check_config_dir()
-    except ValueError as error:
-        parser.error(str(error))
+    check_config_dir(parser)
     preset = get_preset(args.preset)
     if args.seeds:
         try:
