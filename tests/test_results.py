@@ -105,6 +105,7 @@ FULL_SNAPSHOT = RESULTS / "full_snapshot"
 #: ``docs/results/full_snapshot`` and the commands of RESULTS.md that write them.
 FULL_SNAPSHOT_COMMANDS = {
     "p3": ({}, ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql"]),
+    "v_r": ({}, ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql"]),
 }
 #: Each set of the shipped entries' outputs: its folder and its commands.
 SHIPPED_SETS = {
