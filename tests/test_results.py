@@ -247,14 +247,16 @@ def test_the_discount_horizon_table_is_its_csv():
     assert (RESULTS / "discount_horizon.md").read_text() == expected
 
 
-def test_the_decision_ceiling_table_is_its_csv():
+@pytest.mark.parametrize("zone_ends", [False, True])
+def test_the_decision_ceiling_table_is_its_csv(zone_ends):
     import csv
 
     module = _benchmark("decision_ceiling")
-    with open(RESULTS / "decision_ceiling.csv", newline="") as f:
+    stem = module.stem(zone_ends)
+    with open(RESULTS / f"{stem}.csv", newline="") as f:
         rows = list(csv.DictReader(f))
-    expected = module.HEADER + module.table(rows) + "\n"
-    assert (RESULTS / "decision_ceiling.md").read_text() == expected
+    expected = module.header(zone_ends) + module.table(rows) + "\n"
+    assert (RESULTS / f"{stem}.md").read_text() == expected
 
 
 def test_the_screen_tables_in_the_write_up_are_its_csv():
