@@ -416,12 +416,14 @@ def make_decision_env(
     reward_offset: float = 0.0,
     random_start: bool = True,
     max_episode_steps: int | None = 300,
+    zone_ends: bool = True,
     **overrides: Any,
 ) -> DecisionWrapper:
     """The decision-level UAV env of the shipped D3QL setting (``UAVDataCollectionDecisions-v0``).
 
-    :class:`DecisionWrapper` (15-m decisions, the learner's ``gamma``, no reward offset: the
-    shipped learner subtracts a reward rate of its own, ``GreedyRewardRate``) over the per-slot
+    :class:`DecisionWrapper` (15-m decisions that also end at zone ends, the learner's
+    ``gamma``, no reward offset: the shipped learner subtracts a reward rate of its own,
+    ``GreedyRewardRate``) over the per-slot
     env with exploring starts, cut after ``max_episode_steps`` slots (the time limit counts
     slots, inside the wrapper; a cut that would fall inside a battery replacement comes at its
     last slot). For training; evaluate the trained model on the plain per-slot env (e.g.
@@ -432,5 +434,10 @@ def make_decision_env(
     if max_episode_steps is not None:
         env = gym.wrappers.TimeLimit(env, max_episode_steps)
     return DecisionWrapper(
-        env, hold=hold, segment=segment, gamma=gamma, reward_offset=reward_offset
+        env,
+        hold=hold,
+        segment=segment,
+        gamma=gamma,
+        reward_offset=reward_offset,
+        zone_ends=zone_ends and segment is not None,
     )

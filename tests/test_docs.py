@@ -74,6 +74,7 @@ KEYS = (
     "n_centers",
     "snapshot_every",
     "snapshot_slots",
+    "zone_ends",
 )
 
 #: Prose phrases -> the key whose value they state (group 1: the number).
@@ -127,6 +128,7 @@ def shipped() -> dict[str, Any]:
     wrapper = _item(entry["env_wrapper"], ".DecisionWrapper")
     values["segment"] = wrapper["segment"]
     values["reward_offset"] = wrapper.get("reward_offset", 0.0)  # the wrapper's default
+    values["zone_ends"] = wrapper.get("zone_ends", False)
     budget = _item(entry["callback"], ".StopTrainingOnSlotBudget")
     values["max_slots"] = budget["max_slots"]
     values["slot_progress"] = budget.get("progress", False)
@@ -229,6 +231,20 @@ def _keywords(call: ast.Call, where: str) -> list[Copy]:
     return found
 
 
+def _defaults(call: ast.Call, where: str) -> list[Copy]:
+    """The values of :data:`KEYS` that a ``DecisionWrapper``/``make_decision_env`` call leaves
+    to its defaults (a snippet that omits ``zone_ends`` builds the wrapper's default)."""
+    from envs.wrappers import DecisionWrapper
+
+    function = DecisionWrapper if _name(call.func) == "DecisionWrapper" else make_decision_env
+    given = {keyword.arg for keyword in call.keywords}
+    return [
+        Copy(f"{where} (default)", name, p.default)
+        for name, p in inspect.signature(function).parameters.items()
+        if name in KEYS and name not in given and p.default not in (None, inspect.Parameter.empty)
+    ]
+
+
 def _first_int(call: ast.Call) -> Any:
     ok, value = _literal(call.args[0]) if call.args else (False, None)
     return value if ok and isinstance(value, int) and not isinstance(value, bool) else None
@@ -292,6 +308,7 @@ def copies(path: Path, every_d3ql: bool) -> tuple[list[Copy], list[Copy], int]:
                     block_copies += _keywords(call, where)
             elif name in WRAPPER_CALLS:
                 block_copies += _keywords(call, where)
+                block_copies += _defaults(call, where)
                 inner = call.args[0] if call.args else None
                 if isinstance(inner, ast.Call) and _name(inner.func) == "make":
                     block_copies += _keywords(inner, f"{where} (the wrapped env)")
@@ -399,12 +416,13 @@ def test_the_decision_id_is_the_entry():
         for name, p in inspect.signature(make_decision_env).parameters.items()
         if p.default is not inspect.Parameter.empty
     }
-    for key in ("segment", "reward_offset", "random_start", "max_episode_steps"):
+    for key in ("segment", "reward_offset", "random_start", "max_episode_steps", "zone_ends"):
         assert defaults[key] == expected[key], (key, defaults[key], expected[key])
     assert not gym.spec(DECISION_ID).kwargs
     env = gym.make(DECISION_ID)
     assert env.get_wrapper_attr("segment") == expected["segment"]
     assert env.get_wrapper_attr("reward_offset") == expected["reward_offset"]
+    assert env.get_wrapper_attr("zone_ends") is expected["zone_ends"]
     assert env.unwrapped.random_start is expected["random_start"]
     env.close()
 

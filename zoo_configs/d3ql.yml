@@ -1,7 +1,8 @@
 # D3QL (sb3_d3ql.D3QL) hyperparameters in rl-zoo3's format: `sb3-d3ql train --algo d3ql --env ID`.
 #
-# UAV entries: 15-m decisions (envs.wrappers.DecisionWrapper, learned as a semi-MDP; the saved
-# model replays them per slot), exploring starts, a budget of 1.5e5 training slots. One set of
+# UAV entries: 15-m decisions that also end at the end of their zone (envs.wrappers.
+# DecisionWrapper with zone_ends, learned as a semi-MDP; the saved model replays them per slot),
+# exploring starts, a budget of 1.5e5 training slots. One set of
 # values for every UAV id and every config override, none of them a number of one setting:
 # - the reward per slot taken from every sample in the targets (R - rho D + gamma^k Q) is rho,
 #   the reward rate of the greedy training decisions (GreedyRewardRate, SMART), measured in the
@@ -16,7 +17,7 @@
 #   setting in a separate env (simulated slots outside the budget; the training is that of the
 #   entry without it).
 # Chosen in the robust-learner screen (docs/results/screens/robust.md, option set
-# smart_gps_slotprog_g998_rbf21_best: M_S, M_T2, t_b=40, p3=0.1, v_r=4, E=800 on seeds 0, 1).
+# smart_gps_slotprog_g998_rbf21_best_ze: M_S, M_T2, t_b=40, p3=0.1, v_r=4, E=800 on seeds 0, 1).
 # The other values are the best trial (#28, rounded to 4 digits) of the Optuna study of the
 # `paper`-run entry's values (docs/results/tune/, docs/RESULTS.md "Where the entry's values come from").
 # n_timesteps only caps the decisions (1.5e5 slots of 3-slot decisions at the highest speed).
@@ -27,6 +28,7 @@ UAVDataCollection-v0: &uav
   env_wrapper:
     - envs.wrappers.DecisionWrapper:
         segment: 15
+        zone_ends: true
     - sb3_d3ql.zoo.PerSlotEpisodeStatistics
   callback:
     - sb3_d3ql.common.callbacks.UAVMetricsCallback
