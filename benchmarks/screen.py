@@ -238,8 +238,8 @@ def option_sets() -> dict[str, dict[str, Any]]:
     }
     # Speed decisions that also end at the end of their zone (the decision wrapper's
     # zone_ends): 15 m does not divide M_T1's 80-m zones, whose 15-m decision view is 0.945 of
-    # the optimum (1.000 with zone ends); on 60-m zones only the segments after a battery ran
-    # out between grid points change.
+    # the optimum (1.000 with zone ends); on 60-m zones only the decisions from positions off
+    # the 15-m grid change (exploring starts, a battery that ran out inside a segment).
     best = sets["smart_gps_slotprog_g998_rbf21_best"]
     sets["smart_gps_slotprog_g998_rbf21_best_ze"] = {
         **best,
