@@ -172,8 +172,9 @@ def test_learner_run_records_its_curve_and_a_consistent_trace(tmp_path):
                    hyperparameters=(("buffer_size", 2000), ("learning_starts", 100)))  # fmt: skip
     record = execute(spec, runners.RunContext(tmp_path))
     slots = [slot for slot, _ in record["curve"]]
-    # Every 300 training slots from slot 0; a decision of the zoo entry may pass a mark.
-    longest = 15 * 3 + spec.config().t_b  # a 15-m decision at the lowest speed, or a return
+    # Every 300 training slots from slot 0; a decision of the zoo entry may pass a mark: a
+    # 15-m decision at the lowest speed (1 m/slot), or a return and its replacement.
+    longest = max(15, int(spec.config().model.t_e.max()))
     assert len(slots) == 3 and slots[0] == 0
     assert 300 <= slots[1] < 300 + longest and 600 <= slots[2] < 600 + longest
     assert record["budget"] == 600 and record["key"] == spec.key

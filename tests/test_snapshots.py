@@ -71,6 +71,16 @@ def test_scoring_snapshots_leaves_the_training_as_it_was():
     )
 
 
+def test_a_score_at_the_last_step_is_not_the_model_training_ends_with():
+    # A score at every step: the last one comes before that step's gradient update, so the
+    # model after it is scored too, and (scoring highest) kept.
+    plain = _model(seed=2).learn(120)
+    callback = KeepBestSnapshot(every_slots=1, score=lambda m: float(len(callback.scores)))
+    scored = _model(seed=2).learn(120, callback=callback)
+    assert callback.scores[-1][0] == callback.scores[-2][0]  # the same slots, one more update
+    assert _equal(_parameters(scored), _parameters(plain))
+
+
 def test_the_uav_snapshot_score_is_the_greedy_evaluation_of_the_kept_model():
     plain = _model(seed=1).learn(300)
     model = _model(seed=1)  # (construction seeds the global random state)

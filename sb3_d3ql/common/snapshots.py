@@ -63,6 +63,8 @@ class KeepBestSnapshot(BaseCallback):
         self.best_slots: int | None = None
         self._best: dict[str, Any] | None = None
         self._slots, self._next = 0, self.every_slots
+        # (training slots, gradient updates) of the last scored snapshot
+        self._taken: tuple[int, Any] | None = None
 
     def _on_step(self) -> bool:
         self._slots += step_slots(self.locals.get("infos", ()))
@@ -72,14 +74,21 @@ class KeepBestSnapshot(BaseCallback):
         return True
 
     def _on_training_end(self) -> None:
-        if self._slots > 0 and (not self.scores or self.scores[-1][0] != self._slots):
-            self._take()  # the last snapshot is a candidate too
+        if self._slots > 0 and self._taken != self._version():
+            # the last snapshot is a candidate too (a score at the last step came before that
+            # step's gradient updates)
+            self._take()
         if self._best is not None:
             self.model.policy.load_state_dict(self._best["policy"])
             if "average_reward" in self._best:
                 self.model.average_reward = self._best["average_reward"]
 
+    def _version(self) -> tuple[int, Any]:
+        """Training slots and gradient updates (SB3's ``_n_updates``) of the model now."""
+        return self._slots, getattr(self.model, "_n_updates", None)
+
     def _take(self) -> None:
+        self._taken = self._version()
         value = self.score(self.model)
         if not math.isfinite(value):
             raise ValueError(f"the snapshot score must be a finite number, got {value!r}")
