@@ -642,7 +642,7 @@ class D3QL(SavedFilesMixin, DQN):
         ``prioritized_replay`` and ``semi_mdp`` choose it), of another observation or action
         space (a no-return env's action 0 is the slowest speed, this one's may be the return),
         or of transitions of another decision format (per slot against decisions, another
-        gamma, reward offset, segment or hold)."""
+        gamma, reward offset, segment or hold, zone ends)."""
         previous = self.replay_buffer
         super().load_replay_buffer(path, truncate_last_traj)
         loaded, problem = self.replay_buffer, None

@@ -82,7 +82,7 @@ def check_decision_format(experiences: Experiences, model: Any) -> None:
     """Refuse experiences of another decision format than ``model``'s: per-step experiences
     (raw rewards) in a decision-level learner, decisions in a per-step learner (their durations
     would be dropped and they would bootstrap with ``gamma`` instead of ``gamma ** slots``), or
-    decisions of another gamma, reward offset, segment or hold."""
+    decisions of another gamma, reward offset, segment, hold or zone ends."""
     target = decision_format_items(getattr(model, "decision_format", None))
     source = decision_format_items(experiences.decision_format)
     if source is None and experiences.slots is not None and np.any(experiences.slots != 1):

@@ -29,8 +29,9 @@ key                    shape, dtype          meaning
 
 ``decision_format`` (``()`` string, JSON), when present, records how the source's steps were
 decisions (the ``decision_format`` of a decision-level env such as
-:class:`envs.wrappers.DecisionWrapper`: gamma, reward offset, segment or hold); with ``slots``
-(``(n,)`` int64, slots each transition lasted). Without it the experiences are per-step.
+:class:`envs.wrappers.DecisionWrapper`: gamma, reward offset, segment or hold, zone ends);
+with ``slots`` (``(n,)`` int64, slots each transition lasted). Without it the experiences
+are per-step.
 
 Optional keys record the source's spaces when they are a ``Box`` observation space
 (``observation_low``, ``observation_high``: ``obs_shape`` arrays) and a ``Discrete`` action
