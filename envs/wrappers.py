@@ -130,9 +130,10 @@ class DecisionWrapper(gym.Wrapper):
         the station after the last zone), whichever comes first: every zone boundary is a
         decision point, whether or not the segment divides the zone lengths (15 m and the
         80-m zones of ``M_T1``). Where every zone length is a multiple of ``segment``, nothing
-        changes while decisions start on that grid (a battery that runs out inside a segment
-        leaves it). Not with ``aligned_starts`` (decisions that end at a boundary leave the
-        segment's lattice). ``False`` (default): ``segment`` metres only.
+        changes while decisions start on that grid (an exploring start off it, or a battery
+        that runs out inside a segment, leaves it). Not with ``aligned_starts`` (decisions that
+        end at a boundary leave the segment's lattice). ``False`` (default): ``segment`` metres
+        only.
     """
 
     def __init__(
@@ -428,7 +429,8 @@ def make_decision_env(
     slots, inside the wrapper; a cut that would fall inside a battery replacement comes at its
     last slot). For training; evaluate the trained model on the plain per-slot env (e.g.
     ``UAVDataCollection-v0``), where its ``predict`` replays the
-    decisions. ``overrides`` are config fields (``t_b=20``).
+    decisions. ``zone_ends`` applies to segments (``segment=None``: decisions of ``hold`` slots
+    only). ``overrides`` are config fields (``t_b=20``).
     """
     env: gym.Env = UAVDataCollectionEnv(config, random_start=random_start, **overrides)
     if max_episode_steps is not None:
