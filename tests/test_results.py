@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import shutil
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -101,16 +102,21 @@ FULL_RBF_COMMANDS = {
 
 
 FULL_SNAPSHOT = RESULTS / "full_snapshot"
-#: The shipped entry's (with snapshot selection) ``full``-preset outputs in
-#: ``docs/results/full_snapshot`` and the commands of RESULTS.md that write them.
+#: The ``full``-preset outputs of the shipped entry without zone ends (with snapshot
+#: selection) in ``docs/results/full_snapshot`` and the commands of RESULTS.md that write them.
 FULL_SNAPSHOT_COMMANDS = {
     "p3": ({}, ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql"]),
     "v_r": ({}, ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql"]),
 }
+FULL_ZONE_ENDS = RESULTS / "full_zone_ends"
+#: The shipped entry's ``full``-preset outputs in ``docs/results/full_zone_ends`` and the
+#: commands of RESULTS.md that write them.
+FULL_ZONE_ENDS_COMMANDS: dict[str, tuple[dict[str, Any], list[str]]] = {}
 #: Each set of the shipped entries' outputs: its folder and its commands.
 SHIPPED_SETS = {
     "full_rbf": (FULL_RBF, FULL_RBF_COMMANDS),
     "full_snapshot": (FULL_SNAPSHOT, FULL_SNAPSHOT_COMMANDS),
+    "full_zone_ends": (FULL_ZONE_ENDS, FULL_ZONE_ENDS_COMMANDS),
 }
 
 
@@ -157,6 +163,16 @@ def test_the_shipped_entries_full_preset_outputs_are_regenerated_from_their_reco
             (FULL_SNAPSHOT, sweep, "## Per setting: seeds, slots and training time")
             for sweep in SWEEPS
             if sweep in FULL_SNAPSHOT_COMMANDS
+        ),
+        *(
+            (FULL_ZONE_ENDS, sweep, "## Per setting: seeds, slots and training time")
+            for sweep in SWEEPS
+            if sweep in FULL_ZONE_ENDS_COMMANDS
+        ),
+        *(
+            (FULL_ZONE_ENDS, f"transfer{k}", "## The final models, each scored over")
+            for k in (1, 2)
+            if "transfer" in FULL_ZONE_ENDS_COMMANDS
         ),
     ],
 )
