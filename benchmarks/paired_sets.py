@@ -7,10 +7,9 @@ the paired difference with its 95% interval and the verdict of the claim "better
 summaries' "D3QL-TL against D3QL" tables (``tables.sweep_paired_table``), then the runs
 without a chosen return (0 voluntary returns in the 50 000-slot evaluation) in each set.
 
-For example the shipped D3QL entry (``full_snapshot``, the best of its snapshots) against the
-same entry without snapshot selection (``full_rbf``, its last snapshot; the same training):
-``python benchmarks/paired_sets.py --sweep p3 --learner-set docs/results/full_snapshot
---baseline-set docs/results/full_rbf``.
+For example the shipped D3QL entry (``full_zone_ends``) against the same entry without zone
+ends (``full_snapshot``): ``python benchmarks/paired_sets.py --sweep p3 --learner-set
+docs/results/full_zone_ends --baseline-set docs/results/full_snapshot``.
 """
 
 from __future__ import annotations

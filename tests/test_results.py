@@ -511,16 +511,28 @@ def test_the_readmes_ci_timing_is_the_committed_dry_run():
     assert said in readme
 
 
+# Each set's ``<sweep>_paired.md`` compares it with the set before it, run by run.
+PAIRED_BASELINES = {FULL_SNAPSHOT: FULL_RBF, FULL_ZONE_ENDS: FULL_SNAPSHOT}
+
+
 @pytest.mark.parametrize(
-    "sweep", [s for s in SWEEPS if (FULL_SNAPSHOT / f"{s}_paired.md").exists()]
+    ("learner_set", "sweep"),
+    [
+        (folder, s)
+        for folder in PAIRED_BASELINES
+        for s in SWEEPS
+        if (folder / f"{s}_paired.md").exists()
+    ],
+    ids=lambda value: getattr(value, "name", value),
 )
-def test_the_paired_sets_tables_are_the_command_beside_them(sweep):
-    committed = (FULL_SNAPSHOT / f"{sweep}_paired.md").read_text()
-    assert _benchmark("paired_sets").paired(sweep, FULL_SNAPSHOT, FULL_RBF) == committed
+def test_the_paired_sets_tables_are_the_command_beside_them(learner_set, sweep):
+    baseline_set = PAIRED_BASELINES[learner_set]
+    committed = (learner_set / f"{sweep}_paired.md").read_text()
+    assert _benchmark("paired_sets").paired(sweep, learner_set, baseline_set) == committed
     text = " ".join((ROOT / "docs" / "RESULTS.md").read_text().split())
     assert (
         f"python benchmarks/paired_sets.py --sweep {sweep} --learner-set "
-        "docs/results/full_snapshot --baseline-set docs/results/full_rbf" in text
+        f"docs/results/{learner_set.name} --baseline-set docs/results/{baseline_set.name}" in text
     )
     rows = _table(committed)
     assert rows and all(row in (ROOT / "docs" / "RESULTS.md").read_text() for row in rows)
