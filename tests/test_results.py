@@ -511,23 +511,24 @@ def test_the_readmes_ci_timing_is_the_committed_dry_run():
     assert said in readme
 
 
-# Each set's ``<sweep>_paired.md`` compares it with the set before it, run by run.
-PAIRED_BASELINES = {FULL_SNAPSHOT: FULL_RBF, FULL_ZONE_ENDS: FULL_SNAPSHOT}
-
-
 @pytest.mark.parametrize(
     ("learner_set", "sweep"),
     [
         (folder, s)
-        for folder in PAIRED_BASELINES
+        for folder in (FULL_SNAPSHOT, FULL_ZONE_ENDS)
         for s in SWEEPS
         if (folder / f"{s}_paired.md").exists()
     ],
     ids=lambda value: getattr(value, "name", value),
 )
 def test_the_paired_sets_tables_are_the_command_beside_them(learner_set, sweep):
-    baseline_set = PAIRED_BASELINES[learner_set]
+    import re
+
     committed = (learner_set / f"{sweep}_paired.md").read_text()
+    # The header names both sets: "d3ql (<learner set>) median | d3ql (<baseline set>) median".
+    named = re.findall(r"\| d3ql \((\w+)\) median", committed.splitlines()[0])
+    assert named[0] == learner_set.name and len(named) == 2
+    baseline_set = RESULTS / named[1]
     assert _benchmark("paired_sets").paired(sweep, learner_set, baseline_set) == committed
     text = " ".join((ROOT / "docs" / "RESULTS.md").read_text().split())
     assert (
