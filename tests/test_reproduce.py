@@ -550,6 +550,31 @@ def test_report_only_leaves_outputs_made_from_another_entrys_records_alone(tmp_p
     assert "the outputs were not written" in capsys.readouterr().err
 
 
+def test_a_grid_into_a_folder_that_keeps_other_entries_refuses_to_train_its_runs_again(
+    tmp_path, monkeypatch, capsys
+):
+    """A committed result set keeps the entries of its runs in ``OUT/zoo_configs``: running its
+    command with the entries in use would train every run again beside the kept ones."""
+    argv = ["reproduce", "E", "--out", str(tmp_path), "--algorithms", "d3ql", "--no-progress"]
+    key = build_grid("E", get_preset("quick"), ["d3ql"])[0].key
+    grid.write_record(tmp_path, {"key": key.replace("zoo", "zooold"), "average_reward": 1})
+    (tmp_path / "zoo_configs").mkdir()
+    (tmp_path / "E.md").write_text("made from the kept entry's records\n")
+    with pytest.raises(SystemExit) as exit_:
+        cli_main(argv)
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert f"SB3_D3QL_ZOO_CONFIGS={tmp_path / 'zoo_configs'}" in err and "another --out" in err
+    assert (tmp_path / "E.md").read_text() == "made from the kept entry's records\n"
+    assert len(list((tmp_path / "runs").iterdir())) == 1  # nothing trained
+    # With the kept entries in use, or without kept entries, the runs go ahead.
+    monkeypatch.setenv("SB3_D3QL_ZOO_CONFIGS", str(tmp_path / "zoo_configs"))
+    grid.check_kept_entries(tmp_path, [key])
+    monkeypatch.delenv("SB3_D3QL_ZOO_CONFIGS")
+    (tmp_path / "zoo_configs").rmdir()
+    grid.check_kept_entries(tmp_path, [key])
+
+
 def test_report_only_with_another_preset_leaves_the_outputs_of_the_runs_made(tmp_path, capsys):
     """``--report-only`` without the ``--preset`` the runs were made with (the default is
     ``quick``) finds none of its runs: it leaves the outputs of those runs as they are."""

@@ -51,6 +51,8 @@ import optuna
 from optuna.storages._heartbeat import is_heartbeat_enabled
 from optuna.trial import TrialState
 
+from sb3_d3ql import zoo
+
 # FILE_MODE (the mode of the files written) is re-exported: it was defined here.
 from sb3_d3ql.common.files import FILE_MODE as FILE_MODE
 from sb3_d3ql.common.files import atomic_write_text
@@ -146,6 +148,30 @@ def _stored_keys(out: Path) -> list[str]:
         with contextlib.suppress(OSError, ValueError, AttributeError):
             keys.append(str(json.loads(path.read_text()).get("key")))
     return keys
+
+
+class KeptEntriesError(ValueError):
+    """A grid would train, into an ``OUT`` that keeps the zoo entries of its runs, runs that
+    ``OUT/runs`` holds under those entries (:func:`check_kept_entries`)."""
+
+
+def check_kept_entries(out: Path, keys: Sequence[str]) -> None:
+    """Refuse to run ``keys`` into ``out`` when ``OUT/zoo_configs`` keeps the zoo entries its
+    runs were made with, those entries are not the ones in use, and ``OUT/runs`` holds some of
+    ``keys`` under another zoo entry (:func:`other_entry_records`): the grid would train those
+    runs again with the entries in use, beside the kept ones, and write the outputs from them
+    (:class:`KeptEntriesError` saying how to use the kept entries)."""
+    kept = Path(out) / "zoo_configs"
+    if not kept.is_dir() or kept.resolve() == zoo.config_dir().resolve():
+        return
+    other = other_entry_records(out, keys)
+    if other:
+        raise KeptEntriesError(
+            f"{Path(out) / 'runs'} holds {len(other)} of these runs made with the zoo entries "
+            f"kept in {kept}, which differ from those in use ({zoo.config_dir()}): to resume or "
+            f"report them, set {zoo.CONFIG_DIR_ENV}={kept}; to train with the entries in use, "
+            "pass another --out"
+        )
 
 
 def withheld_outputs(
@@ -400,6 +426,7 @@ def run_grid(
     done = collect(specs, out, storage, experiment)
     if len(done) == len(specs) or not specs:
         return done
+    check_kept_entries(out, [key for key in keys if key not in done])
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     name = study_name(experiment, specs)
     study = _load_or_create(name, storage, len(specs))

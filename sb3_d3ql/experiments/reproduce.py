@@ -41,6 +41,7 @@ import pandas as pd
 from envs import UAVConfig
 from sb3_d3ql.experiments import plots, transfer
 from sb3_d3ql.experiments.grid import (
+    KeptEntriesError,
     collect,
     default_storage,
     print_pending,
@@ -481,7 +482,7 @@ def main(argv: list[str]) -> int:
                 name, preset, args.out, args.algorithms, args.storage, args.n_jobs,
                 not args.no_progress, args.report_only,
             )  # fmt: skip
-        except StorageError as error:
+        except (StorageError, KeptEntriesError) as error:
             parser.error(str(error))
         for path in result["files"]:
             print(f"[{name}] wrote {path}")

@@ -33,6 +33,7 @@ import pandas as pd
 from envs import UAVConfig, solve
 from sb3_d3ql.experiments import plots
 from sb3_d3ql.experiments.grid import (
+    KeptEntriesError,
     collect,
     default_storage,
     print_pending,
@@ -389,7 +390,7 @@ def main(argv: list[str]) -> int:
                 scenario, preset, args.out, args.storage, args.n_jobs, not args.no_progress,
                 args.report_only, args.algorithms,
             )  # fmt: skip
-        except StorageError as error:
+        except (StorageError, KeptEntriesError) as error:
             parser.error(str(error))
         if result["pending"]:
             print_pending(f"transfer{scenario}", args.out, result)
