@@ -1,4 +1,4 @@
-"""D3QL: deep dueling double Q-learning (paper Section IV-B, Algorithm 1) as an SB3 algorithm."""
+"""D3QL: deep dueling double Q-learning (paper Section IV-B, Algorithm 2) as an SB3 algorithm."""
 
 from __future__ import annotations
 

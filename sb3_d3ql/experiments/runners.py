@@ -58,7 +58,7 @@ EVAL_SEED_OFFSET = 10_000
 ZOO_ENV_ID = SOURCE_ENV_ID
 #: Radius (metres) around the station of the experiences D3QL-TL transfers.
 TL_RADIUS = 20.0
-#: Zoo overrides of every transfer learner: it trains from its first step (Algorithm 2 of the
+#: Zoo overrides of every transfer learner: it trains from its first step (Algorithm 3 of the
 #: paper), on the transferred experiences or from the transferred Q-network.
 TL_OVERRIDES: dict[str, Any] = {"learning_starts": 0}
 

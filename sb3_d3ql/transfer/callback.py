@@ -1,4 +1,4 @@
-"""D3QL-TL (paper Algorithm 2) as an SB3 callback: experience, policy or hybrid transfer.
+"""D3QL-TL (paper Algorithm 3) as an SB3 callback: experience, policy or hybrid transfer.
 
 ``D3QL("MlpPolicy", target_env).learn(n, callback=TransferCallback(...))``: at the start of
 training (``BaseCallback._on_training_start``, before the first environment step) the callback
@@ -19,7 +19,7 @@ not count. During those first ``learning_starts`` steps the actions are sampled 
 random (the transferred network does not act yet). After that, every mini-batch is drawn
 uniformly from the whole buffer, transferred experiences included. For transferred
 experiences to shape training from the start, use a small ``learning_starts`` (the paper's
-Algorithm 2 trains from step 1: ``learning_starts=0``).
+Algorithm 3 trains from step 1: ``learning_starts=0``).
 """
 
 from __future__ import annotations

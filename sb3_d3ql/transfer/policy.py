@@ -1,4 +1,4 @@
-"""Policy transfer (paper Algorithm 2, PT): start the target from the source's network.
+"""Policy transfer (paper Algorithm 3, PT): start the target from the source's network.
 
 The source is a live SB3 model or a saved ``.zip`` (read with SB3's ``load_from_zip_file``,
 never written). Its spaces and every parameter shape must match the target's. The paper
