@@ -20,7 +20,8 @@
 # smart_gps_slotprog_g998_rbf21_best_ze: M_S, M_T2, t_b=40, p3=0.1, v_r=4, E=800 on seeds 0, 1).
 # The other values are the best trial (#28, rounded to 4 digits) of the Optuna study of the
 # `paper`-run entry's values (docs/results/tune/, docs/RESULTS.md "Where the entry's values come from").
-# n_timesteps only caps the decisions (1.5e5 slots of 3-slot decisions at the highest speed).
+# n_timesteps caps the decisions; the slot budget ends training first wherever the decisions
+# average 3 slots or more (1.5e5 / 5e4).
 UAVDataCollection-v0: &uav
   env_kwargs:
     random_start: true
