@@ -24,6 +24,8 @@ from sb3_d3ql.zoo.train import zoo_argv
 UAV_IDS = tuple(envs.ENV_IDS)
 CONFIGS = {"d3ql": "D3QL", "dqn": "DQN", "qrdqn": "QRDQN", "qlearning": "QLearning"}
 
+ROOT = Path(__file__).resolve().parents[1]
+
 
 def cli(*args: str) -> list[str]:
     """The ``sb3-d3ql`` console script (or its module when the script is not on PATH)."""
@@ -372,6 +374,41 @@ def test_transfer_callback_declared_in_yaml_makes_a_d3ql_tl_run(tmp_path, monkey
     transferred = target_buffer.observations[:300, 0]
     source_rows = {tuple(o) for o in source_buffer.observations[: source_buffer.pos, 0]}
     assert all(tuple(o) in source_rows for o in transferred)
+
+
+def test_the_zoo_guides_d3ql_tl_files_train_the_target_from_the_source(tmp_path, monkeypatch):
+    """``tl.yml`` and ``tl.py`` of docs/zoo.md, as written, with the guide's commands."""
+    import re
+
+    from sb3_d3ql.zoo.train import main
+
+    text = (ROOT / "docs" / "zoo.md").read_text()
+    section = text.split("## Transfer learning (D3QL-TL) as one config entry", 1)[1]
+    (tmp_path / "tl.yml").write_text(re.search(r"```yaml\n(.*?)```", section, re.S).group(1))
+    (tmp_path / "tl.py").write_text(re.search(r"```python\n(.*?)```", section, re.S).group(1))
+    commands = re.search(r"```bash\n(sb3-d3ql train .*?)```", section, re.S).group(1)
+    monkeypatch.chdir(tmp_path)
+    quiet = ["--eval-freq", "-1", "--verbose", "0", "--seed", "0"]
+    # A source of 1 200 decisions (the guide's 1 000 experiences), a target of 200.
+    for command, n in zip(commands.splitlines(), ("1200", "200"), strict=True):
+        main([*command.split()[2:], "-n", n, *quiet, "--save-replay-buffer"])
+    source = D3QL.load(
+        tmp_path / "logs/d3ql/UAVDataCollection-v0_1/UAVDataCollection-v0.zip", device="cpu"
+    )
+    run = tmp_path / "logs" / "d3ql" / "UAVDataCollectionTrajectory-v0_1"
+    target = D3QL.load(run / "UAVDataCollectionTrajectory-v0.zip", device="cpu")
+
+    # The shipped entry's decisions and encoding, trained from the first step on the transfer.
+    def decisions(model):  # the decision format without the scenario it replays in
+        replay = {k: v for k, v in model.decision_format["replay_kwargs"].items() if k != "config"}
+        return {**model.decision_format, "replay_kwargs": replay}
+
+    assert decisions(target) == decisions(source) and target.gamma == source.gamma
+    assert target.decision_format["replay_kwargs"]["config"]["zone_lengths"] == [80, 80]
+    assert type(target.policy.features_extractor) is type(source.policy.features_extractor)
+    assert target.learning_starts == 0 and target._n_updates > 0
+    target.load_replay_buffer(run / "replay_buffer.pkl")
+    assert target.replay_buffer.pos == 1000 + target.num_timesteps
 
 
 def test_every_uav_entry_trains_for_the_papers_budget():
