@@ -1,4 +1,4 @@
-"""One learner of a sweep in two sets of committed runs, paired by seed (the same training).
+"""One learner of a sweep in two sets of committed runs, paired by seed and setting.
 
 Each set is a ``reproduce`` output folder of the preset ``full`` (its ``<sweep>.csv``, one row
 per run). The learner's rows of ``--learner-set`` are paired, seed by seed, with its rows of
