@@ -141,7 +141,9 @@ FULL_SNAPSHOT_COMMANDS = {
 FULL_ZONE_ENDS = RESULTS / "full_zone_ends"
 #: The shipped entry's ``full``-preset outputs in ``docs/results/full_zone_ends`` and the
 #: commands of RESULTS.md that write them.
-FULL_ZONE_ENDS_COMMANDS: dict[str, tuple[dict[str, Any], list[str]]] = {}
+FULL_ZONE_ENDS_COMMANDS: dict[str, tuple[dict[str, Any], list[str]]] = {
+    "p3": ({}, ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql"]),
+}
 #: Each set of the shipped entries' outputs: its folder and its commands.
 SHIPPED_SETS = {
     "full_rbf": (FULL_RBF, FULL_RBF_COMMANDS),
