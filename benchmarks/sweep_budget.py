@@ -36,7 +36,7 @@ from typing import Any
 import pandas as pd
 
 from sb3_d3ql import zoo
-from sb3_d3ql.experiments.grid import run_grid
+from sb3_d3ql.experiments.grid import KeptEntriesError, run_grid
 from sb3_d3ql.experiments.options import add_n_jobs
 from sb3_d3ql.experiments.presets import SWEEP_AXES, get_preset
 from sb3_d3ql.experiments.reproduce import SWEEP_LEARNERS, build_grid
@@ -148,11 +148,14 @@ def main() -> None:
         learners, optima = build(args)
     except ValueError as error:
         parser.error(str(error))
-    exact = run_grid(optima, args.out, args.sweep, n_jobs=1, progress=False)
+    try:
+        exact = run_grid(optima, args.out, args.sweep, n_jobs=1, progress=False)
+        records = run_grid(
+            learners, args.out, f"{args.sweep}_budget", n_jobs=args.n_jobs, progress=args.progress
+        )
+    except KeptEntriesError as error:
+        parser.error(str(error))
     gains = {float(s.value): float(exact[s.key]["exact_gain"]) for s in optima}
-    records = run_grid(
-        learners, args.out, f"{args.sweep}_budget", n_jobs=args.n_jobs, progress=args.progress
-    )
     table = list(rows(learners, records, gains))
     if not table:
         raise SystemExit("no learner run has a result yet")

@@ -550,29 +550,49 @@ def test_report_only_leaves_outputs_made_from_another_entrys_records_alone(tmp_p
     assert "the outputs were not written" in capsys.readouterr().err
 
 
-def test_a_grid_into_a_folder_that_keeps_other_entries_refuses_to_train_its_runs_again(
+def test_a_grid_into_a_folder_that_keeps_other_entries_refuses_to_train_with_the_entries_in_use(
     tmp_path, monkeypatch, capsys
 ):
-    """A committed result set keeps the entries of its runs in ``OUT/zoo_configs``: running its
-    command with the entries in use would train every run again beside the kept ones."""
+    """A committed result set keeps the entries of its runs in ``OUT/zoo_configs``: its command
+    with other entries in use would train runs of those entries into the set."""
+    import shutil
+
+    import yaml
+
+    from sb3_d3ql import zoo
+
     argv = ["reproduce", "E", "--out", str(tmp_path), "--algorithms", "d3ql", "--no-progress"]
-    key = build_grid("E", get_preset("quick"), ["d3ql"])[0].key
-    grid.write_record(tmp_path, {"key": key.replace("zoo", "zooold"), "average_reward": 1})
-    (tmp_path / "zoo_configs").mkdir()
+    keys = [s.key for s in build_grid("E", get_preset("quick"), ["d3ql"])]
+    kept = tmp_path / "zoo_configs"
+    shutil.copytree(zoo.config_dir(), kept)
+    entries = yaml.safe_load((kept / "d3ql.yml").read_text())
+    entries["UAVDataCollection-v0"]["learning_rate"] = 1e-3  # the set's own entry
+    (kept / "d3ql.yml").write_text(yaml.safe_dump(entries))
     (tmp_path / "E.md").write_text("made from the kept entry's records\n")
     with pytest.raises(SystemExit) as exit_:
-        cli_main(argv)
+        cli_main(argv)  # no record yet: every run would be new, with the entry in use
     assert exit_.value.code == 2
     err = capsys.readouterr().err
-    assert f"SB3_D3QL_ZOO_CONFIGS={tmp_path / 'zoo_configs'}" in err and "another --out" in err
+    assert f"{len(keys)} of these runs would train with zoo entries" in err
+    assert f"SB3_D3QL_ZOO_CONFIGS={kept}" in err and "another --out" in err
     assert (tmp_path / "E.md").read_text() == "made from the kept entry's records\n"
-    assert len(list((tmp_path / "runs").iterdir())) == 1  # nothing trained
-    # With the kept entries in use, or without kept entries, the runs go ahead.
-    monkeypatch.setenv("SB3_D3QL_ZOO_CONFIGS", str(tmp_path / "zoo_configs"))
-    grid.check_kept_entries(tmp_path, [key])
+    assert not (tmp_path / "runs").exists()  # nothing trained
+    # With the kept entries in use, with a copy of the entries in use kept, or with nothing
+    # kept, the runs go ahead.
+    monkeypatch.setenv("SB3_D3QL_ZOO_CONFIGS", str(kept))
+    grid.check_kept_entries(
+        tmp_path, [s.key for s in build_grid("E", get_preset("quick"), ["d3ql"])]
+    )
     monkeypatch.delenv("SB3_D3QL_ZOO_CONFIGS")
-    (tmp_path / "zoo_configs").rmdir()
-    grid.check_kept_entries(tmp_path, [key])
+    shutil.copy(zoo.config_dir() / "d3ql.yml", kept / "d3ql.yml")
+    grid.check_kept_entries(tmp_path, keys)
+    shutil.rmtree(kept)
+    grid.check_kept_entries(tmp_path, keys)
+    # A run without a zoo entry (a fixed speed) trains into any folder.
+    kept.mkdir()
+    grid.check_kept_entries(
+        tmp_path, [s.key for s in build_grid("E", get_preset("quick"), ["lowest"])]
+    )
 
 
 def test_report_only_with_another_preset_leaves_the_outputs_of_the_runs_made(tmp_path, capsys):

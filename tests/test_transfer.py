@@ -1,4 +1,4 @@
-"""TransferCallback, the experience loader/export and the selectors (D3QL-TL, paper Alg. 2)."""
+"""TransferCallback, the experience loader/export and the selectors (D3QL-TL, paper Alg. 3)."""
 
 from __future__ import annotations
 

@@ -56,7 +56,7 @@ from sb3_d3ql import zoo
 # FILE_MODE (the mode of the files written) is re-exported: it was defined here.
 from sb3_d3ql.common.files import FILE_MODE as FILE_MODE
 from sb3_d3ql.common.files import atomic_write_text
-from sb3_d3ql.experiments.runners import RunContext, RunSpec, execute
+from sb3_d3ql.experiments.runners import ZOO_ENV_ID, RunContext, RunSpec, execute
 from sb3_d3ql.zoo.tuning import DEFAULT_MAX_RETRY, journal_storage, make_storage
 
 #: Heartbeat of RDB storages (seconds) and the silence after which a trial is stale.
@@ -151,26 +151,31 @@ def _stored_keys(out: Path) -> list[str]:
 
 
 class KeptEntriesError(ValueError):
-    """A grid would train, into an ``OUT`` that keeps the zoo entries of its runs, runs that
-    ``OUT/runs`` holds under those entries (:func:`check_kept_entries`)."""
+    """A grid would train, into an ``OUT`` that keeps the zoo entries of its runs, runs with
+    entries it does not keep (:func:`check_kept_entries`)."""
 
 
 def check_kept_entries(out: Path, keys: Sequence[str]) -> None:
-    """Refuse to run ``keys`` into ``out`` when ``OUT/zoo_configs`` keeps the zoo entries its
-    runs were made with, those entries are not the ones in use, and ``OUT/runs`` holds some of
-    ``keys`` under another zoo entry (:func:`other_entry_records`): the grid would train those
-    runs again with the entries in use, beside the kept ones, and write the outputs from them
-    (:class:`KeptEntriesError` saying how to use the kept entries)."""
+    """Refuse to run ``keys`` into ``out`` when ``OUT/zoo_configs`` keeps the zoo entries of the
+    runs in ``OUT`` (as the committed result sets do) and some of ``keys`` train with an entry
+    it does not keep (their ``zoo<digest>``, against the digests of the kept entries of
+    :data:`~sb3_d3ql.experiments.runners.ZOO_ENV_ID`): ``KeptEntriesError`` saying how to use
+    the kept entries. Keys without a zoo entry (fixed speeds, the exact optimum) pass."""
     kept = Path(out) / "zoo_configs"
-    if not kept.is_dir() or kept.resolve() == zoo.config_dir().resolve():
+    if not kept.is_dir():
         return
-    other = other_entry_records(out, keys)
-    if other:
+    digests = zoo.folder_digests(kept, ZOO_ENV_ID)
+    foreign = [
+        key
+        for key in keys
+        if any(p.startswith("zoo") and p[3:] not in digests for p in key.split("|"))
+    ]
+    if foreign:
         raise KeptEntriesError(
-            f"{Path(out) / 'runs'} holds {len(other)} of these runs made with the zoo entries "
-            f"kept in {kept}, which differ from those in use ({zoo.config_dir()}): to resume or "
-            f"report them, set {zoo.CONFIG_DIR_ENV}={kept}; to train with the entries in use, "
-            "pass another --out"
+            f"{len(foreign)} of these runs would train with zoo entries (from {zoo.config_dir()}) "
+            f"that {kept} does not keep, and it keeps the entries of the runs in {Path(out)}: "
+            f"to run them with the kept entries, set {zoo.CONFIG_DIR_ENV}={kept}; to train "
+            "with the entries in use, pass another --out"
         )
 
 
@@ -413,6 +418,8 @@ def run_grid(
     :param experiment: name of the experiment (part of the study name).
     :param storage: Optuna storage URL or journal path; default :func:`default_storage`.
     :param n_jobs: local worker processes (>= 1); 1 runs in this process.
+    :raises KeptEntriesError: before any run, if ``OUT/zoo_configs`` keeps entries and a
+        pending run trains with another (:func:`check_kept_entries`).
     """
     if not isinstance(n_jobs, int) or n_jobs < 1:
         raise ValueError(f"n_jobs must be an integer >= 1, got {n_jobs!r}")

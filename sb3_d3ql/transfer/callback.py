@@ -16,10 +16,11 @@ network). It transfers once per model: a later ``learn`` call on the same model 
 ``learning_starts`` (SB3 off-policy semantics): gradient steps begin only once the model has
 taken more than ``learning_starts`` *environment* steps of its own; transferred experiences do
 not count. During those first ``learning_starts`` steps the actions are sampled uniformly at
-random (the transferred network does not act yet). After that, every mini-batch is drawn
-uniformly from the whole buffer, transferred experiences included. For transferred
-experiences to shape training from the start, use a small ``learning_starts`` (the paper's
-Algorithm 3 trains from step 1: ``learning_starts=0``).
+random (the transferred network does not act yet). After that, every mini-batch is drawn from
+the whole buffer, transferred experiences included: uniformly, or by priority in a prioritized
+buffer, which gives each transferred row the largest priority seen so far, as any new row.
+For transferred experiences to shape training from the start, use a small
+``learning_starts`` (the paper's Algorithm 3 trains from step 1: ``learning_starts=0``).
 """
 
 from __future__ import annotations

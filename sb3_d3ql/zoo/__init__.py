@@ -104,6 +104,17 @@ def entry_digest(algo: str, env_id: str) -> str:
     return _digest(str(path), path.stat().st_mtime_ns, env_id)
 
 
+def folder_digests(folder: str | Path, env_id: str) -> set[str]:
+    """The :func:`entry_digest` of ``env_id``'s entry in every ``<algo>.yml`` of ``folder`` that
+    has one (the entries a folder of results keeps beside its runs)."""
+    digests = set()
+    for path in sorted(Path(folder).glob("*.yml")):
+        with open(path) as f:
+            if env_id in (yaml.safe_load(f) or {}):
+                digests.add(_digest(str(path), path.stat().st_mtime_ns, env_id))
+    return digests
+
+
 @functools.lru_cache(maxsize=64)
 def _digest(path: str, mtime_ns: int, env_id: str) -> str:
     with open(path) as f:
