@@ -529,7 +529,7 @@ def test_the_paired_sets_tables_are_the_command_beside_them(learner_set, sweep):
     committed = (learner_set / f"{sweep}_paired.md").read_text()
     # The header names both sets: "d3ql (<learner set>) median | d3ql (<baseline set>) median".
     named = re.findall(r"\| d3ql \((\w+)\) median", committed.splitlines()[0])
-    assert named[0] == learner_set.name and len(named) == 2
+    assert len(named) == 2 and named[0] == learner_set.name, committed.splitlines()[0]
     baseline_set = RESULTS / named[1]
     assert _benchmark("paired_sets").paired(sweep, learner_set, baseline_set) == committed
     text = " ".join((ROOT / "docs" / "RESULTS.md").read_text().split())
