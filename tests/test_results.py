@@ -143,6 +143,7 @@ FULL_ZONE_ENDS = RESULTS / "full_zone_ends"
 #: commands of RESULTS.md that write them.
 FULL_ZONE_ENDS_COMMANDS: dict[str, tuple[dict[str, Any], list[str]]] = {
     "p3": ({}, ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql"]),
+    "v_r": ({}, ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql"]),
 }
 #: Each set of the shipped entries' outputs: its folder and its commands.
 SHIPPED_SETS = {
