@@ -134,17 +134,16 @@ FULL_RBF_COMMANDS = {
 FULL_SNAPSHOT = RESULTS / "full_snapshot"
 #: The ``full``-preset outputs of the shipped entry without zone ends (with snapshot
 #: selection) in ``docs/results/full_snapshot`` and the commands of RESULTS.md that write them.
-FULL_SNAPSHOT_COMMANDS = {
-    "p3": ({}, ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql"]),
-    "v_r": ({}, ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql"]),
-}
+#: A sweep of D3QL beside the fixed speeds and the optima, at the preset's budgets.
+D3QL_SWEEP: tuple[dict[str, Any], list[str]] = (
+    {},
+    ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql"],
+)
+FULL_SNAPSHOT_COMMANDS = {"p3": D3QL_SWEEP, "v_r": D3QL_SWEEP}
 FULL_ZONE_ENDS = RESULTS / "full_zone_ends"
 #: The shipped entry's ``full``-preset outputs in ``docs/results/full_zone_ends`` and the
 #: commands of RESULTS.md that write them.
-FULL_ZONE_ENDS_COMMANDS: dict[str, tuple[dict[str, Any], list[str]]] = {
-    "p3": ({}, ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql"]),
-    "v_r": ({}, ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql"]),
-}
+FULL_ZONE_ENDS_COMMANDS = {"p3": D3QL_SWEEP, "v_r": D3QL_SWEEP}
 #: Each set of the shipped entries' outputs: its folder and its commands.
 SHIPPED_SETS = {
     "full_rbf": (FULL_RBF, FULL_RBF_COMMANDS),
