@@ -117,9 +117,17 @@ def read_local_record(out: Path, key: str) -> dict[str, Any] | None:
     return record if record.get("key") == key else None
 
 
+def _split_entry(key: str) -> tuple[str, list[str]]:
+    """``key`` without its ``zoo<digest>`` fields (the learners' zoo entries), and the digests
+    of those fields."""
+    parts = key.split("|")
+    digests = [part[3:] for part in parts if part.startswith("zoo")]
+    return "|".join(part for part in parts if not part.startswith("zoo")), digests
+
+
 def _without_entry(key: str) -> str:
     """``key`` without its ``zoo<digest>`` field (the learner's zoo entry)."""
-    return "|".join(part for part in key.split("|") if not part.startswith("zoo"))
+    return _split_entry(key)[0]
 
 
 def other_entry_records(out: Path, keys: Sequence[str]) -> dict[str, str]:
@@ -165,11 +173,7 @@ def check_kept_entries(out: Path, keys: Sequence[str]) -> None:
     if not kept.is_dir():
         return
     digests = zoo.folder_digests(kept, ZOO_ENV_ID)
-    foreign = [
-        key
-        for key in keys
-        if any(p.startswith("zoo") and p[3:] not in digests for p in key.split("|"))
-    ]
+    foreign = [key for key in keys if any(d not in digests for d in _split_entry(key)[1])]
     if foreign:
         raise KeptEntriesError(
             f"{len(foreign)} of these runs would train with zoo entries (from {zoo.config_dir()}) "
@@ -230,8 +234,8 @@ def print_pending(label: str, out: Path, result: dict[str, Any]) -> None:
         print(
             f"[{label}] {len(other)} of them have records in {Path(out) / 'runs'} made with "
             f"another zoo entry (the zoo<digest> of their keys differs): {effect}; to report "
-            "those runs, point SB3_D3QL_ZOO_CONFIGS at the entries they ran with (a grid keeps "
-            "them in OUT/zoo_configs)",
+            "those runs, point SB3_D3QL_ZOO_CONFIGS at the entries they ran with (the committed "
+            "result sets keep theirs in OUT/zoo_configs)",
             file=sys.stderr,
         )
 

@@ -110,15 +110,20 @@ def folder_digests(folder: str | Path, env_id: str) -> set[str]:
     digests = set()
     for path in sorted(Path(folder).glob("*.yml")):
         with open(path) as f:
-            if env_id in (yaml.safe_load(f) or {}):
-                digests.add(_digest(str(path), path.stat().st_mtime_ns, env_id))
+            entries = yaml.safe_load(f) or {}
+        if env_id in entries:
+            digests.add(_values_digest(entries[env_id]))
     return digests
 
 
 @functools.lru_cache(maxsize=64)
 def _digest(path: str, mtime_ns: int, env_id: str) -> str:
     with open(path) as f:
-        values = (yaml.safe_load(f) or {})[env_id]
+        return _values_digest((yaml.safe_load(f) or {})[env_id])
+
+
+def _values_digest(values: Any) -> str:
+    """The first 8 hex digits of the SHA-1 of an entry's values (JSON, keys sorted)."""
     text = json.dumps(values, sort_keys=True, default=str)
     return hashlib.sha1(text.encode()).hexdigest()[:8]
 
