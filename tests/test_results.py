@@ -50,36 +50,6 @@ FULL = RESULTS / "full"
 
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", [1, 2])
-def test_the_shipped_entrys_transfer_summary_is_regenerated_from_its_records(
-    tmp_path, monkeypatch, scenario
-):
-    from sb3_d3ql.experiments import transfer
-
-    if not (FULL_ZONE_ENDS / f"transfer{scenario}.md").is_file():
-        pytest.skip(f"the zone-ends set's transfer{scenario} has not been written")
-    text = " ".join((ROOT / "docs" / "RESULTS.md").read_text().split())
-    assert (
-        f"sb3-d3ql transfer --scenario {scenario} --preset full --algorithms d3ql tl_hybrid "
-        "--out docs/results/full_zone_ends" in text
-    ), "RESULTS.md states the command of these outputs"
-    monkeypatch.setenv("SB3_D3QL_ZOO_CONFIGS", str(FULL_ZONE_ENDS / "zoo_configs"))
-    shutil.copytree(FULL_ZONE_ENDS / "runs", tmp_path / "runs")
-    result = transfer.run_scenario(
-        scenario,
-        PRESETS["full"],
-        tmp_path,
-        progress=False,
-        report_only=True,
-        algorithms=["d3ql", "tl_hybrid"],
-    )
-    written = [p for p in result["files"] if p.suffix in (".md", ".csv")]
-    assert len(written) == 3
-    for path in written:
-        assert path.read_text() == (FULL_ZONE_ENDS / path.name).read_text(), path.name
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("scenario", [1, 2])
 @pytest.mark.parametrize(("preset", "folder"), [("paper", RESULTS), ("full", FULL)])
 def test_a_transfer_summary_is_regenerated_from_the_committed_records(
     tmp_path, monkeypatch, scenario, preset, folder
@@ -143,7 +113,11 @@ FULL_SNAPSHOT_COMMANDS = {"p3": D3QL_SWEEP, "v_r": D3QL_SWEEP}
 FULL_ZONE_ENDS = RESULTS / "full_zone_ends"
 #: The shipped entry's ``full``-preset outputs in ``docs/results/full_zone_ends`` and the
 #: commands of RESULTS.md that write them.
-FULL_ZONE_ENDS_COMMANDS = {"p3": D3QL_SWEEP, "v_r": D3QL_SWEEP}
+FULL_ZONE_ENDS_COMMANDS = {
+    "p3": D3QL_SWEEP,
+    "v_r": D3QL_SWEEP,
+    "transfer": ({}, ["d3ql", "tl_hybrid"]),
+}
 #: Each set of the shipped entries' outputs: its folder and its commands.
 SHIPPED_SETS = {
     "full_rbf": (FULL_RBF, FULL_RBF_COMMANDS),
