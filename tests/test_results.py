@@ -116,6 +116,7 @@ FULL_ZONE_ENDS = RESULTS / "full_zone_ends"
 FULL_ZONE_ENDS_COMMANDS = {
     "p3": D3QL_SWEEP,
     "v_r": D3QL_SWEEP,
+    "t_b": D3QL_SWEEP,
     "transfer": ({}, ["d3ql", "tl_hybrid"]),
 }
 #: Each set of the shipped entries' outputs: its folder and its commands.
