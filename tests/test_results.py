@@ -117,6 +117,7 @@ FULL_ZONE_ENDS_COMMANDS = {
     "p3": D3QL_SWEEP,
     "v_r": D3QL_SWEEP,
     "t_b": D3QL_SWEEP,
+    "E": D3QL_SWEEP,
     "transfer": ({}, ["d3ql", "tl_hybrid"]),
 }
 #: Each set of the shipped entries' outputs: its folder and its commands.
@@ -282,16 +283,18 @@ def test_the_decision_ceiling_table_is_its_csv(zone_ends):
     assert (RESULTS / f"{stem}.md").read_text() == expected
 
 
-def test_the_screen_tables_in_the_write_up_are_its_csv():
-    """Each summary and per-seed table of ``screens/robust.md`` is what ``screen.py
-    --summary-only [--per-seed]`` prints from the committed CSV for the command beside it."""
+@pytest.mark.parametrize(("name", "n_commands"), [("robust", 2), ("offgrid", 1)])
+def test_the_screen_tables_in_the_write_up_are_its_csv(name, n_commands):
+    """Each summary and per-seed table of ``screens/<name>.md`` is what ``screen.py
+    --summary-only [--per-seed] --csv docs/results/screens/<name>.csv`` prints from the
+    committed CSV for the command beside it."""
     import re
 
     module = _benchmark("screen")
-    text = (RESULTS / "screens" / "robust.md").read_text()
-    rows = module.read_rows(RESULTS / "screens" / "robust.csv")
+    text = (RESULTS / "screens" / f"{name}.md").read_text()
+    rows = module.read_rows(RESULTS / "screens" / f"{name}.csv")
     commands = re.findall(r"`python benchmarks/screen\.py --summary-only([^`]*)`", text)
-    assert len(commands) >= 2
+    assert len(commands) >= n_commands
     for command in commands:
         words = command.split()
         groups: dict[str, list[str]] = {}
@@ -302,6 +305,10 @@ def test_the_screen_tables_in_the_write_up_are_its_csv():
                 groups.setdefault(flag, [])
             else:
                 groups[flag].append(word)
+        # (screen.py's --csv is robust.csv by default)
+        assert groups.get("csv", ["docs/results/screens/robust.csv"]) == [
+            f"docs/results/screens/{name}.csv"
+        ], command
         options, settings, seeds = groups["options"], groups["settings"], groups["seeds"]
         table = module.summary(rows, options, settings, seeds)
         assert table in text, f"stale summary for {command}"
