@@ -283,11 +283,14 @@ def test_the_decision_ceiling_table_is_its_csv(zone_ends):
     assert (RESULTS / f"{stem}.md").read_text() == expected
 
 
-@pytest.mark.parametrize(("name", "n_commands"), [("robust", 2), ("offgrid", 1)])
-def test_the_screen_tables_in_the_write_up_are_its_csv(name, n_commands):
+@pytest.mark.parametrize(
+    ("name", "n_commands", "also_in_results"), [("robust", 2, False), ("offgrid", 1, True)]
+)
+def test_the_screen_tables_in_the_write_up_are_its_csv(name, n_commands, also_in_results):
     """Each summary and per-seed table of ``screens/<name>.md`` is what ``screen.py
     --summary-only [--per-seed] --csv docs/results/screens/<name>.csv`` prints from the
-    committed CSV for the command beside it."""
+    committed CSV for the command beside it (and, for the off-grid settings, RESULTS.md prints
+    the summary too)."""
     import re
 
     module = _benchmark("screen")
@@ -312,6 +315,8 @@ def test_the_screen_tables_in_the_write_up_are_its_csv(name, n_commands):
         options, settings, seeds = groups["options"], groups["settings"], groups["seeds"]
         table = module.summary(rows, options, settings, seeds)
         assert table in text, f"stale summary for {command}"
+        if also_in_results:
+            assert table in (ROOT / "docs" / "RESULTS.md").read_text(), command
         if "per-seed" in groups:
             assert module.per_seed(rows, options, settings, seeds) in text, command
         if "paired" in groups:
