@@ -79,36 +79,34 @@ def test_a_full_preset_summary_is_regenerated_from_its_records(tmp_path, monkeyp
     _assert_regenerated(experiment, "full", FULL, tmp_path, monkeypatch)
 
 
-FULL_RBF = RESULTS / "full_rbf"
 SWEEPS = ("t_b", "v_r", "p3", "E")
-#: The shipped entry's ``full``-preset outputs in ``docs/results/full_rbf`` and the commands of
-#: RESULTS.md that write them: (experiment, budgets changed from the preset, --algorithms).
-#: The sweeps whose outputs include D3QL-TL (hybrid-50 from the M_S model, 5e4 target slots).
-FULL_RBF_HYBRID_SWEEPS = ("t_b", "v_r", "p3")
+#: How the kept sets' outputs were made: (budgets changed from the preset, --algorithms).
+#: A sweep of D3QL beside the fixed speeds and the optima, at the preset's budgets.
+D3QL_SWEEP: tuple[dict[str, Any], list[str]] = (
+    {},
+    ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql"],
+)
+#: The same with D3QL-TL (hybrid-50 from the M_S model of the same seed, 5e4 target slots).
+HYBRID_SWEEP: tuple[dict[str, Any], list[str]] = (
+    {"transfer_train_steps": 50_000},
+    [*D3QL_SWEEP[1], "tl_hybrid"],
+)
+#: D3QL and D3QL-TL on both targets of Fig. 11, at the preset's budgets.
+TRANSFER: tuple[dict[str, Any], list[str]] = ({}, ["d3ql", "tl_hybrid"])
+
+FULL_RBF = RESULTS / "full_rbf"
+#: The ``full``-preset outputs of the shipped entry without zone ends and snapshot selection
+#: in ``docs/results/full_rbf`` and the commands of RESULTS.md that write them.
 FULL_RBF_COMMANDS = {
-    **{
-        sweep: ({}, ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql"])
-        for sweep in SWEEPS
-    },
-    **{
-        sweep: (
-            {"transfer_train_steps": 50_000},
-            ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql", "tl_hybrid"],
-        )
-        for sweep in FULL_RBF_HYBRID_SWEEPS
-    },
-    "transfer": ({}, ["d3ql", "tl_hybrid"]),
+    **{sweep: D3QL_SWEEP for sweep in SWEEPS},
+    **{sweep: HYBRID_SWEEP for sweep in ("t_b", "v_r", "p3")},
+    "transfer": TRANSFER,
 }
 
 
 FULL_SNAPSHOT = RESULTS / "full_snapshot"
 #: The ``full``-preset outputs of the shipped entry without zone ends (with snapshot
 #: selection) in ``docs/results/full_snapshot`` and the commands of RESULTS.md that write them.
-#: A sweep of D3QL beside the fixed speeds and the optima, at the preset's budgets.
-D3QL_SWEEP: tuple[dict[str, Any], list[str]] = (
-    {},
-    ["lowest", "middle", "highest", "optimum", "optimum_nora", "d3ql"],
-)
 FULL_SNAPSHOT_COMMANDS = {"p3": D3QL_SWEEP, "v_r": D3QL_SWEEP}
 FULL_ZONE_ENDS = RESULTS / "full_zone_ends"
 #: The shipped entry's ``full``-preset outputs in ``docs/results/full_zone_ends`` and the
@@ -118,7 +116,7 @@ FULL_ZONE_ENDS_COMMANDS = {
     "v_r": D3QL_SWEEP,
     "t_b": D3QL_SWEEP,
     "E": D3QL_SWEEP,
-    "transfer": ({}, ["d3ql", "tl_hybrid"]),
+    "transfer": TRANSFER,
 }
 #: Each set of the shipped entries' outputs: its folder and its commands.
 SHIPPED_SETS = {
