@@ -112,7 +112,7 @@ FULL_ZONE_ENDS = RESULTS / "full_zone_ends"
 #: The shipped entry's ``full``-preset outputs in ``docs/results/full_zone_ends`` and the
 #: commands of RESULTS.md that write them.
 FULL_ZONE_ENDS_COMMANDS = {
-    "p3": D3QL_SWEEP,
+    "p3": HYBRID_SWEEP,
     "v_r": D3QL_SWEEP,
     "t_b": D3QL_SWEEP,
     "E": D3QL_SWEEP,
