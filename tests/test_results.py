@@ -113,7 +113,7 @@ FULL_ZONE_ENDS = RESULTS / "full_zone_ends"
 #: commands of RESULTS.md that write them.
 FULL_ZONE_ENDS_COMMANDS = {
     "p3": HYBRID_SWEEP,
-    "v_r": D3QL_SWEEP,
+    "v_r": HYBRID_SWEEP,
     "t_b": D3QL_SWEEP,
     "E": D3QL_SWEEP,
     "transfer": TRANSFER,
