@@ -114,7 +114,7 @@ FULL_ZONE_ENDS = RESULTS / "full_zone_ends"
 FULL_ZONE_ENDS_COMMANDS = {
     "p3": HYBRID_SWEEP,
     "v_r": HYBRID_SWEEP,
-    "t_b": D3QL_SWEEP,
+    "t_b": HYBRID_SWEEP,
     "E": D3QL_SWEEP,
     "transfer": TRANSFER,
 }
