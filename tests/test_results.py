@@ -98,8 +98,10 @@ FULL_RBF = RESULTS / "full_rbf"
 #: The ``full``-preset outputs of the shipped entry without zone ends and snapshot selection
 #: in ``docs/results/full_rbf`` and the commands of RESULTS.md that write them.
 FULL_RBF_COMMANDS = {
-    **{sweep: D3QL_SWEEP for sweep in SWEEPS},
-    **{sweep: HYBRID_SWEEP for sweep in ("t_b", "v_r", "p3")},
+    "t_b": HYBRID_SWEEP,
+    "v_r": HYBRID_SWEEP,
+    "p3": HYBRID_SWEEP,
+    "E": D3QL_SWEEP,
     "transfer": TRANSFER,
 }
 
